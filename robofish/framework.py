@@ -1,0 +1,254 @@
+"""The block framework: declarations of ports, states and parameters, and the kernel conventions.
+
+A block declares everything once (ports, states, parameters, feedthrough, sampling); the scheduler,
+the YAML loader, the FMU and the viewer read those declarations.  The block's maths lives in kernels:
+
+    output(t, x, u, p, y)        fill the output ports y from state x, inputs u and parameters p
+    derivative(t, x, u, p, dx)   fill the continuous-state derivatives dx
+    update(t, x, u, p, rng)      sampled blocks only: return the new discrete state (numpy, Python)
+
+``x``, ``u``, ``p``, ``y`` and ``dx`` are namedtuples with one field per declared name.  Ports and
+states are arrays; inputs and parameters of size 1 are scalars.  The *same* kernel runs two ways:
+
+* numpy path: every field carries a trailing batch axis (a scalar is shape (N,), a vector (size, N)),
+  so one call computes the whole batch;
+* compiled path: numba compiles the kernel and calls it once per batch member on 1-D rows.
+
+For both to work kernels use scalar component arithmetic, ``np`` ufuncs and :func:`where`/:func:`clip`
+from this module, never Python ``if`` on values or array-slice expressions.  The framework knows
+nothing about fish.
+"""
+from __future__ import annotations
+
+from collections import namedtuple
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+try:  # numba is optional at import time; without it only the numpy path exists.
+    import numba
+    from numba.extending import overload
+    from numba.core import types as _nbtypes
+except ImportError:  # pragma: no cover
+    numba = None
+
+
+# ---------------------------------------------------------------------------------------- kernels
+def where(cond, a, b):
+    """Element-wise select that also compiles to a scalar branch under numba."""
+    return np.where(cond, a, b)
+
+
+def clip(x, lo, hi):
+    """Element-wise clip that also compiles to scalar min/max under numba."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+if numba is not None:
+    from numba.extending import register_jitable as kernel_helper
+
+    @overload(where)
+    def _where_nb(cond, a, b):
+        if isinstance(cond, _nbtypes.Boolean):
+            return lambda cond, a, b: a if cond else b
+        return lambda cond, a, b: np.where(cond, a, b)
+
+    @overload(clip)
+    def _clip_nb(x, lo, hi):
+        if isinstance(x, (_nbtypes.Float, _nbtypes.Integer)):
+            return lambda x, lo, hi: min(max(x, lo), hi)
+        return lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)
+
+
+else:  # pragma: no cover
+    def kernel_helper(fn):
+        return fn
+
+
+# ---------------------------------------------------------------------------------- declarations
+@dataclass(frozen=True)
+class Port:
+    """An input or output port: a real vector of fixed size with one unit."""
+
+    name: str
+    size: int = 1
+    unit: str = "1"
+    description: str = ""
+    vector: bool = False  # size-1 inputs reach kernels as scalars unless declared a vector
+
+    @property
+    def scalar(self) -> bool:
+        return self.size == 1 and not self.vector
+
+
+@dataclass(frozen=True)
+class State:
+    """A continuous or discrete state vector.  ``unit_norm`` states are renormalised after each step."""
+
+    name: str
+    size: int = 1
+    unit: str = "1"
+    description: str = ""
+    start: float | Sequence[float] = 0.0
+    unit_norm: bool = False
+
+    def start_vector(self) -> np.ndarray:
+        v = np.broadcast_to(np.asarray(self.start, dtype=float), (self.size,))
+        return v.copy()
+
+
+@dataclass(frozen=True)
+class Param:
+    """A numeric parameter with a unit, a default and (where physical) bounds."""
+
+    name: str
+    default: float | Sequence[float]
+    unit: str = "1"
+    description: str = ""
+    bounds: tuple[float | None, float | None] = (None, None)
+    tunable: bool = True  # safe to change during a run
+
+    @property
+    def size(self) -> int:
+        return int(np.size(self.default))
+
+    @property
+    def scalar(self) -> bool:
+        """A parameter declared with a plain number reaches kernels as a scalar, a list as a vector."""
+        return np.ndim(self.default) == 0
+
+    def check(self, value, where_: str = "") -> np.ndarray:
+        """Return ``value`` as a float array of the declared size, or raise a ValueError."""
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 0:
+            arr = np.full(self.size, float(arr))
+        if arr.shape[-1] != self.size:
+            raise ValueError(f"{where_}{self.name}: expected {self.size} value(s), got {arr.shape[-1]}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{where_}{self.name}: value must be finite, got {value!r}")
+        lo, hi = self.bounds
+        if lo is not None and np.any(arr < lo):
+            raise ValueError(f"{where_}{self.name} = {value!r} is below its lower bound {lo} {self.unit}")
+        if hi is not None and np.any(arr > hi):
+            raise ValueError(f"{where_}{self.name} = {value!r} is above its upper bound {hi} {self.unit}")
+        return arr
+
+
+ALL = object()  # feedthrough marker: an output depends directly on every input
+
+
+class Block:
+    """Base class of every block.  Subclasses set the declarations and the kernels.
+
+    Structural arguments (e.g. the number of oscillators) go to ``__init__`` and may change the
+    declarations; numeric parameters go in ``params`` and can differ per batch member.
+    """
+
+    #: one-line summary shown by ``robofish graph`` and in FMU descriptions
+    summary: str = ""
+    inputs: tuple[Port, ...] = ()
+    outputs: tuple[Port, ...] = ()
+    states: tuple[State, ...] = ()  # continuous
+    discrete_states: tuple[State, ...] = ()
+    params: tuple[Param, ...] = ()
+    #: output name -> names of the inputs it depends on directly; ALL (default) means every input
+    feedthrough: Mapping[str, Sequence[str]] | object = ALL
+    #: (period, offset) in seconds for sampled blocks; updates happen at offset + k*period (k >= 0),
+    #: *before* outputs are read at that instant, so the held output at t = offset already reflects it
+    sample: tuple[float, float] | None = None
+    #: True for blocks whose ``update`` draws random numbers (they get their own seeded generator)
+    uses_rng: bool = False
+
+    def __init__(self, **structure):
+        if structure:
+            raise TypeError(f"{type(self).__name__} takes no structural arguments, got {sorted(structure)}")
+        self.structure = {}
+
+    # ----------------------------------------------------------------- kernels (override these)
+    @staticmethod
+    def output(t, x, u, p, y):  # pragma: no cover - default does nothing
+        pass
+
+    @staticmethod
+    def derivative(t, x, u, p, dx):  # pragma: no cover
+        pass
+
+    def update(self, t, x, u, p, rng):
+        """Sampled blocks: return a dict {discrete state name: new value (size, N)}."""
+        raise NotImplementedError
+
+    # --------------------------------------------------------------------------- introspection
+    def feeds_through(self, output: str, input_: str) -> bool:
+        if self.feedthrough is ALL:
+            return True
+        return input_ in self.feedthrough.get(output, ())
+
+    def port(self, kind: str, name: str) -> Port | None:
+        for p in (self.inputs if kind == "input" else self.outputs):
+            if p.name == name:
+                return p
+        return None
+
+    def param(self, name: str) -> Param | None:
+        for p in self.params:
+            if p.name == name:
+                return p
+        return None
+
+    def tuple_types(self):
+        """Namedtuple classes for (x, u, p, y, dx); cached per instance since structure fixes them."""
+        if not hasattr(self, "_tuples"):
+            cls = type(self).__name__
+            all_states = tuple(self.states) + tuple(self.discrete_states)
+            self._tuples = (
+                _ntuple(f"{cls}_x", [s.name for s in all_states]),
+                _ntuple(f"{cls}_u", [p.name for p in self.inputs]),
+                _ntuple(f"{cls}_p", [p.name for p in self.params]),
+                _ntuple(f"{cls}_y", [p.name for p in self.outputs]),
+                _ntuple(f"{cls}_dx", [s.name for s in self.states]),
+            )
+        return self._tuples
+
+    def __repr__(self):
+        s = ", ".join(f"{k}={v!r}" for k, v in self.structure.items())
+        return f"{type(self).__name__}({s})"
+
+
+_NT_CACHE: dict[tuple, type] = {}
+
+
+def _ntuple(name: str, fields: list[str]):
+    """Namedtuple classes are cached by (name, fields) so numba compiles each kernel once per shape."""
+    key = (name, tuple(fields))
+    if key not in _NT_CACHE:
+        _NT_CACHE[key] = namedtuple(name, fields) if fields else namedtuple(name, ["empty"])
+    return _NT_CACHE[key]
+
+
+_JIT_CACHE: dict[Callable, Callable] = {}
+
+
+def jit_kernel(fn: Callable) -> Callable:
+    """The numba-compiled version of a kernel function (compiled lazily, cached on disk)."""
+    if fn not in _JIT_CACHE:
+        _JIT_CACHE[fn] = numba.njit(cache=True, fastmath=False)(fn)
+    return _JIT_CACHE[fn]
+
+
+@dataclass
+class BlockRegistry:
+    """Block types by the name used in assembly files."""
+
+    types: dict[str, type] = field(default_factory=dict)
+
+    def register(self, cls: type) -> type:
+        self.types[cls.__name__] = cls
+        return cls
+
+    def get(self, name: str) -> type | None:
+        return self.types.get(name)
+
+
+registry = BlockRegistry()
+register = registry.register

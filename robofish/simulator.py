@@ -1,0 +1,468 @@
+"""The simulator: a batch of N members of one diagram, stepped by fixed-step RK4 (numba or numpy) or
+scipy's adaptive ``solve_ivp`` between events (sample hits, input changes).
+
+The stepping API serves the CLI, sweeps, the FMU's do_step and the viewer alike::
+
+    sim = Simulator(layout, batch=1, dt=1e-3)
+    sim.set_inputs(f=1.0, P3=15.0)
+    sim.advance_to(5.0)
+    sim.channel("X"), sim.output("body.q")
+    state = sim.get_state(); ...; sim.set_state(state)      # complete: states, inputs, params, t, RNGs
+    result = sim.simulate(60.0, record_dt=0.01)               # recorded channels
+"""
+from __future__ import annotations
+
+import math
+import pickle
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robofish.errors import CommandError, RobofishError, SimulationError
+from robofish.graph import Layout
+from robofish import integrators
+
+INTEGRATORS = ("rk4", "adaptive")
+BACKENDS = ("compiled", "numpy")
+
+
+def _has_numba() -> bool:
+    try:
+        import numba  # noqa: F401
+        return True
+    except ImportError:  # pragma: no cover
+        return False
+
+
+@dataclass
+class SimState:
+    """Everything needed to continue a run exactly: pickles to bytes with :meth:`to_bytes`."""
+
+    t: float
+    X: np.ndarray
+    U: np.ndarray
+    PAR: np.ndarray
+    failed: np.ndarray
+    fail_time: np.ndarray
+    next_hit: dict
+    rng: dict
+    version: int = 1
+
+    def to_bytes(self) -> bytes:
+        return pickle.dumps(self.__dict__, protocol=4)
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "SimState":
+        d = pickle.loads(data)
+        if not isinstance(d, dict) or d.get("version") != 1:
+            raise RobofishError("not a robofish simulation state")
+        return cls(**d)
+
+
+@dataclass
+class Failure:
+    member: int
+    time: float
+    block: str
+
+    def __str__(self):
+        return f"member {self.member} diverged at t = {self.time:.4f} s (first non-finite value in {self.block})"
+
+
+@dataclass
+class Result:
+    """Recorded channels: ``data[k, b, j]`` is channel ``names[j]`` of member b at ``t[k]``."""
+
+    t: np.ndarray
+    names: list
+    data: np.ndarray
+    failures: list = field(default_factory=list)
+    units: dict = field(default_factory=dict)
+
+    def __getitem__(self, name):
+        """Channel ``name`` as (T, N)."""
+        return self.data[:, :, self.names.index(name)]
+
+    def member(self, b: int = 0) -> dict:
+        out = {"t": self.t}
+        for j, n in enumerate(self.names):
+            out[n] = self.data[:, b, j]
+        return out
+
+    def raise_for_failures(self):
+        if self.failures:
+            f = self.failures[0]
+            more = f" (and {len(self.failures) - 1} more members)" if len(self.failures) > 1 else ""
+            raise SimulationError(str(f) + more, time=f.time, block=f.block, members=self.failures)
+
+
+class Simulator:
+    def __init__(self, layout: Layout, batch: int = 1, dt: float = 1e-3, integrator: str = "rk4",
+                 backend: str = "compiled", seed: int = 0, rtol: float = 1e-9, atol: float = 1e-12):
+        if integrator not in INTEGRATORS:
+            raise RobofishError(f"unknown integrator '{integrator}' (choose from {', '.join(INTEGRATORS)})")
+        if backend not in BACKENDS:
+            raise RobofishError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise RobofishError(f"step size dt must be positive, got {dt}")
+        if batch < 1:
+            raise RobofishError(f"batch must be >= 1, got {batch}")
+        if backend == "compiled" and not _has_numba():  # pragma: no cover
+            backend = "numpy"
+        self.layout = layout
+        self.N = int(batch)
+        self.dt = float(dt)
+        self.integrator = integrator
+        self.backend = backend
+        self.seed = int(seed)
+        self.rtol, self.atol = rtol, atol
+        self._unit_norm = np.array(layout.unit_norm, dtype=np.int64).reshape(-1, 2)
+        self._np_outputs, self._np_rhs = layout.glue(compiled=False)
+        if backend == "compiled":
+            self._c_outputs, self._c_rhs, self._c_advance, self._c_all_outputs = layout.glue(compiled=True)
+        self._samplers = [(name, layout.blocks[name]) for name in layout.discrete_blocks]
+        self.reset()
+
+    # ----------------------------------------------------------------------------- state
+    def reset(self):
+        """Back to t = 0 with the diagram's initial states, default inputs and parameters."""
+        L = self.layout
+        self.t = 0.0
+        self.X = np.tile(L.initial_state(), (self.N, 1))
+        self.PAR = np.tile(L.default_params(), (self.N, 1))
+        self.U = np.tile(L.default_inputs(), (self.N, 1))
+        self.Y = np.zeros((self.N, L.y_size))
+        self.failed = np.zeros(self.N, dtype=bool)
+        self.fail_time = np.full(self.N, np.nan)
+        self._failures: list[Failure] = []
+        self._next_hit = {name: 0 for name, _ in self._samplers}
+        ss = np.random.SeedSequence(self.seed)
+        self._rng = {name: np.random.Generator(np.random.PCG64(child))
+                     for (name, _), child in zip(self._samplers, ss.spawn(len(self._samplers)))}
+        self._refresh()
+
+    def get_state(self) -> SimState:
+        return SimState(self.t, self.X.copy(), self.U.copy(), self.PAR.copy(), self.failed.copy(),
+                        self.fail_time.copy(), dict(self._next_hit),
+                        {k: g.bit_generator.state for k, g in self._rng.items()})
+
+    def set_state(self, s: SimState):
+        if s.X.shape != self.X.shape or s.PAR.shape != self.PAR.shape or s.U.shape != self.U.shape:
+            raise RobofishError(f"state does not fit this simulator (shapes {s.X.shape} vs {self.X.shape})")
+        self.t = float(s.t)
+        self.X, self.U, self.PAR = s.X.copy(), s.U.copy(), s.PAR.copy()
+        self.failed, self.fail_time = s.failed.copy(), s.fail_time.copy()
+        self._next_hit = dict(s.next_hit)
+        for k, st in s.rng.items():
+            self._rng[k].bit_generator.state = st
+        self._refresh()
+
+    # ---------------------------------------------------------------------------- inputs
+    @property
+    def input_names(self) -> list:
+        return list(self.layout.diagram.inputs)
+
+    def set_inputs(self, **values):
+        for k, v in values.items():
+            self.set_input(k, v)
+
+    def set_input(self, name: str, value):
+        d = self.layout.diagram
+        if name not in d.inputs:
+            raise CommandError(f"unknown input '{name}' (inputs: {', '.join(d.inputs)})")
+        si = d.inputs[name]
+        v = np.broadcast_to(np.asarray(value, dtype=float), (self.N,))
+        if not np.all(np.isfinite(v)):
+            raise CommandError(f"input {name} = {value!r} at t = {self.t:g} s is not a finite number")
+        if np.any(v < si.min) or np.any(v > si.max):
+            bad = v[(v < si.min) | (v > si.max)][0]
+            raise CommandError(f"input {name} = {bad:g} {si.unit} at t = {self.t:g} s is outside "
+                               f"[{si.min:g}, {si.max:g}] {si.unit}")
+        self.U[:, self.layout.input_index[name]] = v
+        self._refresh()
+
+    def inputs(self) -> dict:
+        return {n: self.U[:, i].copy() for i, n in enumerate(self.layout.diagram.inputs)}
+
+    # -------------------------------------------------------------------------- params
+    def set_param(self, key: str, value):
+        """``block.param`` = value: one value for all members, or one row per member (N, size)."""
+        off, decl = self.layout.param_decl(key)
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim <= 1 and arr.size in (1, decl.size) and not (arr.ndim == 1 and arr.size == self.N != decl.size):
+            rows = decl.check(arr, f"{key.split('.')[0]}.")[None, :]
+        else:
+            arr = arr.reshape(self.N, -1)
+            rows = np.stack([decl.check(r, f"{key.split('.')[0]}.") for r in arr])
+        self.PAR[:, off:off + decl.size] = rows
+        self._refresh()
+
+    def get_param(self, key: str) -> np.ndarray:
+        off, decl = self.layout.param_decl(key)
+        return self.PAR[:, off:off + decl.size].copy()
+
+    def set_initial(self, key: str, value):
+        """Overwrite a state now (normally at t = 0), e.g. ``body.q``."""
+        off, decl = self.layout.state_decl(key)
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (self.N, decl.size)).copy()
+        if decl.unit_norm:
+            arr /= np.linalg.norm(arr, axis=1, keepdims=True)
+        self.X[:, off:off + decl.size] = arr
+        self._refresh()
+
+    # ------------------------------------------------------------------------- outputs
+    def output(self, key: str) -> np.ndarray:
+        """A block output (or element range) for every member, (N, size)."""
+        return self.Y[:, self.layout.output_slice(key)].copy()
+
+    def channel(self, name: str) -> np.ndarray:
+        """A named system output in its declared unit, (N,)."""
+        col, scale = self.layout.channels[name]
+        return self.Y[:, col] * scale
+
+    def channels(self) -> dict:
+        return {n: self.channel(n) for n in self.layout.channels}
+
+    def state(self, key: str) -> np.ndarray:
+        off, decl = self.layout.state_decl(key)
+        return self.X[:, off:off + decl.size].copy()
+
+    def _refresh(self):
+        """Recompute every signal from the current state, inputs and parameters."""
+        L = self.layout
+        for name, i in L.input_index.items():
+            self.Y[:, i] = self.U[:, i] * L.input_scale[name]
+        if self.backend == "compiled":
+            self._c_all_outputs(self.t, self.X, self.Y, self.PAR)
+        else:
+            with np.errstate(all="ignore"):
+                self._np_outputs(self.t, self.X.T, self.Y.T, self.PAR.T)
+
+    # ------------------------------------------------------------------------- stepping
+    def advance_to(self, t_end: float):
+        """Integrate to ``t_end`` (events in between handled); raises on divergence of any member."""
+        self._run(float(t_end), None)
+        if self._failures:
+            Result(np.empty(0), [], np.empty((0, self.N, 0)), self._failures).raise_for_failures()
+
+    def step(self, n: int = 1):
+        self.advance_to(self.t + n * self.dt)
+
+    def simulate(self, duration: float, record_dt: float | None = None, channels=None,
+                 schedule=None, progress: bool = False, out=None) -> Result:
+        """Run for ``duration`` from the current time, recording channels every ``record_dt``.
+
+        ``schedule``: list of (time, {input: value}) applied when reached.  ``out``: an optional
+        preallocated (T, N, C) array (e.g. a numpy memmap) to record into.
+        """
+        record_dt = self.dt * 10 if record_dt is None else float(record_dt)
+        every = record_dt / self.dt
+        if abs(every - round(every)) > 1e-6 or round(every) < 1:
+            raise RobofishError(f"record interval {record_dt} s must be a multiple of dt = {self.dt} s")
+        every = int(round(every))
+        names = list(self.layout.channels) if channels is None else list(channels)
+        for n in names:
+            if n not in self.layout.channels:
+                raise RobofishError(f"unknown output channel '{n}' (channels: {', '.join(self.layout.channels)})")
+        probe = np.array([self.layout.channels[n][0] for n in names], dtype=np.int64)
+        scale = np.array([self.layout.channels[n][1] for n in names])
+        t0 = self.t
+        k0 = int(round(t0 / self.dt))
+        if abs(k0 * self.dt - t0) > 1e-9 * self.dt + 1e-12:
+            raise RobofishError(f"simulate() must start on the dt grid (t = {t0})")
+        n_total = int(round(duration / self.dt))
+        n_rec = n_total // every + 1
+        rec = out if out is not None else np.empty((n_rec, self.N, len(probe)))
+        rec[0] = self.Y[:, probe]
+        rec_base = k0 // every
+        if k0 % every:
+            raise RobofishError("simulate() must start on the recording grid")
+        sched = sorted(schedule or [], key=lambda e: e[0])
+        for ts, _ in sched:
+            if abs(ts / self.dt - round(ts / self.dt)) > 1e-6:
+                raise RobofishError(f"schedule time {ts} s is not a multiple of dt = {self.dt} s")
+        recorder = dict(rec=rec, probe=probe, every=every, base=rec_base)
+        t_end = t0 + n_total * self.dt
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=round(t_end - t0, 6), unit="sim s", desc="simulating", leave=False)
+        pending = [(ts, cmd) for ts, cmd in sched if ts <= t0 + 1e-12]
+        for ts, cmd in pending:
+            self.set_inputs(**cmd)
+        sched = [(ts, cmd) for ts, cmd in sched if ts > t0 + 1e-12]
+        # progress and schedule changes split the run; each piece is one integrator call
+        chunk = max(1.0, (t_end - t0) / 50) if progress else math.inf
+        while self.t < t_end - 1e-12 and not self.failed.all():
+            stop = min(t_end, self.t + chunk, sched[0][0] if sched else math.inf)
+            before = self.t
+            self._run(stop, recorder)
+            if bar is not None:
+                bar.update(round(self.t - before, 6))
+            while sched and sched[0][0] <= self.t + 1e-12:
+                self.set_inputs(**sched.pop(0)[1])
+        if bar is not None:
+            bar.close()
+        data = rec * scale if out is None else rec
+        if out is not None:
+            rec *= scale
+        times = (rec_base + np.arange(n_rec)) * every * self.dt
+        # members that failed keep NaN after their failure
+        for f in self._failures:
+            data[times > f.time, f.member, :] = np.nan
+        unit_of = {n: self.layout.diagram.outputs[n].unit for n in names}
+        return Result(times, names, data, list(self._failures), unit_of)
+
+    # ------------------------------------------------------------------------- internals
+    def _next_event(self) -> float:
+        nxt = math.inf
+        for name, b in self._samplers:
+            period, offset = b.sample
+            nxt = min(nxt, offset + self._next_hit[name] * period)
+        return nxt
+
+    def _sample(self):
+        """Discrete updates due at the current time (in declaration order), then refresh outputs."""
+        L = self.layout
+        for name, b in self._samplers:
+            period, offset = b.sample
+            if offset + self._next_hit[name] * period <= self.t + 1e-9 * self.dt:
+                x, u, p, _ = L.block_views(name, self.X.T, self.Y.T, self.PAR.T)
+                new = b.update(self.t, x, u, p, self._rng.get(name))
+                live = ~self.failed
+                for sname, val in new.items():
+                    off, decl = L.state_decl(f"{name}.{sname}")
+                    val = np.broadcast_to(np.asarray(val, dtype=float), (decl.size, self.N))
+                    self.X[live, off:off + decl.size] = val.T[live]
+                self._next_hit[name] += 1
+                self._refresh()
+
+    def _run(self, t_end: float, recorder):
+        eps = 1e-9 * self.dt
+        if self._samplers:
+            self._sample()
+        while self.t < t_end - eps:
+            if self.failed.all():
+                break
+            t_stop = min(t_end, self._next_event())
+            span = t_stop - self.t
+            n = int(math.floor(span / self.dt + 1e-6))
+            rem = span - n * self.dt
+            if rem < 1e-6 * self.dt:
+                rem = 0.0
+            if n:
+                self._integrate(n, self.dt, recorder)
+            if rem > 0:
+                self._integrate(1, rem, None)
+            self.t = t_stop
+            if self._samplers:
+                self._sample()
+
+    def _integrate(self, n: int, dt: float, recorder):
+        before = self.failed.copy()
+        t0 = self.t
+        k0 = int(round(t0 / self.dt)) if recorder is not None else 0
+        if self.integrator == "adaptive":
+            self._integrate_adaptive(n, dt, recorder, k0)
+        else:
+            if recorder is not None:
+                rec, probe, every, base = recorder["rec"], recorder["probe"], recorder["every"], recorder["base"]
+            else:
+                rec, probe, every, base = None, None, 0, 0
+            if self.backend == "compiled":
+                if rec is None:
+                    rec, probe = np.empty((1, 1, 1)), np.empty(0, dtype=np.int64)
+                self._c_advance(t0, dt, n, self.X, self.Y, self.PAR, self._unit_norm, self.failed,
+                                self.fail_time, rec, probe, k0, every, base)
+            else:
+                integrators.advance_numpy(self._np_outputs, self._np_rhs, t0, dt, n, self.X, self.Y, self.PAR,
+                                          self.layout.unit_norm, self.failed, self.fail_time,
+                                          rec, probe, k0, every, base)
+        self.t = t0 + n * dt
+        for b in np.flatnonzero(self.failed & ~before):
+            self._failures.append(Failure(int(b), float(self.fail_time[b]),
+                                          self._diagnose(int(b), float(self.fail_time[b]), dt)))
+
+    def _integrate_adaptive(self, n, dt, recorder, k0):
+        from scipy.integrate import solve_ivp
+
+        live = np.flatnonzero(~self.failed)
+        if not len(live):
+            return
+        x0 = self.X[live].T.copy()
+        y = self.Y[live].T.copy()
+        par = self.PAR[live].T.copy()
+        shape = x0.shape
+        dx = np.zeros(shape)
+
+        def f(t, flat):
+            with np.errstate(all="ignore"):
+                self._np_rhs(t, flat.reshape(shape), y, par, dx)
+            return dx.ravel().copy()
+
+        t0, t1 = self.t, self.t + n * dt
+        t_eval = None
+        if recorder is not None:
+            every = recorder["every"]
+            ks = np.arange(k0 + 1, k0 + n + 1)
+            ks = ks[ks % every == 0]
+            t_eval = ks * self.dt
+        sol = solve_ivp(f, (t0, t1), x0.ravel(), method="DOP853", rtol=self.rtol, atol=self.atol,
+                        t_eval=None if t_eval is None else np.append(t_eval, t1) if (not len(t_eval) or t_eval[-1] < t1 - 1e-12) else t_eval)
+        ok = sol.status == 0 and np.all(np.isfinite(sol.y[:, -1]))
+        if not ok:
+            self.failed[live] = True
+            self.fail_time[live] = t0
+            return
+        if recorder is not None and len(t_eval):
+            for j, k in enumerate(ks):
+                xs = sol.y[:, j].reshape(shape).copy()
+                integrators._renormalise(xs, self.layout.unit_norm)
+                with np.errstate(all="ignore"):
+                    self._np_outputs(k * self.dt, xs, y, par)
+                recorder["rec"][k // every - recorder["base"]][live] = y[recorder["probe"]].T
+        xe = sol.y[:, -1].reshape(shape).copy()
+        integrators._renormalise(xe, self.layout.unit_norm)
+        self.X[live] = xe.T
+        self.t = t1
+        self._refresh()
+
+    def _diagnose(self, member: int, t: float, dt: float) -> str:
+        """Replay the failing RK4 step for one member block by block; name the first bad block."""
+        L = self.layout
+        x = self.X[member][:, None].copy()
+        y = self.Y[member][:, None].copy()
+        par = self.PAR[member][:, None].copy()
+        k = np.zeros_like(x)
+
+        def stage(tt, xs):
+            with np.errstate(all="ignore"):
+                for bname in L.order:
+                    b = L.blocks[bname]
+                    xv, u, p, yv = L.block_views(bname, xs, y, par)
+                    if b.outputs:
+                        type(b).output(tt, xv, u, p, yv)
+                        for port in b.outputs:
+                            sl = L.output_slice(f"{bname}.{port.name}")
+                            if not np.all(np.isfinite(y[sl])):
+                                return f"{bname}.{port.name} ({type(b).__name__})"
+                for bname in L.order:
+                    b = L.blocks[bname]
+                    if b.states:
+                        xv, u, p, _ = L.block_views(bname, xs, y, par)
+                        DX = b.tuple_types()[4]
+                        dxv = DX(*[k[L.state_offset[(bname, s.name)]:L.state_offset[(bname, s.name)] + s.size]
+                                   for s in b.states])
+                        type(b).derivative(tt, xv, u, p, dxv)
+                        if not np.all(np.isfinite(k)):
+                            return f"derivative of {bname} ({type(b).__name__})"
+            return None
+
+        xs = x
+        for c, tt in ((0.0, t), (0.5, t + 0.5 * dt), (0.5, t + 0.5 * dt), (1.0, t + dt)):
+            xs = x + c * dt * k
+            bad = stage(tt, xs)
+            if bad:
+                return bad
+        bad_states = [key for key, off in L.state_offset.items() if not np.all(np.isfinite(xs[off]))]
+        return f"the state of {bad_states[0][0]}.{bad_states[0][1]}" if bad_states else "the integrator (state overflow)"
