@@ -1,0 +1,67 @@
+"""``robofish`` command line.  Each subcommand lives in its own module exposing
+``add_arguments(parser)`` and ``run(args) -> int``; modules are imported only when used."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from robofish.errors import RobofishError
+
+#: name -> (module, one-line help)
+SUBCOMMANDS = {
+    "simulate": ("robofish.cli_simulate", "simulate an assembly and write a CSV (and a plot)"),
+    "graph": ("robofish.cli_graph", "print the blocks, connections and evaluation order"),
+    "scenario": ("robofish.sims.scenarios", "run one of the paper's experiments (Section IV)"),
+    "sweep": ("robofish.sims.sweep", "sweep commands or parameters over a grid, as one batch"),
+    "identify": ("robofish.sims.identify", "fit model parameters to motion data (CSV)"),
+    "report": ("robofish.sims.report", "rerun the paper's experiments and write report/index.html"),
+    "bench": ("robofish.sims.bench", "benchmark robofish against a plain numpy implementation"),
+    "export-fmu": ("robofish.fmu_export.cli", "export an assembly as an FMI co-simulation FMU"),
+    "view": ("robofish.web_viewer.cli", "live 3D viewer in the browser (viser)"),
+}
+
+
+def _load(spec: str):
+    mod, _, attr = spec.partition(":")
+    m = importlib.import_module(mod)
+    return getattr(m, attr) if attr else m
+
+
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="robofish", description=__doc__.split("\n")[0].strip("`"))
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    wanted = None
+    if argv:
+        wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, (spec, help_) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        if name == wanted:  # import only the module that will run
+            try:
+                mod = _load(spec)
+            except ImportError as e:
+                raise RobofishError(f"'robofish {name}' needs an optional part that is not installed: {e}") from None
+            mod.add_arguments(p)
+            p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        parser = build_parser(argv)
+        args = parser.parse_args(argv)
+        if not getattr(args, "_run", None):
+            parser.print_help()
+            return 0 if not argv else 2
+        return int(args._run(args) or 0)
+    except RobofishError as e:
+        print(f"robofish: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("robofish: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

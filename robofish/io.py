@@ -1,0 +1,132 @@
+"""Writing results: atomic files (an existing output is never half-overwritten), CSV, plots."""
+from __future__ import annotations
+
+import contextlib
+import csv
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from robofish.errors import OutputError
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str | None = None):
+    """Yield a temporary path next to ``path``; on success it replaces ``path`` in one rename."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputError(f"{path}: cannot write, directory '{parent}' does not exist")
+    if path.is_dir():
+        raise OutputError(f"{path}: cannot write, it is a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=parent)
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write ({e.strerror})") from None
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write ({e.strerror})") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def check_writable(path: str | Path) -> None:
+    """Fail early (before a long run) if ``path`` cannot be written."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputError(f"{path}: cannot write, directory '{parent}' does not exist")
+    if path.is_dir():
+        raise OutputError(f"{path}: cannot write, it is a directory")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise OutputError(f"{path}: cannot write (permission denied)")
+
+
+def write_csv(path, columns: dict, fmt: str = "%.9g") -> None:
+    """Columns of equal length, header first, written atomically."""
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            fh.write(",".join(names) + "\n")
+            np.savetxt(fh, data, delimiter=",", fmt=fmt)
+
+
+def read_csv(path) -> dict:
+    """A CSV with a header row of names and numeric rows -> {name: array}; errors name the column."""
+    path = Path(path)
+    from robofish.errors import RobofishError
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as e:
+        raise RobofishError(f"{path}: cannot read ({e.strerror})") from None
+    if not rows:
+        raise RobofishError(f"{path}: empty CSV")
+    header = [h.strip() for h in rows[0]]
+    cols = {h: [] for h in header}
+    for i, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        if len(row) != len(header):
+            raise RobofishError(f"{path}:{i}: {len(row)} values, header has {len(header)}")
+        for h, v in zip(header, row):
+            try:
+                cols[h].append(float(v))
+            except ValueError:
+                raise RobofishError(f"{path}:{i}: column '{h}' has a non-numeric value '{v}'") from None
+    return {h: np.asarray(v) for h, v in cols.items()}
+
+
+def plot_run(result, path, title: str = "") -> None:
+    """Trajectory (top and side views), attitude, linear and angular speeds of member 0."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = result.member(0)
+    t = r["t"]
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
+    a = ax[0, 0]
+    a.plot(r["X"], r["Y"], label="top view (Y vs X)")
+    a.plot(r["X"], r["Z"], label="side view (Z vs X)", alpha=0.8)
+    a.plot(r["X"][:1], r["Y"][:1], "ko", ms=4)
+    a.set_xlabel("X [m]")
+    a.set_ylabel("Y, Z [m] (Z down)")
+    a.axis("equal")
+    a.legend(fontsize=8)
+    a.set_title("trajectory")
+    a = ax[0, 1]
+    for k in ("roll", "pitch", "yaw"):
+        a.plot(t, r[k], label=k)
+    a.set_xlabel("t [s]")
+    a.set_ylabel("[deg]")
+    a.legend(fontsize=8)
+    a.set_title("attitude")
+    a = ax[1, 0]
+    for k in ("Vx", "Vy", "Vz"):
+        a.plot(t, r[k], label=k)
+    a.set_xlabel("t [s]")
+    a.set_ylabel("[m/s] (body frame)")
+    a.legend(fontsize=8)
+    a.set_title("linear velocity")
+    a = ax[1, 1]
+    for k in ("wx", "wy", "wz"):
+        a.plot(t, r[k], label=k)
+    a.set_xlabel("t [s]")
+    a.set_ylabel("[deg/s] (body frame)")
+    a.legend(fontsize=8)
+    a.set_title("angular velocity")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
+    plt.close(fig)
