@@ -208,9 +208,12 @@ def _value(text, decl_unit: str, where: str, key: str):
         if not body:
             body, unit = unit, None
         try:
-            value = yaml.safe_load(body)
-        except yaml.YAMLError:
-            value = None
+            value = float(body)
+        except ValueError:
+            try:
+                value = yaml.safe_load(body)
+            except yaml.YAMLError:
+                value = None
         if not isinstance(value, (int, float, list)):
             raise AssemblyError(f"{where}{key}: cannot read '{text}' as a number or list with a unit")
     else:

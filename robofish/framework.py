@@ -114,6 +114,10 @@ class Param:
         return int(np.size(self.default))
 
     @property
+    def _u(self) -> str:
+        return "" if self.unit == "1" else f" {self.unit}"
+
+    @property
     def scalar(self) -> bool:
         """A parameter declared with a plain number reaches kernels as a scalar, a list as a vector."""
         return np.ndim(self.default) == 0
@@ -129,9 +133,9 @@ class Param:
             raise ValueError(f"{where_}{self.name}: value must be finite, got {value!r}")
         lo, hi = self.bounds
         if lo is not None and np.any(arr < lo):
-            raise ValueError(f"{where_}{self.name} = {value!r} is below its lower bound {lo} {self.unit}")
+            raise ValueError(f"{where_}{self.name} = {arr[arr < lo].flat[0]:g} is below its lower bound {lo:g}{self._u}")
         if hi is not None and np.any(arr > hi):
-            raise ValueError(f"{where_}{self.name} = {value!r} is above its upper bound {hi} {self.unit}")
+            raise ValueError(f"{where_}{self.name} = {arr[arr > hi].flat[0]:g} is above its upper bound {hi:g}{self._u}")
         return arr
 
 

@@ -303,9 +303,10 @@ class Simulator:
                 self.set_inputs(**sched.pop(0)[1])
         if bar is not None:
             bar.close()
-        data = rec * scale if out is None else rec
-        if out is not None:
-            rec *= scale
+        with np.errstate(all="ignore"):  # a diverged member's last values may overflow
+            data = rec * scale if out is None else rec
+            if out is not None:
+                rec *= scale
         times = (rec_base + np.arange(n_rec)) * every * self.dt
         # members that failed keep NaN after their failure
         for f in self._failures:
