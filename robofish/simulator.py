@@ -273,15 +273,14 @@ class Simulator:
         n_total = int(round(duration / self.dt))
         n_rec = n_total // every + 1
         rec = out if out is not None else np.empty((n_rec, self.N, len(probe)))
+        if self._samplers:
+            self._sample()  # updates due now come before the first record
         rec[0] = self.Y[:, probe]
-        rec_base = k0 // every
-        if k0 % every:
-            raise RobofishError("simulate() must start on the recording grid")
         sched = sorted(schedule or [], key=lambda e: e[0])
         for ts, _ in sched:
             if abs(ts / self.dt - round(ts / self.dt)) > 1e-6:
                 raise RobofishError(f"schedule time {ts} s is not a multiple of dt = {self.dt} s")
-        recorder = dict(rec=rec, probe=probe, every=every, base=rec_base)
+        recorder = dict(rec=rec, probe=probe, every=every, k0=k0)  # records every `every` steps from t0
         t_end = t0 + n_total * self.dt
         bar = None
         if progress:
@@ -307,7 +306,7 @@ class Simulator:
             data = rec * scale if out is None else rec
             if out is not None:
                 rec *= scale
-        times = (rec_base + np.arange(n_rec)) * every * self.dt
+        times = t0 + np.arange(n_rec) * every * self.dt
         # members that failed keep NaN after their failure
         for f in self._failures:
             data[times > f.time, f.member, :] = np.nan
@@ -323,11 +322,14 @@ class Simulator:
         return nxt
 
     def _sample(self):
-        """Discrete updates due at the current time (in declaration order), then refresh outputs."""
+        """Discrete updates due at the current time (in declaration order), then refresh outputs.
+        Returns whether any block was updated."""
         L = self.layout
+        updated = False
         for name, b in self._samplers:
             period, offset = b.sample
             if offset + self._next_hit[name] * period <= self.t + 1e-9 * self.dt:
+                updated = True
                 x, u, p, _ = L.block_views(name, self.X.T, self.Y.T, self.PAR.T)
                 new = b.update(self.t, x, u, p, self._rng.get(name))
                 live = ~self.failed
@@ -337,6 +339,7 @@ class Simulator:
                     self.X[live, off:off + decl.size] = val.T[live]
                 self._next_hit[name] += 1
                 self._refresh()
+        return updated
 
     def _run(self, t_end: float, recorder):
         eps = 1e-9 * self.dt
@@ -356,18 +359,26 @@ class Simulator:
             if rem > 0:
                 self._integrate(1, rem, None)
             self.t = t_stop
-            if self._samplers:
-                self._sample()
+            if self._samplers and self._sample() and recorder is not None:
+                self._record_now(recorder)  # a record at a sample hit shows the updated (held) values
+
+    def _record_now(self, recorder):
+        k = int(round(self.t / self.dt))
+        if abs(k * self.dt - self.t) <= 1e-9 * self.dt and (k - recorder["k0"]) % recorder["every"] == 0:
+            slot = (k - recorder["k0"]) // recorder["every"]
+            if 0 <= slot < len(recorder["rec"]):
+                live = ~self.failed
+                recorder["rec"][slot][live] = self.Y[live][:, recorder["probe"]]
 
     def _integrate(self, n: int, dt: float, recorder):
         before = self.failed.copy()
         t0 = self.t
-        k0 = int(round(t0 / self.dt)) if recorder is not None else 0
+        k0 = int(round(t0 / self.dt)) - recorder["k0"] if recorder is not None else 0  # steps since the record start
         if self.integrator == "adaptive":
             self._integrate_adaptive(n, dt, recorder, k0)
         else:
             if recorder is not None:
-                rec, probe, every, base = recorder["rec"], recorder["probe"], recorder["every"], recorder["base"]
+                rec, probe, every, base = recorder["rec"], recorder["probe"], recorder["every"], 0
             else:
                 rec, probe, every, base = None, None, 0, 0
             if self.backend == "compiled":
@@ -405,9 +416,9 @@ class Simulator:
         t_eval = None
         if recorder is not None:
             every = recorder["every"]
-            ks = np.arange(k0 + 1, k0 + n + 1)
+            ks = np.arange(k0 + 1, k0 + n + 1)  # steps since the record start
             ks = ks[ks % every == 0]
-            t_eval = ks * self.dt
+            t_eval = t0 + (ks - k0) * self.dt
         sol = solve_ivp(f, (t0, t1), x0.ravel(), method="DOP853", rtol=self.rtol, atol=self.atol,
                         t_eval=None if t_eval is None else np.append(t_eval, t1) if (not len(t_eval) or t_eval[-1] < t1 - 1e-12) else t_eval)
         ok = sol.status == 0 and np.all(np.isfinite(sol.y[:, -1]))
@@ -420,8 +431,8 @@ class Simulator:
                 xs = sol.y[:, j].reshape(shape).copy()
                 integrators._renormalise(xs, self.layout.unit_norm)
                 with np.errstate(all="ignore"):
-                    self._np_outputs(k * self.dt, xs, y, par)
-                recorder["rec"][k // every - recorder["base"]][live] = y[recorder["probe"]].T
+                    self._np_outputs(t_eval[j], xs, y, par)
+                recorder["rec"][k // every][live] = y[recorder["probe"]].T
         xe = sol.y[:, -1].reshape(shape).copy()
         integrators._renormalise(xe, self.layout.unit_norm)
         self.X[live] = xe.T
