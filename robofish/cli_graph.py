@@ -32,18 +32,26 @@ def draw(layout, path):
     g.add_nodes_from(layout.blocks)
     for c in layout.diagram.connections:
         g.add_edge(c.source.block, c.dest.block)
+    # columns: depth in the direct-feedthrough DAG (stateful outputs start at column 1)
+    depth = {}
+    for b in nx.topological_sort(layout.feedthrough_graph):
+        preds = list(layout.feedthrough_graph.predecessors(b))
+        depth[b] = 1 + max((depth[p] for p in preds), default=0)
+    for n in g.nodes:
+        g.nodes[n]["layer"] = depth[n]
     for name, si in layout.diagram.inputs.items():
+        g.add_node(f"[{name}]", layer=0)
         g.add_edge(f"[{name}]", si.to.block)
-    for n in g.nodes:
-        g.nodes[n]["layer"] = 0
-    order = {b: i for i, b in enumerate(layout.order)}
-    for n in g.nodes:
-        g.nodes[n]["layer"] = order.get(n, -1) + 1
     pos = nx.multipartite_layout(g, subset_key="layer")
     fig, ax = plt.subplots(figsize=(14, 7))
-    nx.draw_networkx(g, pos, ax=ax, node_color=["#cde" if n in layout.blocks else "#fec" for n in g.nodes],
-                     node_size=1600, font_size=8, arrowsize=12)
-    ax.set_title(f"{layout.diagram.name}: blocks left to right in evaluation order")
+    blocks = [n for n in g.nodes if n in layout.blocks]
+    nx.draw_networkx_nodes(g, pos, ax=ax, nodelist=blocks, node_color="#cde", node_size=1800)
+    nx.draw_networkx_nodes(g, pos, ax=ax, nodelist=[n for n in g.nodes if n not in layout.blocks],
+                           node_color="#fec", node_size=900)
+    nx.draw_networkx_labels(g, pos, ax=ax, font_size=8)
+    nx.draw_networkx_edges(g, pos, ax=ax, node_size=1800, arrowsize=12, connectionstyle="arc3,rad=0.15",
+                           edge_color="#555")
+    ax.set_title(f"{layout.diagram.name}: columns = depth of direct feedthrough (evaluation order left to right)")
     ax.axis("off")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")

@@ -322,6 +322,7 @@ class Layout:
             dst = self.blocks[c.dest.block]
             if any(dst.feeds_through(o.name, c.dest.port) for o in dst.outputs):
                 bg.add_edge(c.source.block, c.dest.block)
+        self.feedthrough_graph = bg
         try:
             return list(nx.lexicographical_topological_sort(bg, key=list(self.blocks).index))
         except nx.NetworkXUnfeasible:

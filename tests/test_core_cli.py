@@ -46,10 +46,11 @@ def test_schedule_and_set_and_init(tmp_path, capsys):
     assert np.mean(after) > np.mean(before) + 1.0  # the tail offset at t = 2 s turns the fish
 
 
-def test_graph_prints_order(capsys):
-    rc, io = cli("graph", "robofish", capsys=capsys)
+def test_graph_prints_order_and_draws(tmp_path, capsys):
+    rc, io = cli("graph", "robofish", "--draw", tmp_path / "g.png", capsys=capsys)
     assert rc == 0
     assert "evaluation order" in io.out and "cpg -> body" in io.out and "fin3.zeta" in io.out
+    assert (tmp_path / "g.png").stat().st_size > 10_000
 
 
 def test_main_job_as_subprocess_has_no_traceback(tmp_path):
