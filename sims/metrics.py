@@ -151,12 +151,22 @@ def fit_circle(x, y) -> tuple[float, float, float, float]:
     return float(uc + x0), float(vc + y0), float(abs(r)), float(np.sqrt(np.mean(sol.fun ** 2)))
 
 
-def turning_radius(t, X, Y, period: float, t_start: float | None = None) -> float:
-    """Radius [m] of the circle fitted to the horizontal path over the steady window (the lateral
-    wiggle averages out in the fit).  A straight path gives a huge radius, a degenerate one inf."""
+def turning_radius(t, X, Y, yaw_deg, period: float, t_start: float | None = None,
+                   min_arc_deg: float = 60.0) -> float:
+    """Radius [m] of a steady turn.  When the steady window sweeps at least ``min_arc_deg`` of
+    heading: the circle fitted to the cycle-averaged horizontal path (the wiggle removed).  A shorter
+    arc cannot pin a circle down (the fit follows the wiggle), so then the kinematic radius of a
+    steady turn, path speed / |turning rate|; inf for a straight swim."""
+    rate = turning_rate(t, yaw_deg, period, t_start)
     w = window(t, period, t_start)
-    xc, yc, r, _ = fit_circle(np.asarray(X)[w], np.asarray(Y)[w])
-    return r
+    tt = np.asarray(t, dtype=float)[w]
+    if abs(rate) * (tt[-1] - tt[0]) >= min_arc_deg:
+        mx, my = moving_average(t, X, period)[w], moving_average(t, Y, period)[w]
+        ok = np.isfinite(mx)
+        return fit_circle(mx[ok], my[ok])[2]
+    if rate == 0:
+        return math.inf
+    return path_speed(t, X, Y, period, t_start) / abs(math.radians(rate))
 
 
 def lateral_oscillation(t, X, Y, period: float, t_start: float | None = None) -> float:
@@ -193,7 +203,7 @@ METRICS = {
     "VZ_in": ("m/s", "inertial Z velocity (down positive)"),
     "path_speed": ("m/s", "horizontal speed along the cycle-averaged path"),
     "turn_rate": ("deg/s", "mean yaw rate"),
-    "turn_radius": ("m", "radius of the circle fitted to the horizontal path"),
+    "turn_radius": ("m", "turn radius: circle fit of the path (arc >= 60 deg), else speed / rate"),
     "climb_rate": ("m/s", "rate of rising (-dZ/dt)"),
     "roll_mean": ("deg", "cycle-averaged roll"),
     "pitch_mean": ("deg", "cycle-averaged pitch (nose up positive)"),
@@ -226,7 +236,7 @@ def summarize(cols: dict, f: float, names=None) -> dict:
         "VZ_in": lambda: inertial_velocity(t, cols["X"], cols["Y"], cols["Z"], P, ts)[2],
         "path_speed": lambda: path_speed(t, cols["X"], cols["Y"], P, ts),
         "turn_rate": lambda: turning_rate(t, cols["yaw"], P, ts),
-        "turn_radius": lambda: turning_radius(t, cols["X"], cols["Y"], P, ts),
+        "turn_radius": lambda: turning_radius(t, cols["X"], cols["Y"], cols["yaw"], P, ts),
         "climb_rate": lambda: climb_rate(t, cols["Z"], P, ts),
         "roll_mean": lambda: cycle_mean(t, cols["roll"], P, ts),
         "pitch_mean": lambda: cycle_mean(t, cols["pitch"], P, ts),

@@ -68,7 +68,7 @@ def test_cycle_means_and_amplitudes_of_a_straight_swim():
     assert s["yaw_amp"] == pytest.approx(3.0, rel=0.01)
     assert s["lateral_amp"] == pytest.approx(0.01, rel=0.05)
     assert s["turn_rate"] == pytest.approx(0.0, abs=0.05)
-    assert s["turn_radius"] > 50          # straight: the circle fit runs away
+    assert s["turn_radius"] > 50          # straight: speed / ~0 rate
     assert s["path_speed"] == pytest.approx(0.05, rel=0.01)
 
 
@@ -82,6 +82,13 @@ def test_turning_rate_radius_and_climb_of_a_helix():
     assert s["roll_mean"] == pytest.approx(-4.0)
     assert s["path_speed"] == pytest.approx(0.6 * math.radians(6.0), rel=0.02)
     assert s["yaw_amp"] == pytest.approx(2.0, rel=0.02)   # wiggle about the unwrapped heading
+
+
+def test_turning_radius_of_a_short_arc_falls_back_to_speed_over_rate():
+    c = circle_swim(R=2.0, omega_deg=1.0)              # 20 deg of heading in the 20 s window
+    r = M.turning_radius(T, c["X"], c["Y"], c["yaw"], P)
+    assert r == pytest.approx(2.0, rel=0.02)
+    assert M.turning_radius(T, T, 0 * T, 0 * T, P) == math.inf
 
 
 def test_turning_rate_sign_and_wrap():
