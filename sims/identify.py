@@ -319,7 +319,7 @@ class Problem:
     """Residuals r(θ) of every run for a batch of parameter vectors θ (M, p), via ``run_batch``."""
 
     def __init__(self, assembly, runs, params, *, overrides=(), dt=1e-3, record_dt=0.02, sigma=None,
-                 chunk_size=None, scheduler=None):
+                 chunk_size=None, scheduler=None, underdetermined_ok=False):
         from robofish.assembly import load_layout
         from robofish.commands import check_commands
 
@@ -350,7 +350,7 @@ class Problem:
         self.hi = np.array([p.hi for p in params])
         self._init = {r.name: self._init_states(r.init) for r in runs}
         self.m = len(self.residuals(self.default[None, :], progress=False)[0])
-        if self.m < len(params):
+        if self.m < len(params) and not underdetermined_ok:
             raise IdentifyError(f"{self.m} data values cannot determine {len(params)} parameters")
 
     def _read_default(self, p: FitParam) -> float:
@@ -468,15 +468,21 @@ def _jacobian(problem: Problem, x, r0=None):
     return (R - r0[None, :]).T / h[None, :]
 
 
-def least_squares_fit(problem: Problem, starts=3, seed=0, x0=None, progress=True, max_nfev=60) -> dict:
-    """Bounded least squares from ``starts`` points: the given/default start, then seeded random ones."""
+def least_squares_fit(problem: Problem, starts=3, seed=0, x0=None, progress=True, max_nfev=60,
+                      explore=0) -> dict:
+    """Bounded least squares from ``starts`` points: the given/default start, then seeded random
+    ones; with ``explore`` = K, the random starts are the best of K random points (one batch)."""
     from scipy.optimize import least_squares
     from tqdm import tqdm
 
     rng = np.random.default_rng(seed)
     first = np.clip(problem.default if x0 is None else np.asarray(x0, float), problem.lo, problem.hi)
-    points = [first] + [problem.lo + rng.random(len(first)) * (problem.hi - problem.lo)
-                        for _ in range(max(0, starts - 1))]
+    n_random = max(0, starts - 1)
+    cands = problem.lo + rng.random((max(n_random, explore), len(first))) * (problem.hi - problem.lo)
+    if explore and n_random:
+        r = problem.residuals(cands, progress=progress)
+        cands = cands[np.argsort(np.sum(r * r, axis=1))]
+    points = [first] + list(cands[:n_random])
     fits = []
     bar = tqdm(desc="least squares", unit="sim", disable=not progress, leave=False)
     cache = {}
@@ -508,18 +514,19 @@ def uncertainty(problem: Problem, x) -> dict:
     J = _jacobian(problem, x, r)
     m, p = J.shape
     dof = max(m - p, 1)
-    s2 = float(r @ r / dof)
+    # with no redundancy (m <= p) the residual says nothing about the noise: trust the given sigmas
+    s2 = float(r @ r / dof) if m > p else 1.0
     JtJ = J.T @ J
     cond = float(np.linalg.cond(JtJ)) if p else 0.0
     cov = s2 * np.linalg.pinv(JtJ, rcond=1e-12)
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     d = np.where(std > 0, std, 1.0)
     return {"residuals": r, "jacobian": J, "s2": s2, "dof": dof, "cov": cov, "std": std,
-            "corr": cov / np.outer(d, d), "cond": cond, "identifiable": bool(cond < 1e12)}
+            "corr": cov / np.outer(d, d), "cond": cond, "identifiable": bool(m >= p and cond < 1e12)}
 
 
 def identify(problem: Problem, method="lsq", starts=3, seed=0, max_points=20000, progress=True,
-             max_nfev=60) -> dict:
+             max_nfev=60, explore=0) -> dict:
     """Run the chosen method(s); returns a JSON-ready report (see :func:`report_dict`)."""
     if method not in ("grid", "lsq", "both"):
         raise IdentifyError(f"unknown method '{method}' (grid, lsq or both)")
@@ -528,7 +535,8 @@ def identify(problem: Problem, method="lsq", starts=3, seed=0, max_points=20000,
         grid = grid_search(problem, max_points, progress)
     if method in ("lsq", "both"):
         x0 = grid["x"] if grid is not None else None
-        lsq = least_squares_fit(problem, starts if grid is None else 1, seed, x0, progress, max_nfev)
+        lsq = least_squares_fit(problem, starts if grid is None else 1, seed, x0, progress, max_nfev,
+                                explore if grid is None else 0)
     best = lsq if lsq is not None else grid
     unc = uncertainty(problem, np.asarray(best["x"], float))
     return report_dict(problem, method, best, grid, lsq, unc)
@@ -669,6 +677,8 @@ def add_arguments(p):
                    help="grid step for all parameters, or NAME=STEP (default: the paper's 0.1 / 0.05)")
     p.add_argument("--max-grid", type=int, default=20000, help="refuse grids larger than this (default 20000)")
     p.add_argument("--starts", type=int, default=3, help="least-squares starts (default 3)")
+    p.add_argument("--explore", type=int, default=0, metavar="K",
+                   help="pick the random starts as the best of K random points (one batch)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     p.add_argument("--set", nargs="*", default=[], metavar="block.param=V", help="fixed parameter overrides")
     p.add_argument("--dt", type=float, default=1e-3)
@@ -698,7 +708,10 @@ def run(args) -> int:
     sigma = parse_assignments(args.sigma, "--sigma")
     problem = Problem(args.assembly, runs, params, overrides=args.set, dt=args.dt, record_dt=args.record_dt,
                       sigma=sigma)
-    report = identify(problem, args.method, args.starts, args.seed, args.max_grid, progress=not args.quiet)
+    if args.starts < 1:
+        raise IdentifyError(f"--starts must be >= 1, got {args.starts}")
+    report = identify(problem, args.method, args.starts, args.seed, args.max_grid, progress=not args.quiet,
+                      explore=args.explore)
     if args.out:
         with atomic_path(args.out) as tmp:
             tmp.write_text(json.dumps(report, indent=1))

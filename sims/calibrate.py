@@ -1,0 +1,223 @@
+"""Calibration against the paper's stated numbers (issue 3 item 5), reproducibly.
+
+    python -m robofish.sims.calibrate            # writes assemblies/robofish-calibrated.yaml,
+                                                 # sims/calibration_result.json, docs/calibration-fit.png
+
+The only steady-state numbers the paper's text states are Fig. 9a's (ascending, f = 1.5 Hz,
+P1 = P2 = 15°, O1 = O2 = -45°): simulated V_x = 0.122 m/s, V_z = -0.051 m/s (measured 0.133, -0.045).
+They are fitted with :mod:`robofish.sims.identify` in stages of growing freedom:
+
+1. ``table-ii``: the paper's pectoral group {c_L1, c_L2, c_D0, c_D1, c_D2} (both pectorals tied)
+   inside Table II's bounds, which is what Section IV-A did;
+2. ``widened``: the same coefficients with bounds widened beyond Table II, plus the pectoral fin area
+   S (tied) allowed up to 10x the printed value - an explicit departure from the paper.
+
+The first stage that reaches both targets within 2 sigma is shipped; if none does, the closest
+(lowest cost) is shipped and labelled as such.  The stated trends that are not fitted (pitch sign in
+Fig. 9a, Fig. 9b's V_x/V_z vs offset, backward vs forward speed, the spiral's 60 s descent) are
+evaluated for the printed and the calibrated set and written to the JSON as checks.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from robofish.sims import identify as ident
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT_YAML = ROOT / "assemblies" / "robofish-calibrated.yaml"
+OUT_JSON = ROOT / "sims" / "calibration_result.json"
+OUT_PLOT = ROOT / "docs" / "calibration-fit.png"
+
+ASCEND = {"f": 1.5, "P1": 15.0, "P2": 15.0, "P3": 0.0, "O1": -45.0, "O2": -45.0, "O3": 0.0}
+DURATION, WINDOW = 20.0, (12.0, 20.0)   # from rest; the window is 12 whole beat periods at 1.5 Hz
+SIGMA = 0.01                            # m/s: the paper's own simulation-vs-experiment gap (0.011, 0.006)
+TARGETS = {"Vx": 0.122, "Vz": -0.051}   # Fig. 9a, simulated (the paper's model)
+MEASURED = {"Vx": 0.133, "Vz": -0.045}  # Fig. 9a, experiment
+
+_PECTORAL = ident.GROUPS["pectoral"]
+_S = "hydro1.S+hydro2.S"
+STAGES = [
+    {"name": "table-ii", "params": _PECTORAL, "bounds": {},
+     "why": "the paper's pectoral group inside Table II's bounds (Section IV-A)"},
+    {"name": "widened", "params": _PECTORAL + [_S],
+     "bounds": {_PECTORAL[0]: (-3.0, 3.0), _PECTORAL[1]: (-6.0, 6.0), _PECTORAL[2]: (-1.0, 2.0),
+                _PECTORAL[3]: (-3.0, 3.0), _PECTORAL[4]: (0.0, 6.0), _S: (0.0056, 0.056)},
+     "why": "pectoral coefficients with bounds widened about 2-3x beyond Table II, and the pectoral "
+            "fin area S up to 10x the printed 0.0056 m^2 (explicitly beyond the paper)"},
+]
+
+
+def target_run() -> ident.Run:
+    return ident.Run("fig9a-ascending", dict(ASCEND), DURATION,
+                     targets={c: {"value": v, "sigma": SIGMA, "window": WINDOW} for c, v in TARGETS.items()})
+
+
+def fit_stage(stage, starts, explore, seed, progress) -> tuple:
+    from robofish.assembly import load_layout
+
+    layout = load_layout("robofish")
+    params = ident.parse_params(stage["params"], layout, stage["bounds"])
+    # two stated numbers and five or six parameters: the fit reaches a point, it cannot single one out
+    problem = ident.Problem("robofish", [target_run()], params, underdetermined_ok=True)
+    t0 = time.perf_counter()
+    report = ident.identify(problem, "lsq", starts=starts, seed=seed, progress=progress, explore=explore,
+                            max_nfev=40)
+    report["wall_s"] = round(time.perf_counter() - t0, 1)
+    report["stage"], report["why"] = stage["name"], stage["why"]
+    ch = report["runs"][0]["channels"]
+    report["reached"] = bool(all(abs(ch[c]["model_fit"] - v) <= 2 * SIGMA for c, v in TARGETS.items()))
+    return problem, report
+
+
+def overrides_of(report) -> dict:
+    """{block.param: value} of the fitted values (tied slots expanded)."""
+    out = {}
+    for p in report["params"]:
+        for slot in p["slots"]:
+            out[slot] = p["value"]
+    return out
+
+
+# ------------------------------------------------------------------------------- trend checks
+def _steady(res, name, window):
+    sel = (res.t >= window[0] - 1e-9) & (res.t <= window[1] + 1e-9)
+    return res[name][sel].mean(axis=0)
+
+
+def checks(sets: dict, progress=False) -> dict:
+    """The paper's stated values and trends that are not fitted, for each parameter set."""
+    from robofish.sims.runner import run_batch
+
+    offsets = [10.0, 30.0, 50.0, 70.0, 90.0]
+    cases = [("ascend", ASCEND, DURATION)]
+    cases += [(f"descend_O{o:g}", {"f": 1.5, "P1": 15.0, "P2": 15.0, "O1": o, "O2": o}, DURATION) for o in offsets]
+    cases += [("backward", {"f": 1.0, "P1": 20.0, "P2": 20.0}, DURATION),
+              ("forward", {"f": 1.0, "P3": 20.0}, DURATION)]
+    out = {}
+    for label, ov in sets.items():
+        members = [{**cmd, **ov} for _, cmd, _ in cases]
+        res = run_batch("robofish", members, DURATION, record_dt=0.05, channels=["Vx", "Vz", "pitch"],
+                        progress=progress)
+        vx, vz, pitch = (_steady(res, c, WINDOW) for c in ("Vx", "Vz", "pitch"))
+        spiral = run_batch("robofish", [{"f": 1.1, "P1": 10.0, "P2": 10.0, "O1": 8.0, "O2": 8.0, "O3": 35.0, **ov}],
+                           60.0, record_dt=0.1, channels=["Z"], progress=False)
+        d_vx = vx[1:1 + len(offsets)]
+        d_vz = vz[1:1 + len(offsets)]
+        i_back, i_fwd = 1 + len(offsets), 2 + len(offsets)
+        dz = float(spiral["Z"][-1, 0] - spiral["Z"][0, 0])
+        out[label] = {
+            "fig9a_Vx": float(vx[0]), "fig9a_Vz": float(vz[0]), "fig9a_pitch_deg": float(pitch[0]),
+            "fig9a_pitch_positive (paper: yes)": bool(pitch[0] > 0),
+            "fig9b_offsets_deg": offsets, "fig9b_Vx": [float(v) for v in d_vx], "fig9b_Vz": [float(v) for v in d_vz],
+            "fig9b_Vx_decreases_with_offset (paper: yes)": bool(np.all(np.diff(d_vx) < 0)),
+            "fig9b_Vz_increases_with_offset (paper: yes)": bool(np.all(np.diff(d_vz) > 0)),
+            "backward_Vx_f1_P20": float(vx[i_back]), "forward_Vx_f1_P3_20": float(vx[i_fwd]),
+            "backward_comparable_to_forward (paper: yes)": bool(vx[i_back] < 0 and
+                                                               0.5 <= abs(vx[i_back]) / max(abs(vx[i_fwd]), 1e-9) <= 2),
+            "spiral_descent_60s_m (paper: ~0.9, surface to the bottom of a 0.9 m tank)": dz,
+        }
+    return out
+
+
+# ---------------------------------------------------------------------------------- outputs
+def write_yaml(chosen, path=OUT_YAML):
+    from robofish.io import atomic_path
+
+    reached = "reaches" if chosen["reached"] else "does NOT reach (closest found)"
+    lines = [
+        "# Calibrated variant of the prototype: GENERATED by `python -m robofish.sims.calibrate`; do not edit by",
+        "# hand (rerun the script).  Fitted with robofish.sims.identify (bounded least squares, several starts)",
+        "# to the paper's stated Fig. 9a steady speeds (f = 1.5 Hz, P1 = P2 = 15 deg, O1 = O2 = -45 deg):",
+        f"# V_x = {TARGETS['Vx']} m/s, V_z = {TARGETS['Vz']} m/s (sigma {SIGMA} m/s each, mean over t = "
+        f"{WINDOW[0]:g}-{WINDOW[1]:g} s from rest).",
+        f"# Stage '{chosen['stage']}': {chosen['why']}.",
+        f"# This set {reached} the targets; see sims/calibration_result.json and docs/calibration.md.",
+        "# Only the changed parameters are stated; everything else is robofish.yaml (Table III as read).",
+        "name: robofish-calibrated",
+        "extends: robofish.yaml",
+        "description: Prototype with pectoral-fin parameters calibrated to Fig. 9a's stated speeds",
+        "",
+        "blocks:",
+    ]
+    by_block: dict = {}
+    for p in chosen["params"]:
+        if abs(p["value"] - p["start"]) < 1e-12:
+            continue
+        for slot in p["slots"]:
+            block, pname = slot.split(".", 1)
+            tb = p["table_ii"]
+            where = (f"Table II [{tb[0]:g}, {tb[1]:g}]" + (f", {p['beyond_table_ii']:.3g} beyond it"
+                                                            if p["beyond_table_ii"] else ", inside it")
+                     if tb else "not in Table II")
+            note = (f"printed {p['start']:g}; fit ± {p['std']:.2g} (1 sigma); searched "
+                    f"[{p['bounds'][0]:g}, {p['bounds'][1]:g}]; {where}"
+                    + ("; AT THE SEARCH BOUND" if p["at_bound"] else ""))
+            by_block.setdefault(block, []).append((pname, p["value"], note))
+    for block, items in by_block.items():
+        lines += [f"  {block}:", "    params:"]
+        for pname, value, note in items:
+            unit = " m^2" if pname == "S" else ""
+            lines.append(f"      {pname}: {value:.6g}{unit}".ljust(34) + f"# {note}")
+    text = "\n".join(lines) + "\n"
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m robofish.sims.calibrate", description=__doc__.split("\n")[0])
+    ap.add_argument("--starts", type=int, default=3, help="least-squares starts per stage (default 3)")
+    ap.add_argument("--explore", type=int, default=48, help="random points screened for the starts (default 48)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--stages", nargs="+", default=[s["name"] for s in STAGES], help="stages to run")
+    ap.add_argument("--json", default=str(OUT_JSON))
+    ap.add_argument("--yaml", default=str(OUT_YAML))
+    ap.add_argument("--plot", default=str(OUT_PLOT))
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    from robofish.io import atomic_path
+
+    progress = not args.quiet
+    results, problems = [], {}
+    for stage in STAGES:
+        if stage["name"] not in args.stages:
+            continue
+        print(f"stage {stage['name']}: {stage['why']}", file=sys.stderr)
+        problem, rep = fit_stage(stage, args.starts, args.explore, args.seed, progress)
+        print(ident.format_report(rep), file=sys.stderr)
+        results.append(rep)
+        problems[stage["name"]] = problem
+        if rep["reached"]:
+            break
+    reached = [r for r in results if r["reached"]]
+    chosen = reached[0] if reached else min(results, key=lambda r: r["cost"])
+    chk = checks({"printed": {}, "calibrated": overrides_of(chosen)}, progress)
+    ch = chosen["runs"][0]["channels"]
+    summary = {
+        "targets": {c: {"paper_simulated": TARGETS[c], "paper_measured": MEASURED[c], "sigma": SIGMA,
+                        "window_s": list(WINDOW), "model_printed": ch[c]["model_start"],
+                        "model_calibrated": ch[c]["model_fit"]} for c in TARGETS},
+        "commands": ASCEND, "shipped_stage": chosen["stage"], "reached": chosen["reached"],
+        "parameters": {p["name"]: {k: p[k] for k in ("value", "std", "start", "bounds", "table_ii",
+                                                      "beyond_table_ii", "at_bound")} for p in chosen["params"]},
+        "checks": chk, "stages": results,
+        "reproduce": "python -m robofish.sims.calibrate " + " ".join(argv if argv is not None else sys.argv[1:]),
+    }
+    with atomic_path(args.json) as tmp:
+        tmp.write_text(json.dumps(summary, indent=1))
+    write_yaml(chosen, Path(args.yaml))
+    if args.plot:
+        ident.plot_fit(problems[chosen["stage"]], chosen, args.plot)
+    print(json.dumps({"shipped": chosen["stage"], "reached": chosen["reached"],
+                      "targets": summary["targets"], "checks": chk}, indent=1))
+    print(f"wrote {args.json}, {args.yaml}" + (f", {args.plot}" if args.plot else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

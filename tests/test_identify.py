@@ -1,0 +1,148 @@
+"""Parameter identification: recovery from noisy synthetic data, the two methods agree, bad input."""
+import json
+
+import numpy as np
+import pytest
+
+from robofish.assembly import load_layout
+from robofish.cli import main
+from robofish.io import write_csv
+from robofish.sims import identify as ident
+from robofish.sims.runner import run_batch
+
+TURN = {"f": 1.0, "P3": 20.0, "O3": 20.0}          # a tail-driven turn: yaw and yaw rate respond to the tail
+TRUE = {"hydro3.c_L1": 0.6, "hydro3.c_D2": 1.5}     # "unknown" coefficients (printed: 0.8, 2.5)
+IMU = {"roll": 1.0, "pitch": 1.0, "yaw": 2.0, "wx": 0.5, "wy": 0.5, "wz": 0.5}  # the paper's IMU accuracy
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return load_layout("robofish")
+
+
+@pytest.fixture(scope="module")
+def truth():
+    """8 s of the turn simulated with the TRUE coefficients, sampled at the IMU's 50 Hz."""
+    res = run_batch("robofish", [{**TURN, **TRUE}], 8.0, record_dt=0.02, channels=list(IMU), progress=False)
+    return res.member(0)
+
+
+def _noisy_csv(path, truth, seed):
+    rng = np.random.default_rng(seed)
+    cols = {"t": truth["t"]}
+    for c, s in IMU.items():
+        cols[c] = truth[c] + rng.normal(0.0, s, len(truth["t"]))
+    write_csv(path, cols)
+    return path
+
+
+def test_recovers_known_coefficients_from_noisy_imu_data(tmp_path, layout, truth):
+    csv = _noisy_csv(tmp_path / "turn.csv", truth, seed=3)
+    runs = ident.parse_run_args([[str(csv), "f=1", "P3=20", "O3=20"]], layout)
+    params = ident.parse_params(["hydro3.c_L1", "hydro3.c_D2"], layout)
+    problem = ident.Problem("robofish", runs, params)
+    rep = ident.identify(problem, "lsq", starts=1, progress=False)
+    fit = {p["name"]: p for p in rep["params"]}
+    # stated tolerances: c_L1 within 0.03, c_D2 within 0.1, and each within 5 reported sigmas
+    for name, tol in (("hydro3.c_L1", 0.03), ("hydro3.c_D2", 0.1)):
+        err = abs(fit[name]["value"] - TRUE[name])
+        assert err < tol, (name, fit[name])
+        assert 0 < fit[name]["std"] < tol and err < 5 * fit[name]["std"] + 1e-3, (name, fit[name])
+    # noise at the stated accuracy: the reduced chi-square is about one, and the fit beats the start
+    assert 0.8 < rep["s2"] < 1.25
+    ch = rep["runs"][0]["channels"]
+    assert ch["wz"]["rms_fit"] < 0.6 * ch["wz"]["rms_start"]
+    assert rep["identifiable"]
+
+
+def test_grid_and_least_squares_agree(tmp_path, layout, truth):
+    csv = _noisy_csv(tmp_path / "turn.csv", truth, seed=4)
+    runs = ident.parse_run_args([[str(csv), "f=1", "P3=20", "O3=20"]], layout, channels=["yaw", "wz"])
+    params = ident.parse_params(["hydro3.c_L1", "hydro3.c_D2"], layout,
+                                bounds={"hydro3.c_L1": (0.3, 0.9), "hydro3.c_D2": (0.5, 2.5)},
+                                steps={"hydro3.c_L1": 0.1, "hydro3.c_D2": 0.5})
+    problem = ident.Problem("robofish", runs, params)
+    grid = ident.grid_search(problem, progress=False)
+    assert len(grid["costs"]) == 7 * 5
+    lsq = ident.least_squares_fit(problem, starts=1, progress=False)
+    # the least-squares optimum lies within one grid cell of the grid's best point, and is no worse
+    assert np.all(np.abs(lsq["x"] - grid["x"]) <= np.array([0.1, 0.5]) + 1e-9), (lsq["x"], grid["x"])
+    assert lsq["cost"] <= grid["cost"] + 1e-9
+
+
+def test_cli_writes_json_with_fit_and_uncertainty(tmp_path, truth):
+    """One parameter through the command line, the other held at its true value with --set."""
+    csv = _noisy_csv(tmp_path / "turn.csv", truth, seed=5)
+    out = tmp_path / "fit.json"
+    rc = main(["identify", "--run", str(csv), "f=1", "P3=20", "O3=20", "--params", "hydro3.c_L1",
+               "--set", "hydro3.c_D2=1.5", "--channels", "wz", "--starts", "1", "--out", str(out), "--quiet"])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    (p,) = rep["params"]
+    assert abs(p["value"] - 0.6) < 0.05 and p["std"] > 0
+    assert p["table_ii"] == [-1.0, 1.0] and p["beyond_table_ii"] == 0.0
+
+
+def _cli_error(capsys, argv):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("robofish: error:") and "\n" not in err and "Traceback" not in err
+    return err
+
+
+def test_csv_missing_column_is_one_clear_error(tmp_path, capsys):
+    csv = tmp_path / "d.csv"
+    csv.write_text("t,yaw\n0,0\n0.02,0.1\n")
+    out = tmp_path / "fit.json"
+    err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "P3=15", "--group", "caudal",
+                              "--channels", "wz", "--out", str(out)])
+    assert "d.csv" in err and "missing column 'wz'" in err
+    assert not out.exists() and not list(tmp_path.glob(".fit.json*"))
+
+
+def test_csv_without_time_or_with_text_is_one_clear_error(tmp_path, capsys):
+    csv = tmp_path / "notime.csv"
+    csv.write_text("yaw,wz\n0,0\n1,1\n")
+    err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "--group", "yaw"])
+    assert "notime.csv" in err and "'t'" in err
+    csv = tmp_path / "text.csv"
+    csv.write_text("t,yaw\n0,0\n0.02,abc\n")
+    err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "--group", "yaw"])
+    assert "text.csv:3" in err and "'yaw'" in err and "abc" in err
+
+
+def test_bounds_low_above_high_is_one_clear_error(tmp_path, capsys, layout):
+    csv = tmp_path / "d.csv"
+    csv.write_text("t,yaw\n0,0\n0.02,0.1\n")
+    err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "P3=15", "--params", "hydro3.c_L1",
+                              "--bounds", "hydro3.c_L1=2:1"])
+    assert "hydro3.c_L1" in err and "low 2 must be below high 1" in err
+    err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "--params", "hydro3.c_L1",
+                              "--bounds", "hydro3.c_L1=abc"])
+    assert "NAME=LOW:HIGH" in err
+    with pytest.raises(ident.IdentifyError, match="no Table II bounds"):
+        ident.parse_params(["fin1.r_x"], layout)
+    with pytest.raises(ident.IdentifyError, match=r"write hull.C_w\[0\]"):
+        ident.parse_params(["hull.C_w"], layout)
+
+
+def test_groups_follow_the_paper(layout):
+    pect = ident.parse_params(ident.GROUPS["pectoral"], layout)
+    assert [p.slots for p in pect][0] == [("hydro1.c_L1", None), ("hydro2.c_L1", None)]  # both pectorals tied
+    assert [(p.lo, p.hi) for p in pect] == [(-1, 1), (-3, 3), (-1, 1), (-1, 1), (0, 3)]   # Table II
+    yaw = ident.parse_params(ident.GROUPS["yaw"], layout)
+    assert [p.slots for p in yaw] == [[("hull.C_w", 2)], [("hull.C_v", 2)]] and yaw[0].step == 0.05
+
+
+def test_manifest_targets_and_errors(tmp_path, layout):
+    m = tmp_path / "m.yaml"
+    m.write_text("runs:\n  - name: fig9a\n    commands: {f: 1.5, P1: 15, P2: 15, O1: -45, O2: -45}\n"
+                 "    targets: {Vx: {value: 0.122, sigma: 0.01, window: [12, 20]}}\n")
+    (run,) = ident.load_manifest(m, layout)
+    assert run.duration == 20 and run.targets["Vx"]["value"] == 0.122
+    m.write_text("runs:\n  - commands: {f: 1}\n    targets: {Vq: {value: 1, window: [0, 1]}}\n")
+    with pytest.raises(ident.IdentifyError, match="m.yaml: run 1: target Vq: unknown channel"):
+        ident.load_manifest(m, layout)
+    m.write_text("runs:\n  - commands: {f: 1}\n")
+    with pytest.raises(ident.IdentifyError, match="exactly one of 'csv'"):
+        ident.load_manifest(m, layout)
