@@ -26,8 +26,11 @@ def atomic_path(path: str | Path, suffix: str | None = None):
     except OSError as e:
         raise OutputError(f"{path}: cannot write ({e.strerror})") from None
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
         os.replace(tmp, path)
     except OSError as e:
         raise OutputError(f"{path}: cannot write ({e.strerror})") from None
