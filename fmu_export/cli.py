@@ -1,0 +1,68 @@
+"""``robofish export-fmu ASSEMBLY -o Fish.fmu``: an FMI co-simulation FMU of any assembly.
+
+    robofish export-fmu robofish -o Fish.fmu [--fmi 2|3] [--name Fish] [--set hydro3.S=0.01]
+    robofish export-fmu robofish --crosscheck xcheck/      # FMU + _in.csv, _ref.csv, _ref.opt
+    robofish export-fmu --verify xcheck/                    # fmpy re-simulates and compares
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from robofish.errors import RobofishError
+from robofish.simulator import BACKENDS
+
+
+def add_arguments(p):
+    p.add_argument("assembly", nargs="?", help="assembly YAML file or shipped name (e.g. robofish)")
+    p.add_argument("-o", "--out", metavar="FILE.fmu", help="FMU to write")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (2: pythonfmu, default; 3: pythonfmu3)")
+    p.add_argument("--name", help="model identifier (a C identifier; default from the assembly name)")
+    p.add_argument("--set", nargs="*", default=[], metavar="block.param=V", help="parameter values baked in as start values")
+    p.add_argument("--backend", choices=BACKENDS, default="compiled",
+                   help="compiled (numba; default, first instantiation on a machine compiles ~20-60 s, then cached) "
+                        "or numpy (no compile, ~5 s wall per simulated second)")
+    p.add_argument("--dt", type=float, default=1e-3, help="default internal step [s] (an FMU parameter, default 0.001)")
+    p.add_argument("--stop-time", type=float, default=10.0, help="DefaultExperiment stop time [s] (default 10)")
+    p.add_argument("--step-size", type=float, default=0.01, help="DefaultExperiment communication step [s] (default 0.01)")
+    p.add_argument("--crosscheck", metavar="DIR", help="write DIR/<Name>.fmu with a cross-check input, reference and options")
+    p.add_argument("--verify", metavar="DIR", help="verify a cross-check bundle with fmpy (no export)")
+
+
+def run(args) -> int:
+    from robofish.fmu_export.builder import build_fmu, model_identifier
+    from robofish.fmu_export import crosscheck
+
+    if args.verify:
+        t0 = time.perf_counter()
+        report = crosscheck.verify(args.verify)
+        worst = max(report.items(), key=lambda kv: kv[1][1])
+        print(f"{args.verify}: all {len(report)} signals inside fmpy's reference band "
+              f"(largest |FMU - reference| = {worst[1][1]:.3g} in {worst[0]}; {time.perf_counter() - t0:.1f} s)")
+        return 0
+    if not args.assembly:
+        raise RobofishError("export-fmu: give an ASSEMBLY (or --verify DIR)")
+    if not args.out and not args.crosscheck:
+        raise RobofishError("export-fmu: give -o FILE.fmu or --crosscheck DIR")
+    from robofish.assembly import load_layout
+
+    layout = load_layout(args.assembly, args.set)
+    name = args.name or model_identifier(layout.diagram.name)
+    out = Path(args.out) if args.out else Path(args.crosscheck) / f"{name}.fmu"
+    if args.crosscheck:
+        if args.fmi != 2:
+            raise RobofishError("--crosscheck: bundles are made for FMI 2 FMUs")
+        Path(args.crosscheck).mkdir(parents=True, exist_ok=True)
+        if out.parent.resolve() != Path(args.crosscheck).resolve() or out.stem != name:
+            raise RobofishError(f"--crosscheck: the FMU goes to {Path(args.crosscheck) / (name + '.fmu')}; drop -o")
+    t0 = time.perf_counter()
+    build_fmu(args.assembly, out, fmi=args.fmi, name=name, overrides=args.set, backend=args.backend,
+              dt=args.dt, stop_time=args.stop_time, step_size=args.step_size)
+    print(f"wrote {out} (FMI {args.fmi}.0 co-simulation, model {name}, backend {args.backend}; "
+          f"{time.perf_counter() - t0:.1f} s)")
+    if args.crosscheck:
+        info = crosscheck.write_bundle(out, Path(args.crosscheck), layout, stop_time=args.stop_time,
+                                       step_size=args.step_size, dt=args.dt)
+        print(f"wrote {name}_in.csv ({len(info['inputs'])} inputs), {name}_ref.csv ({len(info['outputs'])} signals), "
+              f"{name}_ref.opt in {args.crosscheck}; verify with: robofish export-fmu --verify {args.crosscheck}")
+    return 0
