@@ -1,0 +1,47 @@
+"""report --quick: every scenario and preset sweep, index.html with the claims table; bad input."""
+import json
+
+import pytest
+
+from robofish.cli import main
+from robofish.sims import report as R
+from robofish.sims import scenarios as S
+
+
+def test_quick_report_has_every_figure_and_the_claims_table(tmp_path, capsys):
+    out = tmp_path / "report"
+    assert main(["report", "--quick", "--quiet", "--out", str(out), "--assembly", "robofish"]) == 0
+    page = (out / "index.html").read_text()
+    for fig in ("Fig. 6", "Fig. 7", "Fig. 8", "Fig. 9 (a)", "Fig. 9 (b)", "Fig. 10", "Fig. 11"):
+        assert fig in page
+    for name in S.list_scenarios():
+        assert (out / f"{name}-robofish.png").is_file() and f"{name}-robofish.png" in page
+    for fn in ("sweep-forward-Vx.png", "sweep-backward-Vx.png", "sweep-turning-turn_rate.png",
+               "sweep-turning-turn_radius.png", "sweep-pitching-Vx.png", "sweep-pitching-Vz.png"):
+        assert (out / fn).stat().st_size > 10_000 and fn in page
+    rows = json.loads((out / "claims.json").read_text())
+    assert len(rows) > 20 and page.count("reproduced</td>") >= len(rows)
+    by = {r["claim"]: r["robofish"] for r in rows}
+    # honest: the printed parameters swim far slower than Fig. 9(a) says (SPEC-NOTES) ...
+    assert by["steady forward speed Vx (simulated 0.122 m/s, measured 0.133 m/s)"][1] == "not reproduced"
+    # ... while the tail-driven trends of Fig. 7 hold
+    assert by["forward speed increases with the beat frequency"][1] == "reproduced"
+    assert "0.133 m/s" in page                                  # the paper's measured value is shown
+    assert not list(tmp_path.glob(".report.*"))                 # the staging directory is gone
+
+
+def test_report_refuses_to_overwrite_a_foreign_directory_and_unknown_sets(tmp_path, capsys):
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    assert main(["report", "--quick", "--out", str(foreign)]) == 2
+    assert "is not an earlier output" in capsys.readouterr().err
+    assert (foreign / "notes.txt").read_text() == "keep me"
+    assert main(["report", "--quick", "--out", str(tmp_path / "r"), "--assembly", "nosuchfish"]) == 2
+    assert "nosuchfish" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_figure_order_follows_the_paper():
+    figs = ["Fig. 11", "Fig. 9 (b)", "Fig. 6", "Fig. 9 (a)", "Fig. 7 (c, d)"]
+    assert sorted(figs, key=R._figure_key) == ["Fig. 6", "Fig. 7 (c, d)", "Fig. 9 (a)", "Fig. 9 (b)", "Fig. 11"]
