@@ -1,0 +1,337 @@
+"""The live viewer: a viser server, a GUI built from the diagram's system inputs, and a background
+thread that advances the simulation at real time (or a chosen factor) and streams poses.
+
+Threads: viser runs its own event loop and calls GUI callbacks from its thread pool; the stepping
+thread owns the simulator.  Both touch the simulator only under ``self.lock``.  Every published
+frame is grouped in ``server.atomic()`` so a client never sees a fish with last frame's fins.
+"""
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+from robofish.errors import CommandError, RobofishError, SimulationError
+from robofish.web_viewer.scene import FishScene, Replay, fish_geometry, frame_from_sim
+
+# The paper's maneuvers (Section IV).  Signs checked against the model (10 s runs from rest):
+# O3 = +30° yaws the nose to starboard (ψ grows, Z-down frame) = a right turn; O1 = O2 = -45° lifts
+# the fish (Z falls) = ascend.  Unlisted inputs go back to their start values.
+PRESETS = {
+    "Forward": {"f": 1.0, "P3": 15},
+    "Backward": {"f": 1.0, "P1": 20, "P2": 20, "O1": 0, "O2": 0},
+    "Turn left": {"f": 1.0, "P3": 15, "O3": -30},
+    "Turn right": {"f": 1.0, "P3": 15, "O3": 30},
+    "Ascend": {"f": 1.5, "P1": 15, "P2": 15, "O1": -45, "O2": -45},
+    "Descend": {"f": 1.5, "P1": 15, "P2": 15, "O1": 45, "O2": 45},
+    "Roll": {"f": 1.9, "P1": 25, "P2": 10, "O1": 30, "O2": 30},
+    "Spiral": {"f": 1.1, "P1": 10, "P2": 10, "O1": 8, "O2": 8, "O3": 35},
+    "Stop": {},
+}
+SPEEDS = ("x0.25", "x0.5", "x1", "x2", "x4", "x8")
+PLOT_SECONDS = 20.0     # history shown in the live plots
+SLOW_RATE = 5.0         # Hz: plots, readout and timeline (the pose streams at the full rate)
+TRAIL_RATE = 10.0       # Hz: trail points
+
+
+def _slider_step(lo: float, hi: float) -> float:
+    """A round step giving 100-1000 positions over the range."""
+    return 10.0 ** math.floor(math.log10((hi - lo) / 100.0))
+
+
+class ViewerApp:
+    """``ViewerApp(layout).start()`` serves the scene; ``stop()`` ends the thread and the server."""
+
+    def __init__(self, layout, *, host: str = "127.0.0.1", port: int = 8080, replay: str | None = None,
+                 fps: float = 30.0, dt: float = 1e-3, backend: str = "compiled", verbose: bool = False):
+        import viser  # imported here so `robofish --help` stays fast
+
+        self.layout = layout
+        self.fps = float(fps)
+        self.lock = threading.RLock()
+        self.playing = True
+        self.speed = 1.0
+        self.show_forces = False
+        self.follow = False
+        self.error: str | None = None
+        self.frames_published = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.geom = fish_geometry(layout)
+        self.replay = Replay(replay, self.geom) if replay else None
+        self.sim = None
+        if self.replay is None:
+            from robofish.simulator import Simulator
+            self.sim = Simulator(layout, batch=1, dt=dt, backend=backend)
+            self.geom = fish_geometry(layout, self.sim.PAR[0])
+        self.replay_t = 0.0
+        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.server.gui.configure_theme(control_width="medium")
+        self.server.initial_camera.position = (-0.35, -0.5, 0.12)
+        self.server.initial_camera.look_at = (0.05, 0.0, 0.0)
+        self.scene = FishScene(self.server, self.geom, force_scale=0.3)
+        self.history = deque(maxlen=int(PLOT_SECONDS * SLOW_RATE) + 1)
+        self.sliders = {}
+        self._build_gui()
+        self.frame = self._current_frame()
+        with self.server.atomic():
+            self.scene.show(self.frame)
+        self.server.on_client_connect(self._on_connect)
+
+    # ------------------------------------------------------------------------------- GUI
+    def _build_gui(self):
+        gui = self.server.gui
+        title = f"robofish: {self.layout.diagram.name}" + (f" (replay of {os.path.basename(self.replay.path)})"
+                                                             if self.replay else "")
+        gui.add_markdown(f"**{title}**")
+        with gui.add_folder("Run"):
+            self.play_button = gui.add_button("Pause", icon=None)
+            self.play_button.on_click(lambda _: self.set_playing(not self.playing))
+            row = gui.add_button_group("Control", ("Reset", "Step"))
+            row.on_click(lambda e: self.reset() if e.target.value == "Reset" else self.single_step())
+            self.speed_menu = gui.add_dropdown("Speed", SPEEDS, initial_value="x1")
+            self.speed_menu.on_update(lambda _: self.set_speed(float(self.speed_menu.value[1:])))
+            if self.replay is not None:
+                self.timeline = gui.add_slider("Time [s]", 0.0, self.replay.duration, 0.01, 0.0)
+
+                @self.timeline.on_update
+                def _(event):
+                    if event.client is not None:  # the user scrubbed (our own updates carry no client)
+                        with self.lock:
+                            self.replay_t = float(self.timeline.value)
+        if self.sim is not None:
+            self._build_command_gui(gui)
+        with gui.add_folder("Display"):
+            follow = gui.add_checkbox("Camera follows fish", False)
+            follow.on_update(lambda _: setattr(self, "follow", follow.value))
+            axes = gui.add_checkbox("Body axes", False)
+            axes.on_update(lambda _: setattr(self.scene.axes, "visible", axes.value))
+            trail = gui.add_checkbox("Trail", True)
+            trail.on_update(lambda _: setattr(self.scene.trail, "visible", trail.value))
+            if self.sim is not None:
+                forces = gui.add_checkbox("Force arrows (fins green, drag magenta)", False)
+                forces.on_update(lambda _: setattr(self, "show_forces", forces.value))
+                scale = gui.add_slider("Arrow scale [m/N]", 0.05, 2.0, 0.05, 0.3)
+                scale.on_update(lambda _: setattr(self.scene, "force_scale", scale.value))
+        with gui.add_folder("Plots"):
+            from viser import uplot
+            empty = (np.zeros(2),) * 2
+            self.plot_speed = gui.add_uplot(empty, (uplot.Series(label="t [s]"),
+                                            uplot.Series(label="speed [m/s]", stroke="#d9480f", width=2)),
+                                            title="speed", aspect=2.0)
+            self.plot_depth = gui.add_uplot(empty, (uplot.Series(label="t [s]"),
+                                            uplot.Series(label="depth Z [m]", stroke="#1971c2", width=2)),
+                                            title="depth", aspect=2.0)
+            self.plot_att = gui.add_uplot((np.zeros(2),) * 4, (
+                uplot.Series(label="t [s]"), uplot.Series(label="roll", stroke="#c92a2a", width=2),
+                uplot.Series(label="pitch", stroke="#2f9e44", width=2),
+                uplot.Series(label="yaw", stroke="#1864ab", width=2)), title="attitude [deg]", aspect=2.0)
+        self.readout = gui.add_markdown("")
+
+    def _build_command_gui(self, gui):
+        inputs = self.layout.diagram.inputs
+        with gui.add_folder("Commands"):
+            for name, si in inputs.items():
+                lo, hi = si.min, si.max
+                if not (math.isfinite(lo) and math.isfinite(hi)):
+                    handle = gui.add_number(f"{name} [{si.unit}]", float(si.start), hint=si.description or None)
+                else:
+                    handle = gui.add_slider(f"{name} [{si.unit}]", float(lo), float(hi), _slider_step(lo, hi),
+                                            float(si.start), hint=si.description or None)
+                handle.on_update(self._command_callback(name, handle))
+                self.sliders[name] = handle
+        with gui.add_folder("Maneuvers (the paper's)"):
+            for label, cmds in PRESETS.items():
+                missing = [k for k in cmds if k not in inputs]
+                b = gui.add_button(label, disabled=bool(missing),
+                                   hint=f"{', '.join(f'{k}={v:g}' for k, v in cmds.items()) or 'all commands at start'}"
+                                   + (f" (this assembly has no {', '.join(missing)})" if missing else ""))
+                b.on_click(lambda _, lbl=label: self.apply_preset(lbl))
+
+    def _command_callback(self, name, handle):
+        def cb(_):
+            try:
+                with self.lock:
+                    self.sim.set_input(name, float(handle.value))
+            except CommandError as e:
+                self._notify("Command rejected", str(e))
+        return cb
+
+    # ------------------------------------------------------------------------------ actions
+    def apply_preset(self, label: str) -> None:
+        """Every input back to its start value, then the preset's commands (sliders follow)."""
+        cmds = {n: si.start for n, si in self.layout.diagram.inputs.items()}
+        cmds.update(PRESETS[label])
+        with self.lock:
+            self.sim.set_inputs(**cmds)
+        for name, v in cmds.items():
+            if name in self.sliders:
+                self.sliders[name].value = float(v)
+
+    def set_command(self, name: str, value: float) -> None:
+        self.sliders[name].value = float(value)  # fires the same callback a browser change does
+
+    def set_playing(self, playing: bool) -> None:
+        with self.lock:
+            self.playing = bool(playing)
+            if self.playing:
+                self.error = None
+        self.play_button.label = "Pause" if self.playing else "Play"
+
+    def set_speed(self, factor: float) -> None:
+        with self.lock:
+            self.speed = float(factor)
+
+    def reset(self) -> None:
+        with self.lock:
+            if self.sim is not None:
+                keep = self.sim.inputs()
+                self.sim.reset()
+                self.sim.set_inputs(**{k: v[0] for k, v in keep.items()})  # keep the commands
+            self.replay_t = 0.0
+            self.error = None
+            self.history.clear()
+            self.scene.clear_trail()
+            self.frame = self._current_frame()
+        self._publish(self.frame, slow=True)
+
+    def single_step(self) -> None:
+        """Pause and advance one frame period (of simulated time)."""
+        self.set_playing(False)
+        with self.lock:
+            self._advance(1.0 / self.fps)
+            self.frame = self._current_frame()
+        self._publish(self.frame, slow=True)
+
+    # ----------------------------------------------------------------------------- stepping
+    def _advance(self, sim_seconds: float) -> None:
+        if self.sim is None:
+            self.replay_t = min(self.replay_t + sim_seconds, self.replay.duration)
+            if self.replay_t >= self.replay.duration:
+                self.playing = False
+            return
+        dt = self.sim.dt
+        target = round((self.sim.t + sim_seconds) / dt) * dt  # stay on the dt grid
+        try:
+            self.sim.advance_to(target)
+        except SimulationError as e:
+            self.playing = False
+            self.error = str(e)
+            self._notify("Simulation stopped", str(e))
+
+    def _current_frame(self):
+        if self.sim is None:
+            return self.replay.frame_at(self.replay_t)
+        return frame_from_sim(self.sim, self.geom)
+
+    def _loop(self):
+        period = 1.0 / self.fps
+        last = time.perf_counter()
+        next_slow = next_trail = 0.0
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            wall, last = min(now - last, 0.1), now  # a stall (e.g. compile) never becomes a jump
+            with self.lock:
+                if self.playing:
+                    self._advance(wall * self.speed)
+                self.frame = self._current_frame()
+                frame = self.frame
+            slow = now >= next_slow
+            if slow:
+                next_slow = now + 1.0 / SLOW_RATE
+            trail = now >= next_trail
+            if trail:
+                next_trail = now + 1.0 / TRAIL_RATE
+            self._publish(frame, slow=slow, trail=trail)
+            self._stop.wait(max(0.0, period - (time.perf_counter() - now)))
+
+    def _publish(self, frame, slow=False, trail=False):
+        try:
+            with self.server.atomic():
+                self.scene.show(frame, forces=self.show_forces)
+                if trail:
+                    self.scene.add_trail_point(frame.position)
+                    self.scene.draw_trail()
+            if self.follow:
+                for client in list(self.server.get_clients().values()):
+                    self.scene.follow(client, frame.position)
+            if slow:
+                self._slow_update(frame)
+            self.frames_published += 1
+        except Exception as e:  # a client vanishing mid-send must not kill the stepping thread
+            if self._stop.is_set():
+                return
+            print(f"robofish view: frame at t = {frame.t:.3f} s not sent ({type(e).__name__}: {e})")
+
+    def _slow_update(self, frame):
+        c = frame.channels
+        speed = math.sqrt(sum(c.get(k, 0.0) ** 2 for k in ("Vx", "Vy", "Vz")))
+        if self.replay is not None and all(k not in c for k in ("Vx", "Vy", "Vz")) and len(self.history):
+            t0, p0 = self.history[-1][0], self.history[-1][5]
+            speed = float(np.linalg.norm(frame.position - p0) / max(frame.t - t0, 1e-9))
+        if self.history and frame.t < self.history[-1][0]:
+            self.history.clear()  # scrubbed backwards
+        self.history.append((frame.t, speed, float(frame.position[2]), c.get("roll", 0.0),
+                             c.get("pitch", 0.0), frame.position.copy(), c.get("yaw", 0.0)))
+        h = self.history
+        if len(h) >= 2:
+            t = np.array([r[0] for r in h])
+            col = lambda i: np.array([r[i] for r in h])  # noqa: E731
+            self.plot_speed.data = (t, col(1))
+            self.plot_depth.data = (t, col(2))
+            self.plot_att.data = (t, col(3), col(4), col(6))
+        if self.replay is not None:
+            self.timeline.value = round(frame.t, 2)
+        self.readout.content = self.readout_text(frame, speed)
+
+    def readout_text(self, frame, speed) -> str:
+        c = frame.channels
+        g = lambda k, f="+.3f": format(c[k], f) if k in c else "–"  # noqa: E731
+        lines = [f"**t = {frame.t:.2f} s**" + ("" if self.playing else " (paused)") + f" &nbsp; speed ×{self.speed:g}",
+                 f"X {g('X')} &nbsp; Y {g('Y')} &nbsp; Z {g('Z')} m",
+                 f"roll {g('roll', '+.1f')} &nbsp; pitch {g('pitch', '+.1f')} &nbsp; yaw {g('yaw', '+.1f')} °",
+                 f"V {g('Vx')} {g('Vy')} {g('Vz')} m/s &nbsp; |V| {speed:.4f} m/s",
+                 f"ω {g('wx', '+.1f')} {g('wy', '+.1f')} {g('wz', '+.1f')} °/s"]
+        if frame.inputs:
+            lines.append("commands: " + " ".join(f"{k}={v:g}" for k, v in frame.inputs.items()))
+        if self.error:
+            lines.append(f"**stopped:** {self.error}")
+        return "  \n".join(lines)
+
+    def _notify(self, title, body):
+        for client in list(self.server.get_clients().values()):
+            try:
+                client.add_notification(title, body, color="red")
+            except Exception:  # noqa: BLE001 - a client that just left
+                pass
+
+    def _on_connect(self, client):
+        # a new tab sees the current frame at once (the scene state is replayed to it by viser)
+        if self.follow:
+            self.scene.follow(client, self.frame.position)
+
+    # ---------------------------------------------------------------------------- lifecycle
+    def start(self) -> "ViewerApp":
+        self._thread = threading.Thread(target=self._loop, name="robofish-view", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        self.server.stop()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()

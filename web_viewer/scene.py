@@ -1,0 +1,368 @@
+"""What the viewer draws, and where: fin placement read from the assembly, meshes, and the viser scene.
+
+Frames: the simulation's inertial frame has Z down and the body frame z down (SPEC-NOTES).  viser is
+Z up, so every simulated thing hangs under one root node ``/world`` rotated 180° about X; below it,
+positions and quaternions are the simulation's own, unchanged.  The fish node carries the body pose;
+each fin is a child node at its hinge, rotated by its ζ about the body axis its block declares.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robofish.errors import RobofishError
+from robofish.pose import euler_to_quaternion, rigid_body_name
+
+#: 180° about X: maps the Z-down inertial frame onto viser's Z-up world (x, y, z) -> (x, -y, -z)
+Z_DOWN_TO_UP = (0.0, 1.0, 0.0, 0.0)
+
+# The paper's tank (4 m x 2 m x 0.9 m), in inertial coordinates.  The fish starts 1 m from the back
+# wall, on the centre line, 0.3 m below the surface.
+TANK_X = (-1.0, 3.0)
+TANK_Y = (-1.0, 1.0)
+TANK_Z = (-0.3, 0.6)  # (surface, bottom): Z is depth, down positive
+
+BODY_COLOR = (240, 110, 30)   # orange: tests look for it in screenshots
+FIN_COLOR = (250, 190, 60)
+BODY_LENGTH = 0.40            # the prototype, ~400 x 140 x 142 mm
+BODY_HALF_WIDTH = 0.045
+BODY_HALF_HEIGHT = 0.06
+
+
+# ------------------------------------------------------------------------------------ geometry
+@dataclass
+class Fin:
+    """One fin as displayed: its hinge in the body frame and how ζ turns it."""
+
+    name: str                 # the kinematics block
+    kind: str                 # "pectoral" or "caudal"
+    hinge: np.ndarray         # fin-frame origin, body frame [m]
+    axis: int                 # body axis it rotates about: 1 (y) pectoral, 2 (z) caudal
+    sign: float               # displayed rotation = sign * ζ about that axis
+    zeta_source: str          # the signal feeding the fin's ζ, e.g. "cpg.zeta[0]"
+    zeta_channel: str | None  # the system output reading that signal (for replays), e.g. "zeta1"
+    hydro: str | None         # the FinHydrodynamics block fed by this fin, if any
+    vertices: np.ndarray      # mesh in the hinge frame
+    faces: np.ndarray
+
+
+@dataclass
+class FishGeometry:
+    body: str                                          # the RigidBody block
+    fins: list[Fin] = field(default_factory=list)
+    drag: list[str] = field(default_factory=list)      # BodyHydrodynamics blocks
+    tail_x: float = -0.10
+    nose_x: float = 0.30
+
+
+def _param(layout, params, key) -> float:
+    off, decl = layout.param_decl(key)
+    return float(params[off])
+
+
+def _source_of(layout, block: str, port: str) -> str:
+    for c in layout.diagram.connections:
+        if c.dest.block == block and c.dest.port == port:
+            return str(c.source)
+    raise RobofishError(f"viewer: fin block '{block}' has no connection to its input '{port}'")
+
+
+def _channel_reading(layout, source: str) -> str | None:
+    for name, out in layout.diagram.outputs.items():
+        if str(out.source) == source:
+            return name
+    return None
+
+
+def _hydro_of(layout, fin: str) -> str | None:
+    for c in layout.diagram.connections:
+        src, dst = c.source, c.dest
+        if src.block == fin and src.port == "r" and type(layout.blocks[dst.block]).__name__ == "FinHydrodynamics":
+            return dst.block
+    return None
+
+
+def fish_geometry(layout, params: np.ndarray | None = None) -> FishGeometry:
+    """Find the body, fins (by block type, not name) and drag blocks and place the fins from their
+    parameters (``params``: a member's parameter vector, default the assembly's values)."""
+    params = layout.default_params() if params is None else np.asarray(params)
+    geom = FishGeometry(body=rigid_body_name(layout))
+    for name, block in layout.blocks.items():
+        kind = type(block).__name__
+        P = lambda k: _param(layout, params, f"{name}.{k}")  # noqa: E731
+        if kind not in ("PectoralFin", "CaudalFin"):
+            if kind == "BodyHydrodynamics":
+                geom.drag.append(name)
+            continue
+        hydro = _hydro_of(layout, name)
+        area = _param(layout, params, f"{hydro}.S") if hydro else None
+        src = _source_of(layout, name, "zeta")
+        if kind == "PectoralFin":
+            side = 1.0 if P("side") >= 0 else -1.0
+            hinge = np.array([P("a"), side * P("b"), P("c")])
+            # eq. 3: the C.P. sits r_x behind the hinge at height z_sign*r_x*sin ζ; a rotation by
+            # z_sign*ζ about body y moves the fin's chord exactly so
+            verts, faces = pectoral_mesh(P("r_x"), P("r_y"), side, area)
+            fin = Fin(name, "pectoral", hinge, 1, P("z_sign"), src, _channel_reading(layout, src), hydro, verts, faces)
+        else:
+            hinge = np.array([-P("a"), P("b"), P("c")])
+            # eq. 3: the C.P. swings to +y for positive ζ: a rotation by -ζ about body z (z down)
+            verts, faces = caudal_mesh(P("r_c"), area)
+            fin = Fin(name, "caudal", hinge, 2, -1.0, src, _channel_reading(layout, src), hydro, verts, faces)
+        geom.fins.append(fin)
+    caudal = [f for f in geom.fins if f.kind == "caudal"]
+    geom.tail_x = min((f.hinge[0] for f in caudal), default=-0.10)
+    geom.nose_x = geom.tail_x + BODY_LENGTH - 0.14  # the caudal fin makes the rest of the 0.4 m
+    return geom
+
+
+def axis_quaternion(axis: int, angle: float) -> np.ndarray:
+    """wxyz of a rotation by ``angle`` [rad] about body axis 0/1/2."""
+    q = np.zeros(4)
+    q[0] = np.cos(angle / 2)
+    q[1 + axis] = np.sin(angle / 2)
+    return q
+
+
+# ------------------------------------------------------------------------------------- meshes
+def body_mesh(tail_x: float, nose_x: float, rings: int = 40, around: int = 28):
+    """A streamlined body of revolution along x with an elliptic section (body frame)."""
+    u = np.linspace(0.0, 1.0, rings)                       # 0 at the nose, 1 at the tail
+    profile = np.sqrt(np.clip(u, 0, 1)) * (1 - 0.8 * u) ** 1.2
+    profile = 0.25 + 0.75 * profile / profile.max()        # keeps a peduncle at the tail
+    profile[0] = 0.0
+    x = nose_x - u * (nose_x - tail_x)
+    phi = np.linspace(0, 2 * np.pi, around, endpoint=False)
+    ring = np.stack([np.zeros_like(phi), BODY_HALF_WIDTH * np.cos(phi), BODY_HALF_HEIGHT * np.sin(phi)], 1)
+    verts = [np.array([[x[0], 0.0, 0.0]])]
+    for i in range(1, rings):
+        r = ring * profile[i]
+        r[:, 0] = x[i]
+        verts.append(r)
+    verts.append(np.array([[tail_x, 0.0, 0.0]]))
+    verts = np.concatenate(verts)
+    faces = []
+    ring0 = lambda i: 1 + (i - 1) * around  # noqa: E731  first vertex of ring i (i >= 1)
+    for j in range(around):
+        faces.append((0, ring0(1) + (j + 1) % around, ring0(1) + j))
+    for i in range(1, rings - 1):
+        a, b = ring0(i), ring0(i + 1)
+        for j in range(around):
+            k = (j + 1) % around
+            faces += [(a + j, a + k, b + j), (a + k, b + k, b + j)]
+    last, tip = ring0(rings - 1), len(verts) - 1
+    for j in range(around):
+        faces.append((tip, last + j, last + (j + 1) % around))
+    return verts, np.array(faces, dtype=np.uint32)
+
+
+def _double_sided(verts, tris):
+    """Flat parts are drawn with side="double"; duplicating reversed faces instead would average the
+    vertex normals to zero and render them black."""
+    return np.asarray(verts, float), np.asarray(tris, dtype=np.uint32)
+
+
+def pectoral_mesh(r_x: float, r_y: float, side: float, area: float | None):
+    """A tapered plate in the hinge frame: chord along -x, span along side*y, C.P. near its centre.
+    Sized to the fin's area S with the chord:span ratio r_x:r_y (else 2r_x by 2r_y)."""
+    chord, span = 2 * r_x, 2 * r_y
+    if area and r_x > 0 and r_y > 0:
+        span = np.sqrt(area * r_y / r_x)
+        chord = area / span
+    chord *= 1.25  # a taper to 0.6 of the root keeps the area
+    v = [(0, 0, 0), (-chord, 0, 0), (-0.8 * chord, side * span, 0), (-0.2 * chord, side * span, 0)]
+    return _double_sided(v, [(0, 1, 2), (0, 2, 3)])
+
+
+def caudal_mesh(r_c: float, area: float | None):
+    """Peduncle strip from the hinge plus a forked tail fin centred on the C.P. (x-z plane)."""
+    height = 0.15 if not area else float(np.clip(np.sqrt(area * 2.5), 0.05, 0.3))
+    half, c = height / 2, -r_c
+    v = [(0, 0, -0.012), (0, 0, 0.012), (c + 0.03, 0, 0.012), (c + 0.03, 0, -0.012),   # peduncle
+         (c + 0.005, 0, 0), (c + 0.03, 0, 0.015), (c - 0.04, 0, half), (c - 0.01, 0, 0),
+         (c - 0.04, 0, -half), (c + 0.03, 0, -0.015)]
+    fan = [(4, 5, 6), (4, 6, 7), (4, 7, 8), (4, 8, 9), (4, 9, 5)]
+    return _double_sided(v, [(0, 1, 2), (0, 2, 3)] + fan)
+
+
+def tank_edges() -> np.ndarray:
+    """The tank's 12 edges as (12, 2, 3) segments, inertial frame."""
+    corners = np.array([[x, y, z] for x in TANK_X for y in TANK_Y for z in TANK_Z])
+    edges = [(i, j) for i in range(8) for j in range(i + 1, 8)
+             if np.count_nonzero(corners[i] != corners[j]) == 1]
+    return corners[np.array(edges)]
+
+
+def rect(xs, ys, z):
+    v = np.array([[xs[0], ys[0], z], [xs[1], ys[0], z], [xs[1], ys[1], z], [xs[0], ys[1], z]])
+    return _double_sided(v, [(0, 1, 2), (0, 2, 3)])
+
+
+# --------------------------------------------------------------------------------- snapshots
+@dataclass
+class Frame:
+    """One moment to display: pose, fin angles, forces (body frame) and the named channels."""
+
+    t: float
+    position: np.ndarray                       # inertial [m], Z down
+    q: np.ndarray                              # body -> inertial, scalar first
+    zeta: dict                                 # fin block -> ζ [rad]
+    forces: list = field(default_factory=list)  # (label, origin (3,), force (3,)) in the body frame
+    channels: dict = field(default_factory=dict)
+    inputs: dict = field(default_factory=dict)
+
+
+def frame_from_sim(sim, geom: FishGeometry) -> Frame:
+    """Read member 0 of a running simulator."""
+    zeta = {f.name: float(sim.output(f.zeta_source)[0, 0]) for f in geom.fins}
+    forces = []
+    for f in geom.fins:
+        if f.hydro:
+            forces.append((f.name, sim.output(f"{f.name}.r")[0], sim.output(f"{f.hydro}.F")[0]))
+    for d in geom.drag:
+        forces.append((d, np.zeros(3), sim.output(f"{d}.F")[0]))
+    return Frame(sim.t, sim.output(f"{geom.body}.position")[0], sim.output(f"{geom.body}.q")[0], zeta, forces,
+                 {k: float(v[0]) for k, v in sim.channels().items()},
+                 {k: float(v[0]) for k, v in sim.inputs().items()})
+
+
+class Replay:
+    """A run recorded by ``robofish simulate`` (CSV), sampled at any time by linear interpolation."""
+
+    NEEDED = ("t", "X", "Y", "Z")
+
+    def __init__(self, path, geom: FishGeometry):
+        from robofish.io import read_csv
+        cols = read_csv(path)
+        for k in self.NEEDED:
+            if k not in cols:
+                raise RobofishError(f"{path}: replay needs a '{k}' column (has {', '.join(cols)})")
+        self.path, self.geom = path, geom
+        self.cols = {k: np.asarray(v, float) for k, v in cols.items()}
+        t = self.cols["t"]
+        if len(t) < 2 or np.any(np.diff(t) <= 0):
+            raise RobofishError(f"{path}: column 't' must hold at least two increasing times")
+        if all(f"q{i}" in cols for i in range(4)):
+            self.q = np.stack([self.cols[f"q{i}"] for i in range(4)], 1)
+        elif all(k in cols for k in ("roll", "pitch", "yaw")):
+            self.q = np.array([euler_to_quaternion(r, p, y) for r, p, y in
+                               zip(self.cols["roll"], self.cols["pitch"], self.cols["yaw"])])
+        else:
+            raise RobofishError(f"{path}: replay needs q0..q3 or roll, pitch, yaw columns")
+        self.missing_fins = [f.name for f in geom.fins if f.zeta_channel not in cols]
+
+    @property
+    def duration(self) -> float:
+        return float(self.cols["t"][-1])
+
+    def frame_at(self, t: float) -> Frame:
+        ts = self.cols["t"]
+        t = float(np.clip(t, ts[0], ts[-1]))
+        i = int(np.clip(np.searchsorted(ts, t) - 1, 0, len(ts) - 2))
+        w = (t - ts[i]) / (ts[i + 1] - ts[i])
+        lerp = lambda a: (1 - w) * a[i] + w * a[i + 1]  # noqa: E731
+        q = lerp(self.q)
+        q /= np.linalg.norm(q)
+        pos = np.array([lerp(self.cols[k]) for k in "XYZ"])
+        zeta = {f.name: np.radians(lerp(self.cols[f.zeta_channel])) if f.zeta_channel in self.cols else 0.0
+                for f in self.geom.fins}
+        channels = {k: float(lerp(v)) for k, v in self.cols.items() if k != "t"}
+        return Frame(t, pos, q, zeta, [], channels)
+
+
+# -------------------------------------------------------------------------------------- scene
+def _to_viser(p_inertial: np.ndarray) -> np.ndarray:
+    """Inertial (Z down) point -> viser world (Z up), for the camera which lives outside /world."""
+    p = np.asarray(p_inertial, float)
+    return np.array([p[0], -p[1], -p[2]])
+
+
+class FishScene:
+    """The scene nodes of one fish in its tank, and :meth:`show` to pose them from a :class:`Frame`."""
+
+    TRAIL_POINTS = 400
+    TRAIL_COLOR = np.array([230, 60, 40])
+    TRAIL_FADED = np.array([200, 220, 235])
+
+    def __init__(self, server, geom: FishGeometry, force_scale: float = 1.0):
+        self.server, self.geom = server, geom
+        self.force_scale = force_scale  # m of arrow per N
+        sc = server.scene
+        sc.set_up_direction("+z")
+        # viser's default fog washes a 0.4 m fish out at 1 m; a faint far blue fog reads as water
+        sc.configure_fog(1.5, 9.0, color=(215, 232, 245))
+        self.world = sc.add_frame("/world", wxyz=Z_DOWN_TO_UP, show_axes=False)
+        sc.add_line_segments("/world/tank/edges", tank_edges(), (90, 110, 130), thickness=0.006)
+        # the water surface as a blue grid: a translucent mesh here washed out the whole view
+        self.water = sc.add_grid("/world/tank/surface", width=TANK_X[1] - TANK_X[0], height=TANK_Y[1] - TANK_Y[0],
+                                 position=(np.mean(TANK_X), np.mean(TANK_Y), TANK_Z[0]), cell_size=0.1,
+                                 section_size=0.5, cell_color=(150, 200, 240), section_color=(60, 140, 220),
+                                 plane_color=(70, 150, 220), plane_opacity=0.08, shadow_opacity=0.0)
+        v, f = rect(TANK_X, TANK_Y, TANK_Z[1])
+        sc.add_mesh_simple("/world/tank/bottom", v, f, color=(205, 195, 160), side="double", cast_shadow=False)
+        sc.add_grid("/world/tank/grid", width=TANK_X[1] - TANK_X[0], height=TANK_Y[1] - TANK_Y[0],
+                    position=(np.mean(TANK_X), np.mean(TANK_Y), TANK_Z[1] - 0.002), cell_size=0.25,
+                    section_size=1.0, plane="xy")
+        self.fish = sc.add_frame("/world/fish", show_axes=False)
+        v, f = body_mesh(geom.tail_x, geom.nose_x)
+        self.body = sc.add_mesh_simple("/world/fish/body", v, f, color=BODY_COLOR)
+        self.fins = {}
+        for fin in geom.fins:
+            self.fins[fin.name] = sc.add_mesh_simple(f"/world/fish/{fin.name}", fin.vertices, fin.faces,
+                                                     color=FIN_COLOR, position=fin.hinge, side="double")
+        self.axes = sc.add_frame("/world/fish/axes", axes_length=0.15, axes_radius=0.004, visible=False)
+        self.arrows = None
+        self.trail_xyz = np.zeros((0, 3))
+        self.trail = sc.add_line_segments("/world/trail", np.zeros((1, 2, 3)), self.TRAIL_COLOR, thickness=0.004)
+        self.last: Frame | None = None
+
+    # ----------------------------------------------------------------------------- per frame
+    def fin_quaternion(self, fin: Fin, zeta: float) -> np.ndarray:
+        return axis_quaternion(fin.axis, fin.sign * zeta)
+
+    def show(self, frame: Frame, forces: bool = False) -> None:
+        """Pose every node (call inside ``server.atomic()`` so a client sees one consistent frame)."""
+        self.fish.position = frame.position
+        self.fish.wxyz = frame.q
+        for fin in self.geom.fins:
+            self.fins[fin.name].wxyz = self.fin_quaternion(fin, frame.zeta[fin.name])
+        if forces and frame.forces:
+            pts = np.array([[o, o + self.force_scale * F] for _, o, F in frame.forces], dtype=float)
+            colors = np.array([(40, 160, 60) if lbl in self.fins else (200, 40, 160) for lbl, _, _ in frame.forces])
+            if self.arrows is None:
+                self.arrows = self.server.scene.add_arrows("/world/fish/forces", pts, colors, shaft_radius=0.003,
+                                                           head_radius=0.008, head_length=0.015)
+            else:
+                self.arrows.points = pts
+                self.arrows.visible = True
+        elif self.arrows is not None:
+            self.arrows.visible = False
+        self.last = frame
+
+    def add_trail_point(self, position) -> None:
+        self.trail_xyz = np.vstack([self.trail_xyz, position])[-self.TRAIL_POINTS:]
+
+    def clear_trail(self) -> None:
+        self.trail_xyz = np.zeros((0, 3))
+        self.trail.points = np.zeros((1, 2, 3))
+
+    def draw_trail(self) -> None:
+        """Segments between stored points, fading from the trail colour (newest) to pale (oldest)."""
+        p = self.trail_xyz
+        if len(p) < 2:
+            return
+        seg = np.stack([p[:-1], p[1:]], 1)
+        age = np.linspace(1.0, 0.0, len(seg))[:, None]      # 1 = oldest
+        col = (age * self.TRAIL_FADED + (1 - age) * self.TRAIL_COLOR).astype(np.uint8)
+        self.trail.points = seg
+        self.trail.colors = np.stack([col, col], 1)
+
+    def follow(self, client, position) -> None:
+        """Keep the camera's offset from the fish while moving its target onto the fish."""
+        cam = client.camera
+        target = _to_viser(position)
+        offset = np.asarray(cam.position) - np.asarray(cam.look_at)
+        with client.atomic():
+            cam.look_at = target
+            cam.position = target + offset
