@@ -24,16 +24,29 @@ def _samples_per(t: np.ndarray, period: float) -> int:
     return max(1, int(round(period / dt)))
 
 
+def _antiderivative(t, y):
+    """Integral of the cubic spline through the samples: interpolating it between samples is
+    accurate to O(dt^4), so averages over a period that is not a whole number of samples do not
+    ripple (a linear interpolation left ~0.2 deg/s of ripple on a 40 deg/s yaw-rate wiggle)."""
+    from scipy.interpolate import CubicSpline
+
+    return CubicSpline(np.asarray(t, dtype=float), np.asarray(y, dtype=float)).antiderivative()
+
+
 def moving_average(t, y, period: float) -> np.ndarray:
-    """Trailing average over one period (NaN until a whole period is available)."""
-    y = np.asarray(y, dtype=float)
-    n = _samples_per(t, period)
-    out = np.full(y.shape, np.nan)
-    if len(y) <= n:
-        return out
-    c = np.concatenate([[0.0], np.cumsum(y)])
-    out[n:] = (c[n + 1:] - c[1:-n]) / n  # mean of samples (i-n, i]
+    """Trailing average over exactly one period (NaN until a whole period is available); the
+    period need not be a multiple of the sample interval."""
+    t = np.asarray(t, dtype=float)
+    I = _antiderivative(t, y)
+    out = np.full(t.shape, np.nan)
+    ok = t - period >= t[0] - 1e-9
+    out[ok] = (I(t[ok]) - I(np.maximum(t[ok] - period, t[0]))) / period
     return out
+
+
+def _mean_between(t, y, t0: float, t1: float) -> float:
+    I = _antiderivative(t, y)
+    return float((I(t1) - I(t0)) / (t1 - t0))
 
 
 def steady_start(t, signals, period: float, rel_tol: float = 0.05, abs_tol=1e-4) -> float:
@@ -73,9 +86,12 @@ def window(t, period: float, t_start: float | None = None, min_cycles: int = 2) 
 
 
 def cycle_mean(t, y, period: float, t_start: float | None = None) -> float:
-    """Mean of ``y`` over whole periods of the steady window (the endpoint is counted once)."""
+    """Mean of ``y`` over the whole periods of the steady window (exact period lengths)."""
+    t = np.asarray(t, dtype=float)
     w = window(t, period, t_start)
-    return float(np.mean(np.asarray(y, dtype=float)[w][1:]))
+    cycles = max(1, round((t[-1] - t[w][0]) / period))
+    cycles = min(cycles, int(math.floor((t[-1] - t[0]) / period + 1e-9))) or 1
+    return _mean_between(t, y, max(t[0], t[-1] - cycles * period), t[-1])
 
 
 def oscillation_amplitude(t, y, period: float, t_start: float | None = None) -> float:

@@ -42,6 +42,15 @@ def test_moving_average_of_a_sine_over_its_period_is_its_offset():
     assert np.allclose(ma[80:], 0.3, atol=1e-12)
 
 
+def test_period_need_not_be_a_multiple_of_the_sample_interval():
+    t = np.arange(0, 30 + 1e-9, 0.05)                  # 1.5 Hz: 13.33 samples per beat
+    y = 7.0 + 16.0 * np.sin(2 * np.pi * 1.5 * t + 0.3)
+    ma = M.moving_average(t, y, 1 / 1.5)
+    assert np.nanmax(np.abs(ma - 7.0)) < 2e-3 * 7.0
+    assert M.steady_start(t, y, 1 / 1.5) <= 1.0
+    assert M.cycle_mean(t, y, 1 / 1.5) == pytest.approx(7.0, rel=2e-3)
+
+
 def test_steady_start_of_a_first_order_rise():
     # |V e^{-t/tau}| <= 5 % of V from t = tau ln 20; the trailing average lags by <= one period
     tau = 3.0
