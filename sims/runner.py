@@ -21,8 +21,19 @@ import numpy as np
 from robofish.errors import CommandError, RobofishError
 from robofish.simulator import Failure, Result, Simulator
 
-DEFAULT_CHUNK = 1024          # members per chunk: big enough to fill both cores, small enough to stream
+MAX_CHUNK = 1024              # members per chunk: enough to fill the cores, small enough to move around
+PIECE_BYTES = 32 * 2 ** 20    # a chunk records at most this much before handing the rows on
 _LAYOUTS: dict = {}           # per-process cache: a worker loads (and compiles) each assembly once
+
+
+class MemberError(RobofishError, ValueError):
+    """A member's input or parameter value that is unknown, not a number or out of bounds."""
+
+
+def default_chunk_size(n: int) -> int:
+    """Chunk size from the batch size alone (not from where it runs), so seeds and results do not
+    depend on the scheduler: about 8 chunks, 16 to 1024 members each."""
+    return max(1, min(n, MAX_CHUNK, max(16, math.ceil(n / 8))))
 
 
 @dataclass(frozen=True)
@@ -75,7 +86,7 @@ def _apply_members(sim: Simulator, members, start: int):
             try:
                 sim.set_input(k, col)
             except CommandError as e:
-                raise CommandError(f"member {start + _first_bad(sim, k, col)}: {e}") from None
+                raise MemberError(f"member {start + _first_bad(sim, k, col)}: {e}") from None
         elif "." in k:
             cur = sim.get_param(k)
             rows = cur.copy()
@@ -84,10 +95,11 @@ def _apply_members(sim: Simulator, members, start: int):
                     rows[i] = np.broadcast_to(_number(m[k], k, start + i), rows.shape[1:])
             try:
                 sim.set_param(k, rows)
-            except RobofishError as e:
-                raise type(e)(f"members {start}..{start + len(members) - 1}: {e}") from None
+            except (RobofishError, ValueError) as e:
+                bad = _first_bad_param(sim, k, rows)
+                raise MemberError(f"member {start + bad}: {e}") from None
         else:
-            raise CommandError(f"member {start + next(i for i, m in enumerate(members) if k in m)}: "
+            raise MemberError(f"member {start + next(i for i, m in enumerate(members) if k in m)}: "
                                f"unknown key '{k}' (inputs: {', '.join(names)}; or block.param)")
 
 
@@ -97,11 +109,21 @@ def _first_bad(sim, name, col) -> int:
     return int(bad[0]) if len(bad) else 0
 
 
+def _first_bad_param(sim, key, rows) -> int:
+    _, decl = sim.layout.param_decl(key)
+    for i, r in enumerate(rows):
+        try:
+            decl.check(r)
+        except ValueError:
+            return i
+    return 0
+
+
 def _number(v, key, member):
     try:
         return np.asarray(v, dtype=float)
     except (TypeError, ValueError):
-        raise CommandError(f"member {member}: {key} = {v!r} is not a number") from None
+        raise MemberError(f"member {member}: {key} = {v!r} is not a number") from None
 
 
 def _apply_init(sim: Simulator, init, members_start: int):
@@ -111,8 +133,27 @@ def _apply_init(sim: Simulator, init, members_start: int):
         sim.set_initial(key, value)
 
 
-def run_chunk(job: _Job):
-    """Run one chunk; returns (t, names, data (T, n, C), failures with global member indices, units)."""
+def _pieces(job: _Job, n_channels: int):
+    """Time pieces [(t0, t1)] of one chunk: each records at most PIECE_BYTES (depends on the job only)."""
+    n_rec = _n_records(job.duration, job.dt, job.record_dt) - 1
+    rows = max(1, int(PIECE_BYTES // (8 * n_channels * len(job.members))))
+    edges = list(range(0, n_rec, rows)) + [n_rec]
+    pieces = [(a * job.record_dt, b * job.record_dt) for a, b in zip(edges[:-1], edges[1:])]
+    # a duration that is not a multiple of record_dt runs on, unrecorded, to its end (as simulate does)
+    if not pieces:
+        return [(0.0, job.duration)]
+    pieces[-1] = (pieces[-1][0], job.duration)
+    return pieces
+
+
+def _n_records(duration, dt, record_dt) -> int:
+    """Rows simulate() records over ``duration``: t = 0 and every whole record interval."""
+    return int(round(duration / dt)) // int(round(record_dt / dt)) + 1
+
+
+def simulate_chunk(job: _Job, write):
+    """Run one chunk piece by piece; ``write(row0, data)`` receives the recorded rows (rows, n, C) in
+    order.  Returns (t, names, failures with global member indices, units)."""
     if job.threads:
         try:
             import numba
@@ -124,11 +165,25 @@ def run_chunk(job: _Job):
                     backend=job.backend, seed=_chunk_seed(job.seed, job.start))
     _apply_init(sim, job.init, job.start)
     _apply_members(sim, job.members, job.start)
-    res = sim.simulate(job.duration, record_dt=job.record_dt,
-                       channels=None if job.channels is None else list(job.channels),
-                       schedule=None if job.schedule is None else [(t, dict(c)) for t, c in job.schedule])
+    channels = list(layout.channels) if job.channels is None else list(job.channels)
+    schedule = [(t, dict(c)) for t, c in job.schedule or ()]
+    times, res = [], None
+    for i, (t0, t1) in enumerate(_pieces(job, len(channels))):
+        # an entry at a piece boundary belongs to the piece that ends there (as in one long run)
+        sched = [(t, c) for t, c in schedule if (t <= t1 + 1e-12 if i == 0 else t0 + 1e-12 < t <= t1 + 1e-12)]
+        res = sim.simulate(t1 - t0, record_dt=job.record_dt, channels=channels, schedule=sched)
+        skip = 0 if i == 0 else 1          # the first row repeats the previous piece's last one
+        write(len(times), res.data[skip:])
+        times.extend(res.t[skip:])
     fails = [Failure(f.member + job.start, f.time, f.block) for f in res.failures]
-    return res.t, res.names, res.data, fails, res.units
+    return np.array(times), res.names, fails, res.units
+
+
+def run_chunk(job: _Job):
+    """A whole chunk in memory: (t, names, data (T, n, C), failures, units) (what a dask task returns)."""
+    parts = []
+    t, names, fails, units = simulate_chunk(job, lambda row0, d: parts.append(d.copy()))
+    return t, names, np.concatenate(parts), fails, units
 
 
 def _chunks(n: int, size: int):
@@ -153,7 +208,7 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
     if not (duration > 0 and math.isfinite(duration)):
         raise RobofishError(f"duration must be a positive number of seconds, got {duration}")
     n = len(members)
-    size = int(chunk_size) if chunk_size else min(n, DEFAULT_CHUNK)
+    size = int(chunk_size) if chunk_size else default_chunk_size(n)
     if size < 1:
         raise RobofishError(f"chunk_size must be >= 1, got {chunk_size}")
     assembly = str(assembly)
@@ -162,38 +217,83 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
     layout = _layout(assembly, overrides)
     names = list(layout.channels) if channels is None else list(channels)
     sched = None if schedule is None else tuple((float(t), tuple(dict(c).items())) for t, c in schedule)
+    every = record_dt / dt
+    if abs(every - round(every)) > 1e-6 or round(every) < 1:
+        raise RobofishError(f"record interval {record_dt} s must be a multiple of dt = {dt} s")
     jobs = [_Job(assembly, overrides, tuple(members[a:b]), a, float(duration), float(dt), float(record_dt),
                  None if channels is None else tuple(channels), sched, dict(init) if init else None,
                  backend, int(seed), integrator) for a, b in _chunks(n, size)]
+    _check_members(members, layout)
     _check_job(jobs[0], layout)
+    for nm in names:
+        if nm not in layout.channels:
+            raise RobofishError(f"unknown output channel '{nm}' (channels: {', '.join(layout.channels)})")
+    shape = (_n_records(duration, dt, record_dt), n, len(names))
+    if out is not None and tuple(out.shape) != shape:
+        raise RobofishError(f"out array has shape {tuple(out.shape)}, expected {shape} (T, N, channels)")
+    data = out if out is not None else np.empty(shape)
     if scheduler is None:
-        parts = _run_local(jobs, progress)
+        meta = _run_local(jobs, progress, data)
     else:
-        parts = _run_dask(jobs, scheduler, progress)
-    return _assemble(parts, jobs, names, out)
+        meta = _run_dask(jobs, scheduler, progress, data)
+    t, _, _, units = meta[0]
+    failures = sorted((f for m in meta.values() for f in m[2]), key=lambda f: f.member)
+    return Result(t, names, data, failures, units)
+
+
+def _check_members(members, layout):
+    """Every member's keys and values, before any work is sent out (one line naming the member)."""
+    inputs = layout.diagram.inputs
+    decls = {}
+    for i, m in enumerate(members):
+        for k, v in m.items():
+            x = _number(v, k, i)
+            if k in inputs:
+                si = inputs[k]
+                if x.size != 1 or not np.isfinite(x) or not si.min <= float(x) <= si.max:
+                    raise MemberError(f"member {i}: input {k} = {v!r} {si.unit} is not a number in "
+                                      f"[{si.min:g}, {si.max:g}] {si.unit}")
+                continue
+            if "." not in k:
+                raise MemberError(f"member {i}: unknown key '{k}' (inputs: {', '.join(inputs)}; or block.param)")
+            if k not in decls:
+                try:
+                    decls[k] = layout.param_decl(k)[1]
+                except RobofishError as e:
+                    raise MemberError(f"member {i}: {e}") from None
+            try:
+                decls[k].check(x, f"{k.split('.')[0]}.")
+            except ValueError as e:
+                raise MemberError(f"member {i}: {e}") from None
 
 
 def _check_job(job: _Job, layout):
-    """Validate inputs, parameters and schedule of one member cheaply (numpy backend, no stepping)."""
+    """Initial states and schedule, on one member (numpy backend, no stepping)."""
     sim = Simulator(layout, batch=1, dt=job.dt, backend="numpy")
     _apply_init(sim, job.init, 0)
-    _apply_members(sim, job.members[:1], job.start)
     for t, cmd in job.schedule or ():
-        sim.set_inputs(**dict(cmd))
+        try:
+            sim.set_inputs(**dict(cmd))
+        except CommandError as e:
+            raise CommandError(f"schedule at t = {t:g} s: {e}") from None
 
 
-def _run_local(jobs, progress):
+def _run_local(jobs, progress, data):
     from tqdm import tqdm
 
-    parts = {}
-    total = sum(len(j.members) for j in jobs)
-    with tqdm(total=total, unit="fish", desc="batch", disable=not progress or len(jobs) < 2,
-              leave=False) as bar:
+    meta = {}
+    total = sum(len(j.members) for j in jobs) * jobs[0].duration
+    fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} fish·s [{elapsed}<{remaining}]"
+    with tqdm(total=total, desc="batch", bar_format=fmt, disable=not progress, leave=False) as bar:
         for j in jobs:
-            parts[j.start] = run_chunk(j)
-            bar.update(len(j.members))
-    return parts
+            a, b = j.start, j.start + len(j.members)
 
+            def write(row0, d, a=a, b=b, j=j):
+                data[row0:row0 + len(d), a:b, :] = d
+                bar.update((len(d) - (row0 == 0)) * j.record_dt * (b - a))
+
+            meta[j.start] = simulate_chunk(j, write)
+    return meta
 
 def _client(scheduler):
     from distributed import Client, LocalCluster
@@ -213,7 +313,7 @@ def _client(scheduler):
     raise RobofishError(f"scheduler must be None, 'local' or an address like tcp://host:8786, got {scheduler!r}")
 
 
-def _run_dask(jobs, scheduler, progress):
+def _run_dask(jobs, scheduler, progress, data):
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -221,35 +321,20 @@ def _run_dask(jobs, scheduler, progress):
     try:
         # one numba thread per dask worker thread: the workers already fill the cores
         jobs = [_Job(**{**j.__dict__, "threads": 1}) for j in jobs]
-        futures = {client.submit(run_chunk, j, retries=3, pure=False): j
-                   for j in jobs}
-        parts = {}
+        # retries: a chunk whose worker died (or that raised) is run again elsewhere
+        futures = {client.submit(run_chunk, j, retries=3, pure=False): j for j in jobs}
+        meta = {}
         total = sum(len(j.members) for j in jobs)
         with tqdm(total=total, unit="fish", desc="batch (dask)", disable=not progress, leave=False) as bar:
             for fut in as_completed(futures):
-                j = futures[fut]
-                parts[j.start] = fut.result()
+                j = futures.pop(fut)
+                t, names, d, fails, units = fut.result()
+                data[:, j.start:j.start + len(j.members), :] = d
+                meta[j.start] = (t, names, fails, units)
                 bar.update(len(j.members))
                 fut.release()
-        return parts
+        return meta
     finally:
         if cluster is not None:
             client.close()
             cluster.close()
-
-
-def _assemble(parts, jobs, names, out) -> Result:
-    first = parts[jobs[0].start]
-    t, units = first[0], first[4]
-    n = sum(len(j.members) for j in jobs)
-    shape = (len(t), n, len(names))
-    if out is not None and tuple(out.shape) != shape:
-        raise RobofishError(f"out array has shape {tuple(out.shape)}, expected {shape}")
-    data = out if out is not None else np.empty(shape)
-    failures = []
-    for j in jobs:
-        _, _, d, fails, _ = parts.pop(j.start)
-        data[:, j.start:j.start + len(j.members), :] = d
-        failures.extend(fails)
-    failures.sort(key=lambda f: f.member)
-    return Result(t, names, data, failures, units)
