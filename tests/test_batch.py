@@ -1,0 +1,100 @@
+"""Batched runs: compiled vs pure-numpy path, batch vs single runs, divergence isolation, streaming."""
+import numpy as np
+import pytest
+
+from robofish.simulator import Simulator
+from robofish.sims import runner
+from robofish.sims.runner import MemberError, run_batch
+
+# members that exercise every fin, offsets, a parameter change and the strike-moment model
+MEMBERS = [
+    {"f": 1.0, "P3": 15.0},
+    {"f": 1.5, "P1": 15.0, "P2": 15.0, "O1": -45.0, "O2": -45.0},
+    {"f": 1.2, "P1": 20.0, "P2": 10.0, "P3": 25.0, "O3": 20.0, "hydro3.c_L1": 1.1},
+    {"f": 0.8, "P1": 30.0, "O2": 30.0, "hull.strike_model": 0.0, "body.inertia": [0.03, 0.1, 0.12]},
+]
+
+
+def _single(layout, member, duration, backend="compiled", record_dt=0.01):
+    sim = Simulator(layout, batch=1, backend=backend)
+    for k, v in member.items():
+        if "." in k:
+            sim.set_param(k, v)
+        else:
+            sim.set_input(k, v)
+    return sim.simulate(duration, record_dt=record_dt)
+
+
+def test_compiled_and_numpy_paths_give_the_same_trajectories(layout):
+    fast = run_batch("robofish", MEMBERS, 1.0, record_dt=0.01, progress=False)
+    slow = run_batch("robofish", MEMBERS, 1.0, record_dt=0.01, backend="numpy", progress=False)
+    assert fast.data.shape == slow.data.shape == (101, len(MEMBERS), len(layout.channels))
+    # the fish really moved and turned: a test of a frozen model would pass trivially
+    assert np.all(np.abs(fast["X"][-1]) > 1e-5) and np.abs(fast["yaw"][-1]).max() > 0.1
+    for j, name in enumerate(fast.names):
+        a, b = fast.data[:, :, j], slow.data[:, :, j]
+        scale = max(np.abs(b).max(), 1e-12)
+        assert np.abs(a - b).max() <= 1e-9 * scale, name
+
+
+def test_a_batch_gives_each_member_its_single_run(layout):
+    res = run_batch("robofish", MEMBERS, 2.0, record_dt=0.01, chunk_size=3, progress=False)
+    assert not res.failures
+    for i, m in enumerate(MEMBERS):
+        one = _single(layout, m, 2.0)
+        np.testing.assert_array_equal(res.data[:, i, :], one.data[:, 0, :], err_msg=f"member {i}")
+    # and the members differ from each other (the per-member values were applied)
+    assert len({round(float(x), 9) for x in res["X"][-1]}) == len(MEMBERS)
+
+
+def test_a_diverging_member_is_reported_and_spares_the_others(layout):
+    members = MEMBERS[:2] + [{"f": 1.0, "P3": 15.0, "hydro3.c_L1": 1e12}] + MEMBERS[2:]
+    res = run_batch("robofish", members, 1.0, record_dt=0.01, chunk_size=2, progress=False)
+    assert [f.member for f in res.failures] == [2]
+    bad = res.failures[0]
+    assert 0.0 <= bad.time < 1.0 and bad.block
+    assert np.isnan(res.data[res.t > bad.time + 1e-9, 2, :]).all()
+    for i in (0, 1, 3, 4):
+        assert np.isfinite(res.data[:, i, :]).all()
+        one = _single(layout, members[i], 1.0)
+        np.testing.assert_array_equal(res.data[:, i, :], one.data[:, 0, :])
+
+
+def test_schedule_and_initial_state_apply_to_every_member(layout):
+    sched = [(0.5, {"O3": 30.0})]
+    init = {"body.V": [0.05, 0.0, 0.0]}
+    res = run_batch("robofish", MEMBERS[:2], 1.0, record_dt=0.01, schedule=sched, init=init, progress=False)
+    sim = Simulator(layout, batch=1)
+    sim.set_initial("body.V", [0.05, 0.0, 0.0])
+    sim.set_inputs(f=1.0, P3=15.0)
+    one = sim.simulate(1.0, record_dt=0.01, schedule=sched)
+    np.testing.assert_array_equal(res.data[:, 0, :], one.data[:, 0, :])
+    assert res["Vx"][0, 1] == pytest.approx(0.05)
+
+
+def test_recording_streams_into_a_memmap_piece_by_piece(tmp_path, monkeypatch, layout):
+    whole = run_batch("robofish", MEMBERS, 1.0, record_dt=0.01, channels=["X", "yaw"], progress=False)
+    monkeypatch.setattr(runner, "PIECE_BYTES", 500)   # force many pieces
+    job = runner._Job("robofish", (), tuple(MEMBERS), 0, 1.0, 1e-3, 0.01, ("X", "yaw"), None, None, "compiled", 0)
+    assert len(runner._pieces(job, 2)) > 5
+    out = np.lib.format.open_memmap(tmp_path / "rec.npy", mode="w+", shape=whole.data.shape)
+    res = run_batch("robofish", MEMBERS, 1.0, record_dt=0.01, channels=["X", "yaw"], out=out,
+                    progress=False)
+    assert res.data is out
+    np.testing.assert_array_equal(np.load(tmp_path / "rec.npy"), whole.data)
+    np.testing.assert_allclose(res.t, whole.t)
+
+
+@pytest.mark.parametrize("member, words", [
+    ({"f": 9.0}, ["member 1", "f", "[0, 5]"]),
+    ({"hydro3.S": -1.0}, ["member 1", "hydro3.S", "lower bound"]),
+    ({"speed": 1.0}, ["member 1", "unknown key 'speed'"]),
+    ({"nofin.S": 1.0}, ["member 1", "nofin"]),
+    ({"f": "fast"}, ["member 1", "not a number"]),
+])
+def test_bad_members_are_named_in_one_line(member, words):
+    with pytest.raises(MemberError) as e:
+        run_batch("robofish", [{"f": 1.0}, member], 1.0, progress=False)
+    msg = str(e.value)
+    assert "\n" not in msg and all(w in msg for w in words), msg
+    assert isinstance(e.value, ValueError)   # callers that catch ValueError for bad parameters still do
