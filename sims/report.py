@@ -69,7 +69,7 @@ def run_all(sets, quick: bool, progress: bool):
         runs = {}
         for name in tqdm(names, desc=f"scenarios ({label})", disable=not progress, leave=False):
             sc = scen[name]
-            runs[name] = S.run_scenario(sc, asm, label=label,
+            runs[name] = S.run_scenario(sc, asm, label=label, strict=False,
                                         duration=min(sc.duration, QUICK_SCENARIO_S) if quick else None)
         t1 = time.perf_counter()
         parts = [p for name in W.PRESETS for p in W.preset(name, quick)]
@@ -191,6 +191,10 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
         for lab in labels:
             h.append(f"<figure><img src='{name}-{slug[lab]}.png'><figcaption>{html.escape(lab)}</figcaption></figure>")
         h.append("</div>")
+        for lab in labels:
+            if results[lab]["runs"][name].failure:
+                h.append(f"<p class='note'>{html.escape(lab)}: {html.escape(results[lab]['runs'][name].failure)}"
+                         "; its metrics are n/a.</p>")
         mt = "".join(f"<th>{html.escape(l)}</th>" for l in labels)
         h.append(f"<table><tr><th>metric</th><th>unit</th>{mt}</tr>")
         for m in results[labels[0]]["runs"][name].metrics:
@@ -209,6 +213,12 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
                      f"{W.DURATION[quick]:g} s per member.  CSV: "
                      + ", ".join(f"<a href='sweep-{part.name}-{slug[l]}.csv'>{html.escape(l)}</a>" for l in labels)
                      + "</p>")
+            k = [pr.part.name for pr in results[labels[0]]["sweeps"]].index(part.name)
+            for lab in labels:
+                t = results[lab]["sweeps"][k].table
+                nf, steady = int(t["failed"].sum()), float(np.isfinite(t["t_steady"]).mean())
+                h.append(f"<p>{html.escape(lab)}: {100 * steady:.0f} % of the members reached a steady state"
+                         + (f"; <b>{nf} diverged</b> (metrics n/a)" if nf else "") + ".</p>")
             fig = part.title.split(":")[0]
             h.append(claims_table(fig) if fig not in {sc.figure for sc in scen.values()} else "")
         h.append(f"<figure><img src='{fn}'><figcaption>{m}: {METRICS[m][1]}</figcaption></figure>")

@@ -196,10 +196,13 @@ class Run:
     metrics: dict
     claims: list
     wall: float
+    failure: str = ""     # set when the run diverged (strict=False)
 
 
 def run_scenario(sc: Scenario, assembly="robofish", overrides=(), label=None, progress=False,
-                 duration=None) -> Run:
+                 duration=None, strict=True) -> Run:
+    """Run one scenario.  A diverging run raises SimulationError, or with ``strict=False`` comes back
+    with NaN metrics, every claim not reproduced and ``failure`` saying where it diverged."""
     from robofish.assembly import load_layout
     from robofish.sims.runner import run_batch
 
@@ -210,8 +213,13 @@ def run_scenario(sc: Scenario, assembly="robofish", overrides=(), label=None, pr
                     schedule=sc.schedule or None, init=pose_init(layout, sc.initial),
                     overrides=tuple(overrides), progress=progress)
     wall = time.perf_counter() - t0
-    res.raise_for_failures()
     cols = res.member(0)
+    if res.failures:
+        if strict:
+            res.raise_for_failures()
+        metrics = {m: math.nan for m in (sc.metrics or METRICS)}
+        return Run(sc, label or str(assembly), cols, metrics, evaluate_claims(sc.claims, metrics), wall,
+                   failure=str(res.failures[0]))
     metrics = summarize(cols, sc.f, sc.metrics or None)
     return Run(sc, label or str(assembly), cols, metrics, evaluate_claims(sc.claims, metrics), wall)
 

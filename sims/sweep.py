@@ -450,7 +450,9 @@ def run(args) -> int:
               f"({n * duration / wall:.0f} fish-s per wall-s)")
         for pr in results:
             ok = np.isfinite(pr.table["t_steady"]).mean()
-            print(f"  {pr.part.name}: {len(pr.rows)} points, {100 * ok:.0f} % reached a steady state")
+            nf = int(pr.table["failed"].sum())
+            print(f"  {pr.part.name}: {len(pr.rows)} points, {100 * ok:.0f} % reached a steady state"
+                  + (f", {nf} diverged (metrics NaN)" if nf else ""))
         for c in claims:
             print(f"  [{c['verdict']}] {c['figure']}: {c['claim']}: {c['shown']} (target {c['target']})")
         print(f"wrote {args.out}/ (sweep.csv, " + ", ".join(f.name for f in files) + ")")
