@@ -282,7 +282,7 @@ class FishScene:
     """The scene nodes of one fish in its tank, and :meth:`show` to pose them from a :class:`Frame`."""
 
     TRAIL_POINTS = 400
-    TRAIL_COLOR = np.array([230, 60, 40])
+    TRAIL_COLOR = np.array([120, 40, 200])  # violet: nothing else in the scene has it
     TRAIL_FADED = np.array([200, 220, 235])
 
     def __init__(self, server, geom: FishGeometry, force_scale: float = 1.0):

@@ -1,0 +1,137 @@
+"""The viewer in a real browser: a real server and headless Debian Chromium through playwright.
+
+One session on purpose (one server, one browser): each SwiftShader frame is expensive on 2 cores.
+"""
+import os
+import shutil
+import tempfile
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+sync_api = pytest.importorskip("playwright.sync_api")
+
+from robofish.assembly import load_layout  # noqa: E402
+from robofish.web_viewer.app import ViewerApp  # noqa: E402
+from robofish.web_viewer.scene import BODY_COLOR  # noqa: E402
+
+CHROMIUM = "/usr/bin/chromium"
+PANEL_WIDTH = 340  # viser's control panel on the right
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")]
+
+
+def wait_for(cond, timeout, what):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def fish_pixels(png: bytes) -> int:
+    """Pixels of the fish's orange (lit anywhere from shadow to highlight), not of tank or GUI."""
+    from io import BytesIO
+    from PIL import Image
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(int)
+    if img.shape[1] > PANEL_WIDTH + 100:  # the 3D view only: not the GUI panel, notices or axes gizmo
+        img = img[:, 80:img.shape[1] - PANEL_WIDTH]
+        img[:200, :260] = 255
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    hue_like_body = (r > 90) & (r - g > 0.25 * r) & (g - b > 0.15 * r) & (r - b > 0.5 * r)
+    return int(hue_like_body.sum())
+
+
+def test_body_colour_is_what_the_pixel_check_looks_for():
+    from io import BytesIO
+    from PIL import Image
+    for shade in (0.45, 0.7, 1.0):
+        buf = BytesIO()
+        Image.new("RGB", (10, 10), tuple(int(c * shade) for c in BODY_COLOR)).save(buf, "PNG")
+        assert fish_pixels(buf.getvalue()) == 100
+    for other in ((205, 195, 160), (255, 255, 255), (34, 139, 230), (70, 150, 220), (120, 120, 120),
+                  (120, 40, 200), (230, 60, 40), (250, 190, 60)):
+        buf = BytesIO()
+        Image.new("RGB", (10, 10), other).save(buf, "PNG")
+        assert fish_pixels(buf.getvalue()) == 0, other
+
+
+def mean_yaw_rate(app, seconds):
+    """Mean dψ/dt [deg/s] over ``seconds`` of simulated time (whole beats average the tail's wiggle)."""
+    t0, y0 = app.frame.t, app.frame.channels["yaw"]
+    wait_for(lambda: app.frame.t >= t0 + seconds, 60, f"{seconds} s of simulated time")
+    t1, y1 = app.frame.t, app.frame.channels["yaw"]
+    return (y1 - y0) / (t1 - t0)
+
+
+def test_browser_session(tmp_path):
+    start = time.monotonic()
+    app = ViewerApp(load_layout("robofish"), port=0).start()
+    profile = tempfile.mkdtemp(prefix="robofish-chromium-")
+    try:
+        with sync_api.sync_playwright() as p:
+            ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
+                                                       args=FLAGS, viewport={"width": 800, "height": 560})
+            page = ctx.new_page()
+            page.goto(app.url)
+            print(f'{time.monotonic() - start:6.1f} s: the page connect')
+            # --- the page connects
+            page.get_by_text("Connected").first.wait_for(timeout=60_000)
+            wait_for(lambda: len(app.server.get_clients()) == 1, 30, "the server to see the client")
+            print(f'{time.monotonic() - start:6.1f} s: the screenshot s')
+            # --- the screenshot shows the fish: its orange is there, and goes when the fish is hidden
+            shot = tmp_path / "view.png"
+            wait_for(lambda: fish_pixels(page.screenshot(path=shot, timeout=120_000)) > 800, 180, f"the fish's colour on screen ({shot})")
+            app.scene.fish.visible = False
+            wait_for(lambda: fish_pixels(page.screenshot(path=shot, timeout=120_000)) < 50, 180, f"the fish's colour to go ({shot})")
+            app.scene.fish.visible = True
+
+            print(f'{time.monotonic() - start:6.1f} s: moving a slider')
+            # --- moving a slider changes the simulated command
+            slider_id = page.locator("label", has_text="P3 [deg]").get_attribute("for")
+            thumb = page.locator(f'[id="{slider_id}"] [role="slider"]')
+            thumb.focus()
+            page.keyboard.press("End")
+            for _ in range(3):
+                page.keyboard.press("ArrowLeft")
+            wait_for(lambda: app.sim.inputs()["P3"][0] == 87.0, 30, "P3 to reach 87 deg in the simulator")
+
+            print(f'{time.monotonic() - start:6.1f} s: preset buttons')
+            # --- preset buttons change the motion: the yaw rate flips sign between the two turns
+            app.set_speed(4.0)
+            page.get_by_role("button", name="Turn left").click()
+            wait_for(lambda: app.sim.inputs()["O3"][0] == -30.0, 30, "the Turn left preset to arrive")
+            assert app.sim.inputs()["P3"][0] == 15.0
+            mean_yaw_rate(app, 3.0)  # let the CPG and the body settle into the turn
+            left = mean_yaw_rate(app, 3.0)
+            page.get_by_role("button", name="Turn right").click()
+            wait_for(lambda: app.sim.inputs()["O3"][0] == 30.0, 30, "the Turn right preset to arrive")
+            mean_yaw_rate(app, 3.0)
+            right = mean_yaw_rate(app, 3.0)
+            assert left < -0.3 and right > 0.3, (left, right)
+
+            print(f'{time.monotonic() - start:6.1f} s: two clients')
+            # --- two clients at once; one leaving harms nothing
+            second = ctx.new_page()
+            second.goto(app.url)
+            second.get_by_text("Connected").first.wait_for(timeout=60_000)
+            wait_for(lambda: len(app.server.get_clients()) == 2, 30, "two clients")
+            second.get_by_role("button", name="Forward").click()
+            wait_for(lambda: app.sim.inputs()["O3"][0] == 0.0, 30, "the second tab's preset to arrive")
+            wait_for(lambda: page.locator(f'[id="{slider_id}"] [role="slider"]').get_attribute("aria-valuenow")
+                     == "15", 30, "the first tab's slider to follow the second tab's preset")
+            second.close()
+            wait_for(lambda: len(app.server.get_clients()) == 1, 30, "the closed tab to be dropped")
+            frames, t = app.frames_published, app.frame.t
+            wait_for(lambda: app.frames_published > frames + 10 and app.frame.t > t, 30, "streaming to go on")
+            assert app._thread.is_alive() and app.error is None
+            ctx.close()
+    finally:
+        app.stop()
+        shutil.rmtree(profile, ignore_errors=True)
+    assert not app._thread.is_alive()
