@@ -8,12 +8,13 @@ P1 = P2 = 15°, O1 = O2 = -45°): simulated V_x = 0.122 m/s, V_z = -0.051 m/s (m
 They are fitted with :mod:`robofish.sims.identify` in stages of growing freedom:
 
 1. ``table-ii``: the paper's pectoral group {c_L1, c_L2, c_D0, c_D1, c_D2} (both pectorals tied)
-   inside Table II's bounds, which is what Section IV-A did;
-2. ``widened``: the same coefficients with bounds widened beyond Table II, plus the pectoral fin area
+   inside Table II's bounds, which is what Section IV-A did (those bounds admit negative drag);
+2. ``physical``: the same with c_D0, c_D1 >= 0, so the fin drag is never negative;
+3. ``widened``: the same coefficients with bounds widened beyond Table II, plus the pectoral fin area
    S (tied) allowed up to 10x the printed value - an explicit departure from the paper.
 
-The first stage that reaches both targets within 2 sigma is shipped; if none does, the closest
-(lowest cost) is shipped and labelled as such.  The stated trends that are not fitted (pitch sign in
+The first physically admissible stage (drag never negative) that reaches both targets within
+2 sigma is shipped; if none does, the closest admissible one (lowest cost), labelled as such.  The stated trends that are not fitted (pitch sign in
 Fig. 9a, Fig. 9b's V_x/V_z vs offset, backward vs forward speed, the spiral's 60 s descent) are
 evaluated for the printed and the calibrated set and written to the JSON as checks.
 """
@@ -42,14 +43,19 @@ MEASURED = {"Vx": 0.133, "Vz": -0.045}  # Fig. 9a, experiment
 
 _PECTORAL = ident.GROUPS["pectoral"]
 _S = "hydro1.S+hydro2.S"
+_PHYSICAL = {_PECTORAL[2]: (0.0, 1.0), _PECTORAL[3]: (0.0, 1.0)}  # c_D0, c_D1 >= 0: drag never negative
 STAGES = [
-    {"name": "table-ii", "params": _PECTORAL, "bounds": {},
-     "why": "the paper's pectoral group inside Table II's bounds (Section IV-A)"},
-    {"name": "widened", "params": _PECTORAL + [_S],
-     "bounds": {_PECTORAL[0]: (-3.0, 3.0), _PECTORAL[1]: (-6.0, 6.0), _PECTORAL[2]: (-1.0, 2.0),
-                _PECTORAL[3]: (-3.0, 3.0), _PECTORAL[4]: (0.0, 6.0), _S: (0.0056, 0.056)},
-     "why": "pectoral coefficients with bounds widened about 2-3x beyond Table II, and the pectoral "
-            "fin area S up to 10x the printed 0.0056 m^2 (explicitly beyond the paper)"},
+    {"name": "table-ii", "params": _PECTORAL, "bounds": {}, "physical": False,
+     "why": "the paper's pectoral group inside Table II's bounds (Section IV-A); those bounds allow "
+            "c_D0, c_D1 down to -1, i.e. a drag that pushes the fin along the flow"},
+    {"name": "physical", "params": _PECTORAL, "bounds": dict(_PHYSICAL), "physical": True,
+     "why": "the pectoral group inside Table II with c_D0, c_D1 >= 0, so that the drag "
+            "c_D0 + c_D1 a + c_D2 a^2 is never negative"},
+    {"name": "widened", "params": _PECTORAL + [_S], "physical": True,
+     "bounds": {_PECTORAL[0]: (-3.0, 3.0), _PECTORAL[1]: (-6.0, 6.0), _PECTORAL[2]: (0.0, 2.0),
+                _PECTORAL[3]: (0.0, 3.0), _PECTORAL[4]: (0.0, 6.0), _S: (0.0056, 0.056)},
+     "why": "non-negative drag, lift/drag bounds widened 2-3x beyond Table II, and the pectoral fin "
+            "area S up to 10x the printed 0.0056 m^2 (explicitly beyond the paper)"},
 ]
 
 
@@ -102,9 +108,14 @@ def checks(sets: dict, progress=False) -> dict:
     out = {}
     for label, ov in sets.items():
         members = [{**cmd, **ov} for _, cmd, _ in cases]
-        res = run_batch("robofish", members, DURATION, record_dt=0.05, channels=["Vx", "Vz", "pitch"],
-                        progress=progress)
+        res = run_batch("robofish", members, DURATION, record_dt=0.05,
+                        channels=["Vx", "Vz", "pitch", "X", "Y", "Z"], progress=progress)
         vx, vz, pitch = (_steady(res, c, WINDOW) for c in ("Vx", "Vz", "pitch"))
+        # the paper's speeds may be inertial (camera: horizontal, pressure sensor: vertical)
+        i0, i1 = (int(np.argmin(np.abs(res.t - w))) for w in WINDOW)
+        span = res.t[i1] - res.t[i0]
+        horizontal = np.hypot(res["X"][i1] - res["X"][i0], res["Y"][i1] - res["Y"][i0]) / span
+        vertical = (res["Z"][i1] - res["Z"][i0]) / span
         spiral = run_batch("robofish", [{"f": 1.1, "P1": 10.0, "P2": 10.0, "O1": 8.0, "O2": 8.0, "O3": 35.0, **ov}],
                            60.0, record_dt=0.1, channels=["Z"], progress=False)
         d_vx = vx[1:1 + len(offsets)]
@@ -114,6 +125,8 @@ def checks(sets: dict, progress=False) -> dict:
         out[label] = {
             "fig9a_Vx": float(vx[0]), "fig9a_Vz": float(vz[0]), "fig9a_pitch_deg": float(pitch[0]),
             "fig9a_pitch_positive (paper: yes)": bool(pitch[0] > 0),
+            "fig9a_inertial_horizontal_speed": float(horizontal[0]),
+            "fig9a_inertial_vertical_speed_dZdt": float(vertical[0]),
             "fig9b_offsets_deg": offsets, "fig9b_Vx": [float(v) for v in d_vx], "fig9b_Vz": [float(v) for v in d_vz],
             "fig9b_Vx_decreases_with_offset (paper: yes)": bool(np.all(np.diff(d_vx) < 0)),
             "fig9b_Vz_increases_with_offset (paper: yes)": bool(np.all(np.diff(d_vz) > 0)),
@@ -155,10 +168,13 @@ def write_yaml(chosen, path=OUT_YAML):
             where = (f"Table II [{tb[0]:g}, {tb[1]:g}]" + (f", {p['beyond_table_ii']:.3g} beyond it"
                                                             if p["beyond_table_ii"] else ", inside it")
                      if tb else "not in Table II")
-            note = (f"printed {p['start']:g}; fit ± {p['std']:.2g} (1 sigma); searched "
+            fit = (f"fit ± {p['std']:.2g} (1 sigma)" if p["std"] is not None else
+                   f"not identifiable alone ({chosen['n_residuals']} targets, {len(chosen['params'])} parameters)")
+            note = (f"printed {p['start']:g}; {fit}; searched "
                     f"[{p['bounds'][0]:g}, {p['bounds'][1]:g}]; {where}"
                     + ("; AT THE SEARCH BOUND" if p["at_bound"] else ""))
-            by_block.setdefault(block, []).append((pname, p["value"], note))
+            value = min(p["bounds"], key=lambda b: abs(b - p["value"])) if p["at_bound"] else p["value"]
+            by_block.setdefault(block, []).append((pname, value, note))
     for block, items in by_block.items():
         lines += [f"  {block}:", "    params:"]
         for pname, value, note in items:
@@ -167,6 +183,43 @@ def write_yaml(chosen, path=OUT_YAML):
     text = "\n".join(lines) + "\n"
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def plot_stages(summary: dict, path) -> None:
+    """Fig. 9a's V_x, V_z and pitch from rest for the printed set and every stage's fit, with targets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from robofish.io import atomic_path
+    from robofish.sims.runner import run_batch
+
+    sets = [("printed (Table III)", {})] + [
+        (f"{r['stage']}{' (shipped)' if r['stage'] == summary['shipped_stage'] else ''}", overrides_of(r))
+        for r in summary["stages"]]
+    res = run_batch("robofish", [{**ASCEND, **ov} for _, ov in sets], DURATION, record_dt=0.02,
+                    channels=["Vx", "Vz", "pitch"], progress=False)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for j, (label, _) in enumerate(sets):
+        for ax, c in zip(axes, ("Vx", "Vz", "pitch")):
+            ax.plot(res.t, res[c][:, j], lw=1.4 if "shipped" in label else 0.9, label=label,
+                    color="0.5" if j == 0 else f"C{j}")
+    for ax, c in zip(axes[:2], ("Vx", "Vz")):
+        ax.hlines(TARGETS[c], *WINDOW, color="k", lw=2.5, label="paper, simulated")
+        ax.hlines(MEASURED[c], *WINDOW, color="k", lw=1.5, ls="--", label="paper, measured")
+        ax.axhspan(TARGETS[c] - 2 * SIGMA, TARGETS[c] + 2 * SIGMA, color="k", alpha=0.08)
+        ax.set_ylabel(f"{c} [m/s] (body frame)")
+    axes[2].axhline(0, color="k", lw=0.6)
+    axes[2].set_ylabel("pitch [deg] (paper: positive, head up)")
+    for ax in axes:
+        ax.set_xlabel("t [s]")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Fig. 9a ascending (f = 1.5 Hz, P1 = P2 = 15°, O1 = O2 = -45°): printed vs calibrated "
+                 "pectoral parameters; band = target ± 2σ", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
 
 
 def main(argv=None) -> int:
@@ -178,9 +231,15 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=str(OUT_JSON))
     ap.add_argument("--yaml", default=str(OUT_YAML))
     ap.add_argument("--plot", default=str(OUT_PLOT))
+    ap.add_argument("--plot-only", action="store_true", help="redraw the figure from the existing JSON")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     from robofish.io import atomic_path
+
+    if args.plot_only:
+        plot_stages(json.loads(Path(args.json).read_text()), args.plot)
+        print(f"wrote {args.plot}")
+        return 0
 
     progress = not args.quiet
     results, problems = [], {}
@@ -190,12 +249,15 @@ def main(argv=None) -> int:
         print(f"stage {stage['name']}: {stage['why']}", file=sys.stderr)
         problem, rep = fit_stage(stage, args.starts, args.explore, args.seed, progress)
         print(ident.format_report(rep), file=sys.stderr)
+        rep["physical"] = stage["physical"]
         results.append(rep)
         problems[stage["name"]] = problem
-        if rep["reached"]:
+        if rep["reached"] and stage["physical"]:
             break
-    reached = [r for r in results if r["reached"]]
-    chosen = reached[0] if reached else min(results, key=lambda r: r["cost"])
+    # ship the first physically admissible stage that reaches the targets, else the closest one
+    admissible = [r for r in results if r["physical"]] or results
+    reached = [r for r in admissible if r["reached"]]
+    chosen = reached[0] if reached else min(admissible, key=lambda r: r["cost"])
     chk = checks({"printed": {}, "calibrated": overrides_of(chosen)}, progress)
     ch = chosen["runs"][0]["channels"]
     summary = {
@@ -203,7 +265,7 @@ def main(argv=None) -> int:
                         "window_s": list(WINDOW), "model_printed": ch[c]["model_start"],
                         "model_calibrated": ch[c]["model_fit"]} for c in TARGETS},
         "commands": ASCEND, "shipped_stage": chosen["stage"], "reached": chosen["reached"],
-        "parameters": {p["name"]: {k: p[k] for k in ("value", "std", "start", "bounds", "table_ii",
+        "parameters": {p["name"]: {k: p[k] for k in ("value", "std", "std_pseudo_inverse", "start", "bounds", "table_ii",
                                                       "beyond_table_ii", "at_bound")} for p in chosen["params"]},
         "checks": chk, "stages": results,
         "reproduce": "python -m robofish.sims.calibrate " + " ".join(argv if argv is not None else sys.argv[1:]),
@@ -212,7 +274,7 @@ def main(argv=None) -> int:
         tmp.write_text(json.dumps(summary, indent=1))
     write_yaml(chosen, Path(args.yaml))
     if args.plot:
-        ident.plot_fit(problems[chosen["stage"]], chosen, args.plot)
+        plot_stages(summary, args.plot)
     print(json.dumps({"shipped": chosen["stage"], "reached": chosen["reached"],
                       "targets": summary["targets"], "checks": chk}, indent=1))
     print(f"wrote {args.json}, {args.yaml}" + (f", {args.plot}" if args.plot else ""))

@@ -549,7 +549,10 @@ def report_dict(problem, method, best, grid, lsq, unc) -> dict:
         tb = TABLE_II.get(p.coeff.split("[")[0])
         params.append({
             "name": p.name, "slots": [f"{k}[{j}]" if j is not None else k for k, j in p.slots],
-            "value": float(x[i]), "std": float(unc["std"][i]), "start": float(problem.default[i]),
+            "value": float(x[i]), "start": float(problem.default[i]),
+            # a std only where the data determine the parameters; else the pseudo-inverse's, marked so
+            "std": float(unc["std"][i]) if unc["identifiable"] else None,
+            "std_pseudo_inverse": None if unc["identifiable"] else float(unc["std"][i]),
             "bounds": [p.lo, p.hi], "table_ii": list(tb) if tb else None,
             "at_bound": bool(np.isclose(x[i], p.lo, atol=1e-6 * (p.hi - p.lo))
                              or np.isclose(x[i], p.hi, atol=1e-6 * (p.hi - p.lo))),
@@ -625,8 +628,10 @@ def plot_fit(problem: Problem, report: dict, path) -> None:
     for ax in axes.ravel()[len(panels):]:
         ax.axis("off")
     axes.ravel()[0].legend(fontsize=7)
-    fig.suptitle(", ".join(f"{p['name']} = {p['value']:.3g} ± {p['std']:.2g}" for p in report["params"]),
-                 fontsize=8)
+    import textwrap
+
+    fig.suptitle(textwrap.fill(", ".join(f"{p['name']} = {p['value']:.3g}" + (f" ± {p['std']:.2g}" if p["std"] is not None else "")
+                           for p in report["params"]), 60 * ncol), fontsize=8)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format=Path(path).suffix.lstrip(".") or "png")
@@ -639,7 +644,8 @@ def format_report(report: dict) -> str:
         flag = "  (at bound)" if p["at_bound"] else ""
         if p["beyond_table_ii"]:
             flag += f"  ({p['beyond_table_ii']:.3g} beyond Table II)"
-        lines.append(f"{p['name']:32s} {p['value']:10.4g} {p['std']:9.2g} {p['start']:8.3g}  "
+        std = f"{p['std']:9.2g}" if p["std"] is not None else f"{'n/a':>9s}"
+        lines.append(f"{p['name']:32s} {p['value']:10.4g} {std} {p['start']:8.3g}  "
                      f"[{p['bounds'][0]:g}, {p['bounds'][1]:g}]{flag}")
     lines.append(f"cost ½Σr² = {report['cost']:.4g} over {report['n_residuals']} residuals, "
                  f"s² = {report['s2']:.3g} (1 = fits to the stated accuracy), cond(JᵀJ) = "
