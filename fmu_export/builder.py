@@ -118,6 +118,10 @@ import sys
 from pathlib import Path
 
 _PKG = {pkg!r}
+# pythonfmu re-runs this file at every instantiation and then drops one reference to this module's
+# dict too many (findClass: Py_DECREF of the borrowed PyModule_GetDict); one more reference per run
+# keeps the dict alive (without it the third instance in a process crashes).
+globals().setdefault("_DICT_REFS", []).append(globals())
 
 
 def _package_path():

@@ -215,9 +215,12 @@ class FishModel:
         self._refused.pop(name, None)
 
     def fish_reject(self, name: str, error: Exception) -> str:
-        """A refused set: the value is not applied and the next doStep refuses until it is corrected."""
+        """A refused set is not applied.  A refused *input* also makes the next doStep refuse until
+        it is corrected (the host meant the step to run on that value); a refused parameter keeps
+        its previous value."""
         msg = str(error) if isinstance(error, FmuError) else f"{name}: {type(error).__name__}: {error}"
-        self._refused[name] = msg
+        if name in self._layout.diagram.inputs:
+            self._refused[name] = msg
         return msg
 
     def fish_fail(self, what: str, error: Exception) -> str:

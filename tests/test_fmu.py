@@ -1,0 +1,430 @@
+"""The exported FMU in FMI tools: validation, results equal to the native simulator, complete state,
+reset, two instances, refused inputs, the cross-check bundle, libcosimpy and ecos (a C++ host)."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import textwrap
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pythonfmu")
+fmpy = pytest.importorskip("fmpy")
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.fmi2 import FMU2Slave  # noqa: E402
+
+from robofish.assembly import load_layout  # noqa: E402
+from robofish.cli import main as cli_main  # noqa: E402
+from robofish.fmu_export.builder import build_fmu  # noqa: E402
+from robofish.pose import apply_pose  # noqa: E402
+from robofish.simulator import Simulator  # noqa: E402
+
+pytestmark = pytest.mark.fmu
+
+H = 0.01  # communication step
+CMD = {"f": 1.0, "P1": 10.0, "P2": 10.0, "P3": 15.0}
+SCHEDULE = [(0.0, CMD), (1.0, {"f": 1.5, "O3": 10.0})]  # the input signal below, as a native schedule
+
+
+@pytest.fixture(scope="session")
+def fmu(tmp_path_factory):
+    return build_fmu("robofish", tmp_path_factory.mktemp("fmu") / "Robofish.fmu")
+
+
+def native(stop, overrides=(), pose=None, schedule=SCHEDULE, dt=1e-3):
+    sim = Simulator(load_layout("robofish", list(overrides)), batch=1, dt=dt)
+    if pose:
+        apply_pose(sim, pose)
+    res = sim.simulate(stop, record_dt=H, schedule=schedule)
+    res.raise_for_failures()
+    return res
+
+
+class Slave:
+    """A low-level fmpy instance with name-based access, collecting logged messages."""
+
+    def __init__(self, fmu, name="fish", start=None, inputs=CMD):
+        self.md = read_model_description(str(fmu))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
+        self.messages = []
+        self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(fmu)),
+                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        try:
+            self.s.instantiate(loggingOn=True, callbacks=self._callbacks())
+        except Exception as e:
+            raise AssertionError(f"{e}: {self.messages}") from None
+        self.start(start, inputs)
+
+    def _callbacks(self):
+        from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
+            fmi2CallbackFreeMemoryTYPE
+        from fmpy import calloc, free
+
+        def log(env, instance, status, category, message):
+            self.messages.append((status, message.decode()))
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb = cb
+        return cb
+
+    def start(self, start=None, inputs=CMD):
+        self.t = 0.0
+        self.s.setupExperiment(startTime=0.0)
+        self.s.enterInitializationMode()
+        self.set({**(start or {}), **(inputs or {})})
+        self.s.exitInitializationMode()
+
+    def set(self, values):
+        if values:
+            self.s.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
+
+    def get(self, names):
+        return np.array(self.s.getReal([self.vr[n] for n in names]))
+
+    def run(self, until, schedule=()):
+        rows = []
+        while self.t < until - 1e-9:
+            for ts, cmd in schedule:
+                if abs(ts - self.t) < 1e-9:
+                    self.set(cmd)
+            self.s.doStep(self.t, H)
+            self.t = round(self.t + H, 9)
+            rows.append(self.get(self.outputs))
+        return np.array(rows)
+
+    def free(self):
+        self.s.terminate()
+        self.s.freeInstance()
+
+
+def assert_matches_native(rows, names, res, k0=1):
+    """Rows of the FMU at t = k*H (k = k0, k0+1, ...) against the native Result, to 1e-9."""
+    ref = np.column_stack([res[n][:, 0] for n in names])[k0:k0 + len(rows)]
+    scale = np.maximum(1.0, np.abs(ref))
+    err = np.max(np.abs(rows - ref) / scale)
+    assert err < 1e-9, f"FMU differs from the native run by {err:g} (relative)"
+
+
+# --------------------------------------------------------------------------------- validation
+def test_fmpy_validate_finds_no_problems(fmu):
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(fmu)) == []
+
+
+def test_fmutool_check(fmu):
+    exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
+    if not Path(exe).exists():
+        pytest.skip("fmutool (fmu-manipulation-toolbox) is not installed")
+    out = subprocess.run([exe, "-input", str(fmu), "-check"], capture_output=True, text=True, timeout=120)
+    text = out.stdout + out.stderr
+    assert out.returncode == 0, text
+    assert "compliant with FMI-2.0" in text, text
+    assert not [line for line in text.splitlines() if line.startswith(("ERROR", "WARNING"))], text
+
+
+def test_interface_comes_from_the_declarations(fmu):
+    md = read_model_description(str(fmu))
+    v = {x.name: x for x in md.modelVariables}
+    layout = load_layout("robofish")
+    for name, si in layout.diagram.inputs.items():
+        assert v[name].causality == "input" and v[name].unit == si.unit and float(v[name].start) == si.start
+    assert v["f"].min == "0" or float(v["f"].min) == 0.0
+    for name in layout.channels:
+        assert v[name].causality == "output"
+    # every block parameter, vectors element-wise, with unit, bounds and the assembly's value
+    assert float(v["hydro3.S"].start) == 0.00875 and v["hydro3.S"].unit == "m^2" and float(v["hydro3.S"].min) == 0.0
+    assert [float(v[f"body.mass[{i}]"].start) for i in range(3)] == [2.517, 6.257, 6.257]
+    assert v["body.mass[0]"].variability == "tunable" and "added mass" in v["body.mass[0]"].description
+    n_par = sum(layout.blocks[b].param(p).size for b, p in layout.par_offset)
+    assert sum(1 for x in md.modelVariables if x.causality == "parameter") == n_par + 12 + 2  # + pose, dt, seed
+    assert v["initial.yaw"].unit == "deg" and v["dt"].variability == "fixed"
+    assert v["fin1.r[0]"].causality == "local"  # every block output is readable
+    units = {u.name for u in md.unitDefinitions}
+    assert {"m", "deg", "m/s", "deg/s", "kg*m^2"} <= units
+
+
+def test_private_package_and_status_shim_inside(fmu):
+    names = zipfile.ZipFile(fmu).namelist()
+    pkg = {n.split("/")[1] for n in names if n.startswith("resources/robofish_fmu_")}
+    assert len(pkg) == 1
+    pkg = pkg.pop()
+    assert f"resources/{pkg}/blocks/cpg.py" in names and "resources/assembly/robofish.yaml" in names
+    src = zipfile.ZipFile(fmu).read(f"resources/{pkg}/simulator.py").decode()
+    assert "from robofish." not in src and f"from {pkg}.errors import" in src
+    assert {"binaries/linux64/Robofish.so", "binaries/linux64/Robofish_pythonfmu.so"} <= set(names)
+
+
+# ------------------------------------------------------------------------------ against native
+def test_simulate_fmu_with_input_signal_and_overrides_matches_native(fmu):
+    sig = np.array([(0.0, 1.0, 10.0, 10.0, 15.0, 0.0), (1.0, 1.0, 10.0, 10.0, 15.0, 0.0),
+                    (1.0, 1.5, 10.0, 10.0, 15.0, 10.0), (3.0, 1.5, 10.0, 10.0, 15.0, 10.0)],
+                   dtype=[("time", float), ("f", float), ("P1", float), ("P2", float), ("P3", float), ("O3", float)])
+    names = ["X", "Y", "Z", "q0", "q1", "q2", "q3", "yaw", "Vx", "wz", "zeta1", "zeta3"]
+    res = fmpy.simulate_fmu(str(fmu), stop_time=3.0, output_interval=H, input=sig, output=names,
+                            start_values={"hydro3.c_L1": 0.9, "body.mass[0]": 2.7, "initial.yaw": 30.0,
+                                          "initial.Z": 0.5})
+    ref = native(3.0, ["hydro3.c_L1=0.9", "body.mass=[2.7,6.257,6.257]"], {"yaw": 30.0, "Z": 0.5})
+    assert np.allclose(res["time"], ref.t)
+    rows = np.column_stack([res[n] for n in names])
+    assert_matches_native(rows, names, ref, k0=0)
+    assert res["X"][-1] > 0.02 and abs(res["yaw"][0] - 30.0) < 1e-9  # it swam, from the pose given
+
+
+def test_state_save_at_5s_and_restore_is_bit_for_bit(fmu):
+    a = Slave(fmu, "a")
+    a.run(5.0, SCHEDULE)
+    saved = a.s.getFMUstate()
+    blob = a.s.serializeFMUstate(saved)
+    after = a.run(8.0, [(6.0, {"P3": 25.0})])
+    a.s.setFMUstate(saved)  # back to 5 s, in memory
+    a.t = 5.0
+    again = a.run(8.0, [(6.0, {"P3": 25.0})])
+    assert np.array_equal(after, again)
+    a.s.setFMUstate(a.s.deSerializeFMUstate(blob))  # and from bytes
+    a.t = 5.0
+    assert np.array_equal(after, a.run(8.0, [(6.0, {"P3": 25.0})]))
+    a.s.freeFMUstate(saved)
+    a.free()
+    b = Slave(fmu, "uninterrupted")  # one run 0..8 s gives the same numbers as the restored one
+    b.run(5.0, SCHEDULE)
+    assert np.array_equal(after, b.run(8.0, [(6.0, {"P3": 25.0})]))
+    b.free()
+
+
+def test_reset_and_reinstantiate_repeat_the_run(fmu):
+    first = None
+    s = Slave(fmu, "r")
+    for _ in range(3):
+        rows = s.run(0.5, SCHEDULE)
+        if first is None:
+            first = rows
+        assert np.array_equal(rows, first)
+        s.s.reset()
+        s.start()
+    s.free()
+    for k in range(2):
+        s = Slave(fmu, f"again{k}")
+        assert np.array_equal(s.run(0.5, SCHEDULE), first)
+        s.free()
+    assert_matches_native(first, s.outputs, native(0.5))
+
+
+def test_two_instances_with_different_parameters_do_not_interfere(fmu):
+    a = Slave(fmu, "a", start={"hydro3.S": 0.012})
+    b = Slave(fmu, "b")
+    rows_a, rows_b = [], []
+    for k in range(100):  # interleaved steps
+        rows_a.append(a.run(round((k + 1) * H, 9))[0])
+        rows_b.append(b.run(round((k + 1) * H, 9))[0])
+    rows_a, rows_b = np.array(rows_a), np.array(rows_b)
+    assert_matches_native(rows_a, a.outputs, native(1.0, ["hydro3.S=0.012"], schedule=[(0.0, CMD)]))
+    assert_matches_native(rows_b, b.outputs, native(1.0, schedule=[(0.0, CMD)]))
+    assert not np.allclose(rows_a, rows_b)
+    a.free()
+    b.free()
+
+
+def test_coexists_with_host_robofish_and_a_second_robofish_fmu(fmu, tmp_path):
+    import robofish.simulator
+
+    host_file = robofish.simulator.__file__
+    other = build_fmu("robofish", tmp_path / "Fish2.fmu", name="Fish2", overrides=["hydro3.S=0.012"])
+    a, b = Slave(fmu, "first"), Slave(other, "second")
+    ra, rb = a.run(0.3), b.run(0.3)
+    assert not np.allclose(ra, rb)  # each has its own parameters
+    assert_matches_native(rb, b.outputs, native(0.3, ["hydro3.S=0.012"], schedule=[(0.0, CMD)]))
+    assert robofish.simulator.__file__ == host_file  # the host's robofish is untouched
+    assert any(m.startswith("robofish_fmu_") for m in sys.modules)
+    a.free()
+    b.free()
+
+
+# ------------------------------------------------------------------------------------- refusals
+def _refused(slave, call, *args):
+    with pytest.raises(FMICallException) as e:
+        call(*args)
+    assert e.value.status == 3  # fmi2Error, not fatal: the instance lives on
+    return slave.messages[-1][1]
+
+
+def test_bad_inputs_return_error_status_with_a_message_naming_variable_and_time(fmu):
+    s = Slave(fmu, "bad")
+    s.run(0.5)
+    msg = _refused(s, s.set, {"f": float("nan")})
+    assert "input f" in msg and "t = 0.5 s" in msg
+    msg = _refused(s, s.s.doStep, s.t, H)  # the refused value is not used: the step is refused too
+    assert "f" in msg and "t = 0.5 s" in msg
+    s.set({"f": 1.0})  # a good value clears it
+    s.run(0.6)
+    assert "input f = -1" in _refused(s, s.set, {"f": -1.0})
+    s.set({"f": 1.0})
+    msg = _refused(s, s.set, {"hydro3.S": -0.1})
+    assert "hydro3.S" in msg and "lower bound" in msg and "t = 0.6 s" in msg
+    msg = _refused(s, s.set, {"dt": 1e-4})  # fixed parameters only before initialisation
+    assert "dt" in msg and "before initialisation" in msg
+    s.run(0.7)  # still healthy
+    s.free()
+
+
+def test_step_after_a_divergence_is_refused(fmu):
+    s = Slave(fmu, "diverge", start={"hull.C_D": 1e6}, inputs={"f": 3.0, "P3": 80.0})
+    msg = _refused(s, s.run, 1.0)
+    assert "diverged" in msg
+    msg = _refused(s, s.s.doStep, s.t, H)
+    assert "already failed" in msg and "diverged" in msg
+    s.s.reset()  # a reset recovers the instance
+    s.start(inputs=CMD)
+    s.run(0.1)
+    s.free()
+
+
+def test_out_of_bounds_start_value_is_refused_before_initialisation(fmu):
+    md = read_model_description(str(fmu))
+    with pytest.raises(Exception) as e:
+        fmpy.simulate_fmu(str(fmu), stop_time=0.1, output_interval=H, start_values={"body.mass[1]": -3.0})
+    assert "status 3" in str(e.value) or "error" in str(e.value).lower()
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+
+
+# ------------------------------------------------------------------------------- cross-check
+def test_crosscheck_bundle_verifies_with_fmpy_band(tmp_path, capsys):
+    d = tmp_path / "xc"
+    assert cli_main(["export-fmu", "robofish", "--crosscheck", str(d), "--stop-time", "2"]) == 0
+    for f in ("Robofish.fmu", "Robofish_in.csv", "Robofish_ref.csv", "Robofish_ref.opt"):
+        assert (d / f).is_file()
+    assert cli_main(["export-fmu", "--verify", str(d)]) == 0
+    assert "inside fmpy's reference band" in capsys.readouterr().out
+    # a wrong reference must fail the band test
+    ref = (d / "Robofish_ref.csv").read_text().splitlines()
+    head = ref[0].split(",")
+    j = head.index("X")
+    bad = [ref[0]] + [",".join(c if i != j else str(float(c) + 0.05) for i, c in enumerate(r.split(",")))
+                      for r in ref[1:]]
+    (d / "Robofish_ref.csv").write_text("\n".join(bad) + "\n")
+    assert cli_main(["export-fmu", "--verify", str(d)]) == 2
+    assert "X" in capsys.readouterr().err
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    assert cli_main(["export-fmu", "robofish", "-o", str(tmp_path / "x.fmu"), "--name", "9 bad"]) == 2
+    assert "C identifier" in capsys.readouterr().err
+    assert cli_main(["export-fmu", "no-such-fish", "-o", str(tmp_path / "x.fmu")]) == 2
+    assert "no such assembly" in capsys.readouterr().err
+    assert cli_main(["export-fmu", "robofish", "-o", str(tmp_path / "x.zip")]) == 2
+    assert cli_main(["export-fmu", "robofish", "-o", str(tmp_path / "x.fmu"), "--set", "hydro3.S=-1"]) == 2
+    assert "lower bound" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ other hosts
+def _site_packages() -> str:
+    return sysconfig.get_paths()["purelib"]
+
+
+def _run_host(script: str, tmp_path, env=None, timeout=240):
+    path = tmp_path / "host.py"
+    path.write_text(textwrap.dedent(script))
+    proc = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=timeout,
+                          cwd=tmp_path, env={**os.environ, **(env or {})})
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_libcosimpy_runs_the_fmu_with_the_same_results(fmu, tmp_path):
+    pytest.importorskip("libcosimpy")
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    names = ["X", "Y", "Z", "yaw", "Vx", "zeta3"]
+    out = _run_host(f"""
+        import json
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimSlave import CosimLocalSlave
+        from libcosimpy.CosimObserver import CosimObserver
+        from libcosimpy.CosimManipulator import CosimManipulator
+        ex = CosimExecution.from_step_size(step_size=int({H} * 1e9))
+        fish = ex.add_local_slave(CosimLocalSlave(fmu_path={str(fmu)!r}, instance_name="fish"))
+        obs = CosimObserver.create_last_value(); ex.add_observer(obs)
+        man = CosimManipulator.create_override(); ex.add_manipulator(man)
+        vr = {vr!r}
+        for k, v in {CMD!r}.items():
+            ex.real_initial_value(fish, vr[k], v)
+        ex.real_initial_value(fish, vr["hydro3.c_L1"], 0.9)
+        rows = []
+        for k in range(150):
+            if k == 100:  # at t = 1.0 s
+                man.slave_real_values(fish, [vr["f"], vr["O3"]], [1.5, 10.0])
+            assert ex.step(), "step failed"
+            rows.append(obs.last_real_values(fish, [vr[n] for n in {names!r}]))
+        print(json.dumps(rows))
+        """, tmp_path)
+    rows = np.array(out)
+    assert_matches_native(rows, names, native(1.5, ["hydro3.c_L1=0.9"]))
+
+
+def _ssp(fmu: Path, dest: Path, values: dict):
+    params = "\n".join(f'<ssv:Parameter name="{k}"><ssv:Real value="{v!r}"/></ssv:Parameter>' for k, v in values.items())
+    ssd = f"""<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="fishsys">
+  <ssd:System name="fishsys">
+    <ssd:Elements>
+      <ssd:Component name="fish" source="resources/{fmu.name}">
+        <ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>
+          <ssv:ParameterSet version="1.0" name="run"><ssv:Parameters>{params}</ssv:Parameters></ssv:ParameterSet>
+        </ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>
+      </ssd:Component>
+    </ssd:Elements>
+  </ssd:System>
+</ssd:SystemStructureDescription>
+"""
+    with zipfile.ZipFile(dest, "w") as z:
+        z.writestr("SystemStructure.ssd", ssd)
+        z.write(fmu, f"resources/{fmu.name}")
+
+
+def libpython() -> str:
+    lib = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+    return str(lib)
+
+
+def test_ecos_cpp_host_runs_the_fmu_with_the_same_results(fmu, tmp_path):
+    ecospy = pytest.importorskip("ecospy")
+    lib = libpython()
+    if not Path(lib).exists():
+        pytest.skip(f"ecos needs a shared libpython to LD_PRELOAD; {lib} does not exist (static Python build)")
+    bindir = tmp_path / "ecos"
+    shutil.copytree(Path(ecospy.__file__).parent / "binaries", bindir)
+    exe = bindir / "ecos"
+    exe.chmod(0o755)  # the wheel ships it without the executable bit
+    _ssp(fmu, tmp_path / "fishsys.ssp", {**CMD, "hydro3.c_L1": 0.9})
+    env = {**os.environ, "LD_PRELOAD": lib, "PYTHONPATH": _site_packages()}
+    proc = subprocess.run([str(exe), "simulate", "--path", str(tmp_path / "fishsys.ssp"), "--parameterSet", "run",
+                           "--stopTime", "1.0", "--stepSize", str(H), "--noParallel"],
+                          capture_output=True, text=True, timeout=240, cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    csv_path = tmp_path / "fishsys.csv"
+    assert csv_path.is_file(), proc.stdout[-2000:]
+    import csv
+
+    with open(csv_path) as fh:
+        rows = list(csv.reader(fh))
+    head = [h.strip() for h in rows[0]]
+    names = ["X", "Y", "Z", "yaw", "Vx", "zeta3"]
+    cols = [head.index(f"fish::{n}[REAL]") for n in names]
+    t = np.array([float(r[head.index("time")]) for r in rows[1:]])
+    data = np.array([[float(r[c]) for c in cols] for r in rows[1:]])
+    ref = native(1.0, ["hydro3.c_L1=0.9"], schedule=[(0.0, CMD)])
+    k = np.rint(t / H).astype(int)
+    assert len(k) >= 100 and data[-1, 0] > 0.002
+    ref_rows = np.column_stack([ref[n][:, 0] for n in names])[k]
+    assert np.max(np.abs(data - ref_rows) / np.maximum(1, np.abs(ref_rows))) < 1e-9
