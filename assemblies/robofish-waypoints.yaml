@@ -2,6 +2,7 @@
 # pressure depth feeds three autopilots: heading -> caudal offset O3, depth -> pectoral offsets
 # O1 = O2, speed -> beat frequency f.  Amplitudes P1..P3 stay commands.  The waypoints lie inside
 # the 400 cm x 200 cm x 90 cm tank (centred on the origin); the fish starts at (-1.5, 0, 0.2) m.
+# The heading autopilot steers the Kalman course over ground (the fish crabs: yaw != course).
 name: robofish-waypoints
 extends: robofish-depth-hold.yaml
 description: 3D waypoint mission (guidance + depth, heading and speed autopilots)
@@ -19,6 +20,11 @@ blocks:
   # the pectoral offsets within 45 deg, the tail within 40 deg (the paper's turning range) and f <= 3 Hz.
   depth:
     params: {out_min: -45 deg, out_max: 45 deg}
+  # Eq. 16 off (SPEC-NOTES' `off` option): as printed it makes the model veer right by itself
+  # (course +3 deg/s at O3 = 0, f = 1.5 Hz) and at f = 2.5 Hz even O3 = -40 deg does not turn it left
+  # (measured, docs/sensors-control.md), so no controller can steer a route with left turns.
+  hull:
+    params: {strike_model: 0}
   heading:
     type: HeadingHold
     structure: {rate: 20, offset: 0}

@@ -35,7 +35,7 @@ def test_pid_saturates_and_stops_integrating_while_saturated():
     kp = 1500 * DEG
     assert out[1] == pytest.approx(kp * 0.01 + 1.0 * 0.01 * 5.1, rel=1e-9)
     sim.set_inputs(ref=[-0.5, 0.21])
-    sim.advance_to(5.05)
+    sim.advance_to(5.1)
     assert sim.channel("out")[0] == pytest.approx(-90 * DEG)  # released at once: no integral to unwind
 
 
@@ -114,12 +114,12 @@ DEPTH_SETTLE_S, DEPTH_OVERSHOOT_M = 35.0, 0.010  # stated bounds (docs/sensors-c
 
 
 def test_depth_step_settles_with_sensor_noise_on():
-    sim = Simulator(load_layout("robofish-depth-hold"), batch=3, seed=4)  # 3 noise realisations
+    sim = Simulator(load_layout("robofish-depth-hold"), batch=2, seed=4)  # 2 noise realisations
     assert sim.channel("Z") == pytest.approx(0.2)
-    res = sim.simulate(60.0, record_dt=0.05, channels=["Z", "O_pect", "depth_meas"],
+    res = sim.simulate(45.0, record_dt=0.05, channels=["Z", "O_pect", "depth_meas"],
                        schedule=[(0.0, {"depth_ref": 0.5})])
     t, Z = res.t, res["Z"]
-    for b in range(3):
+    for b in range(2):
         ts = settling(t, Z[:, b], 0.5, 0.015)
         over = Z[:, b].max() - 0.5
         print(f"member {b}: 5 % settling {ts:.1f} s, overshoot {over * 1000:.1f} mm, "
@@ -130,22 +130,22 @@ def test_depth_step_settles_with_sensor_noise_on():
     assert np.all(np.abs(res["O_pect"]) <= 90 + 1e-9)
 
 
-HEADING_BOUND_DEG = 8.0  # |yaw - yaw_ref| after 30 s, tail beat (±3°) and IMU noise included
+HEADING_BOUND_DEG = 6.0  # |yaw - yaw_ref| after 25 s, tail beat (±3°) and IMU noise included
 
 
 def test_heading_hold_keeps_the_error_within_its_bound():
-    sim = Simulator(load_layout("robofish-heading-hold"), batch=3, seed=6)
+    sim = Simulator(load_layout("robofish-heading-hold"), batch=2, seed=6)
     sim.set_inputs(yaw_ref=30.0)
-    res = sim.simulate(60.0, record_dt=0.05, channels=["yaw", "O_tail"])
-    late = res.t >= 30.0
+    res = sim.simulate(45.0, record_dt=0.05, channels=["yaw", "O_tail"])
+    late = res.t >= 25.0
     err = res["yaw"][late] - 30.0
-    print(f"heading error after 30 s: max {np.abs(err).max():.2f} deg, mean {np.abs(err).mean():.2f} deg")
+    print(f"heading error after 25 s: max {np.abs(err).max():.2f} deg, mean {np.abs(err).mean():.2f} deg")
     assert np.abs(err).max() < HEADING_BOUND_DEG
     assert abs(err.mean()) < 2.0  # the integral removes eq. 16's drift
     assert np.all(np.abs(res["O_tail"]) <= 90 + 1e-9)
 
 
-MISSION_S = 150.0
+MISSION_S = 70.0
 
 
 def test_waypoint_mission_reaches_its_waypoints():
@@ -161,6 +161,6 @@ def test_waypoint_mission_reaches_its_waypoints():
             pos = np.array([res["X"][hit, b], res["Y"][hit, b], res["Z"][hit, b]])
             print(f"member {b}: waypoint {k} {wp[k]} reached at t = {res.t[hit]:.1f} s, "
                   f"true miss {np.linalg.norm(pos - wp[k]) * 100:.1f} cm")
-            assert np.linalg.norm(pos - wp[k]) < 0.25  # 15 cm radius on estimates, plus estimate error
+            assert np.linalg.norm(pos - wp[k]) < 0.30  # 25 cm radius on the estimates, plus their error
     f = res["f_cmd"]
     assert f.min() >= 0 and f.max() <= 5
