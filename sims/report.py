@@ -110,6 +110,18 @@ def _claims_rows(scen, results) -> list[dict]:
     return sorted(rows, key=lambda r: _figure_key(r["figure"]))
 
 
+def claims_markdown(rows, labels) -> str:
+    """The claims table as Markdown (for the README / docs)."""
+    head = "| figure | paper's claim | target | measured (paper) | " + " | ".join(labels) + " |"
+    out = [head, "|" + "---|" * (4 + len(labels))]
+    for r in rows:
+        cells = " | ".join(f"{r[lab][0]} **{r[lab][1]}**" if r[lab][1] == "reproduced" else f"{r[lab][0]} {r[lab][1]}"
+                           for lab in labels)
+        out.append(f"| {r['figure']} | {r['claim'].replace('|', '&#124;')} | {r['target'].replace('|', '&#124;')} | "
+                   f"{r['measured']} | {cells} |")
+    return "\n".join(out) + "\n"
+
+
 def _markdown(text: str) -> str:
     try:
         from markdown_it import MarkdownIt
@@ -147,6 +159,7 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
             write_csv(tmp / f"sweep-{pr.part.name}-{slug[lab]}.csv", W.table_csv(pr))
     rows = _claims_rows(scen, results)
     (tmp / "claims.json").write_text(json.dumps(rows, indent=1) + "\n")
+    (tmp / "claims.md").write_text(claims_markdown(rows, labels))
 
     def claims_table(filter_fig=None):
         sel = [r for r in rows if filter_fig is None or r["figure"] == filter_fig]

@@ -77,3 +77,12 @@ def test_trend_claims_on_a_synthetic_grid():
     table["turn_radius"] = o / 10 * (1 + f)                 # grows with both: neither flat nor down
     assert [r["verdict"] for r in W.evaluate_trends([W.PartResult(part, rows, table)])[1:]] == \
         ["not reproduced", "not reproduced"]
+
+
+def test_a_parameter_axis_with_a_fixed_command(tmp_path):
+    out = tmp_path / "area"
+    assert main(["sweep", "robofish", "hydro3.S=0.005,0.0175", "f=1", "P3=15", "--metric", "Vx",
+                 "--duration", "4", "--out", str(out), "--quiet"]) == 0
+    csv = np.genfromtxt(out / "sweep.csv", delimiter=",", names=True)
+    assert list(csv["hydro3S"]) == [0.005, 0.0175]          # numpy drops the '.' from the name
+    assert csv["Vx"][1] > 1.1 * csv["Vx"][0]                # a bigger caudal fin swims faster

@@ -15,9 +15,9 @@ claims:
   - text: "asymmetric amplitudes roll the fish (|mean roll| > 1 deg, the IMU accuracy)"
     metric: roll_mean
     abs_above: 1.0
-  - text: "the roll stays small-scale: no continuous rotation (|mean roll| < 90 deg)"
+  - text: "the roll stays small-scale, no continuous rotation (|mean roll| < 30 deg)"
     metric: roll_mean
-    abs_below: 90.0
+    abs_below: 30.0
   - text: "the offsets pitch the fish (|mean pitch| > 1 deg)"
     metric: pitch_mean
     abs_above: 1.0
