@@ -77,6 +77,7 @@ class Part:
     fixed: dict = field(default_factory=dict)
     metrics: list = field(default_factory=lambda: list(DEFAULT_METRICS))
     claims: list = field(default_factory=list)
+    x: str | None = None         # the axis plots put on x (default: the first varying one)
 
     def grid(self) -> list[dict]:
         """Rows of axis values (keys as given, e.g. 'P1+P2'), the last axis varying fastest."""
@@ -138,7 +139,7 @@ def preset(name: str, quick: bool = False) -> list[Part]:
             dict(text="Vx decreases with the pectoral offset", metric="Vx", along="O1+O2", trend="decreasing"),
             dict(text="Vz increases with the pectoral offset (the text says V_y; Fig. 9b plots V_z)",
                  metric="Vz", along="O1+O2", trend="increasing"),
-        ])]
+        ], x="O1+O2")]
     raise SweepError(f"unknown preset '{name}' (presets: {', '.join(PRESETS)})")
 
 
@@ -265,6 +266,12 @@ def table_csv(pr: PartResult) -> dict:
     return {k: pr.table[k] for k in list(pr.part.axes) + pr.part.metrics + ["t_steady", "failed"]}
 
 
+def axis_label(key: str) -> str:
+    """'P1+P2' -> 'P1 = P2 [deg]', 'f' -> 'f [Hz]'."""
+    unit = {"f": "Hz"}.get(key.split("+")[0], "deg" if key[:1] in "PO" and "." not in key else "")
+    return key.replace("+", " = ") + (f" [{unit}]" if unit else "")
+
+
 def plot_part(prs, metric: str, path, labels=None) -> None:
     """Line plots of ``metric`` against the first varying axis (one line per value of the second);
     several results (e.g. printed vs calibrated parameters) side by side; a heat map when one
@@ -280,6 +287,9 @@ def plot_part(prs, metric: str, path, labels=None) -> None:
     labels = labels or [""] * len(prs)
     part = prs[0].part
     vary = [k for k in part.axes if len(part.axes[k]) > 1]
+    if part.x in vary:
+        vary.remove(part.x)
+        vary.insert(0, part.x)
     unit = METRICS[metric][0]
     heat = len(prs) == 1 and len(vary) == 2
     ncol = len(prs) + (1 if heat else 0)
@@ -293,9 +303,9 @@ def plot_part(prs, metric: str, path, labels=None) -> None:
             x_key = vary[0]
             for s in _slices(pr, x_key):
                 rest = {k: pr.rows[s[0]][k] for k in vary[1:]}
-                lab = ", ".join(f"{k}={v:g}" for k, v in rest.items())
+                lab = ", ".join(f"{k.replace('+', '=')}={v:g}" for k, v in rest.items())
                 ax.plot(pr.table[x_key][s], y[s], "o-", ms=3, label=lab)
-            ax.set_xlabel(x_key)
+            ax.set_xlabel(axis_label(x_key))
             if len(vary) > 1:
                 ax.legend(fontsize=7, ncol=2)
         ax.set_ylabel(f"{metric} [{unit}]")
@@ -303,11 +313,12 @@ def plot_part(prs, metric: str, path, labels=None) -> None:
         ax.grid(alpha=0.3)
     if heat:
         pr, ax = prs[0], axs[0, -1]
-        a, b = vary
-        grid = pr.table[metric].reshape(len(part.axes[a]), len(part.axes[b])).T
-        im = ax.pcolormesh(part.axes[a], part.axes[b], grid, shading="nearest", cmap="viridis")
+        ka, kb = [k for k in part.axes if len(part.axes[k]) > 1]    # grid order: kb varies fastest
+        z = pr.table[metric].reshape(len(part.axes[ka]), len(part.axes[kb]))
+        xk, yk = (kb, ka) if part.x == kb else (ka, kb)
+        im = ax.pcolormesh(part.axes[xk], part.axes[yk], z if xk == kb else z.T, shading="nearest", cmap="viridis")
         fig.colorbar(im, ax=ax, label=f"{metric} [{unit}]")
-        ax.set(xlabel=a, ylabel=b, title=f"{metric} (heat map)")
+        ax.set(xlabel=axis_label(xk), ylabel=axis_label(yk), title=f"{metric} (heat map)")
     fig.suptitle(part.title, fontsize=11)
     fig.tight_layout()
     with atomic_path(path) as tmp:
