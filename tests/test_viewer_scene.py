@@ -78,6 +78,11 @@ def test_nodes_and_poses_after_steps(app):
     # in the viewer's world the fish hangs below the origin when Z > 0 (depth down)
     world_pos = rot(scene.world.wxyz).apply(scene.fish.position)
     assert np.sign(world_pos[2]) == -np.sign(sim.channel("Z")[0])
+    # camera follow (on by default) shifts the world so the fish sits at the viewer's origin
+    assert app.follow
+    np.testing.assert_allclose(world_pos + np.asarray(scene.world.position), 0, atol=1e-6)
+    app.scene.show(frame_from_sim(sim, app.geom), follow=False)
+    np.testing.assert_allclose(scene.world.position, 0)
 
 
 def test_caudal_fin_swings_to_starboard_for_positive_zeta(app):

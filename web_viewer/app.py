@@ -56,7 +56,7 @@ class ViewerApp:
         self.playing = True
         self.speed = 1.0
         self.show_forces = False
-        self.follow = False
+        self.follow = True  # a swimming fish leaves a fixed view within a minute
         self.error: str | None = None
         self.frames_published = 0
         self._stop = threading.Event()
@@ -72,15 +72,14 @@ class ViewerApp:
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="medium")
         self.server.initial_camera.position = (-0.35, -0.5, 0.12)
-        self.server.initial_camera.look_at = (0.05, 0.0, 0.0)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
         self.scene = FishScene(self.server, self.geom, force_scale=0.3)
         self.history = deque(maxlen=int(PLOT_SECONDS * SLOW_RATE) + 1)
         self.sliders = {}
         self._build_gui()
         self.frame = self._current_frame()
         with self.server.atomic():
-            self.scene.show(self.frame)
-        self.server.on_client_connect(self._on_connect)
+            self.scene.show(self.frame, follow=self.follow)
 
     # ------------------------------------------------------------------------------- GUI
     def _build_gui(self):
@@ -106,7 +105,7 @@ class ViewerApp:
         if self.sim is not None:
             self._build_command_gui(gui)
         with gui.add_folder("Display"):
-            follow = gui.add_checkbox("Camera follows fish", False)
+            follow = gui.add_checkbox("Camera follows fish", True)
             follow.on_update(lambda _: setattr(self, "follow", follow.value))
             axes = gui.add_checkbox("Body axes", False)
             axes.on_update(lambda _: setattr(self.scene.axes, "visible", axes.value))
@@ -230,7 +229,7 @@ class ViewerApp:
 
     def _loop(self):
         period = 1.0 / self.fps
-        last = time.perf_counter()
+        last = tick = time.perf_counter()
         next_slow = next_trail = 0.0
         while not self._stop.is_set():
             now = time.perf_counter()
@@ -247,18 +246,17 @@ class ViewerApp:
             if trail:
                 next_trail = now + 1.0 / TRAIL_RATE
             self._publish(frame, slow=slow, trail=trail)
-            self._stop.wait(max(0.0, period - (time.perf_counter() - now)))
+            # fixed deadlines hold the mean rate at fps despite jitter; after a stall, start afresh
+            tick = max(tick + period, time.perf_counter() - period)
+            self._stop.wait(max(0.0, tick - time.perf_counter()))
 
     def _publish(self, frame, slow=False, trail=False):
         try:
             with self.server.atomic():
-                self.scene.show(frame, forces=self.show_forces)
+                self.scene.show(frame, forces=self.show_forces, follow=self.follow)
                 if trail:
                     self.scene.add_trail_point(frame.position)
                     self.scene.draw_trail()
-            if self.follow:
-                for client in list(self.server.get_clients().values()):
-                    self.scene.follow(client, frame.position)
             if slow:
                 self._slow_update(frame)
             self.frames_published += 1
@@ -308,11 +306,6 @@ class ViewerApp:
                 client.add_notification(title, body, color="red")
             except Exception:  # noqa: BLE001 - a client that just left
                 pass
-
-    def _on_connect(self, client):
-        # a new tab sees the current frame at once (the scene state is replayed to it by viser)
-        if self.follow:
-            self.scene.follow(client, self.frame.position)
 
     # ---------------------------------------------------------------------------- lifecycle
     def start(self) -> "ViewerApp":

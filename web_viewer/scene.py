@@ -321,8 +321,13 @@ class FishScene:
     def fin_quaternion(self, fin: Fin, zeta: float) -> np.ndarray:
         return axis_quaternion(fin.axis, fin.sign * zeta)
 
-    def show(self, frame: Frame, forces: bool = False) -> None:
-        """Pose every node (call inside ``server.atomic()`` so a client sees one consistent frame)."""
+    def show(self, frame: Frame, forces: bool = False, follow: bool = False) -> None:
+        """Pose every node (call inside ``server.atomic()`` so a client sees one consistent frame).
+
+        ``follow`` keeps the fish at the viewer's origin by shifting the whole world instead of
+        steering each client's camera: every tab follows, and the user's orbiting is never fought.
+        """
+        self.world.position = -_to_viser(frame.position) if follow else np.zeros(3)
         self.fish.position = frame.position
         self.fish.wxyz = frame.q
         for fin in self.geom.fins:
@@ -358,11 +363,3 @@ class FishScene:
         self.trail.points = seg
         self.trail.colors = np.stack([col, col], 1)
 
-    def follow(self, client, position) -> None:
-        """Keep the camera's offset from the fish while moving its target onto the fish."""
-        cam = client.camera
-        target = _to_viser(position)
-        offset = np.asarray(cam.position) - np.asarray(cam.look_at)
-        with client.atomic():
-            cam.look_at = target
-            cam.position = target + offset
