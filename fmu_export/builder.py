@@ -175,23 +175,47 @@ def compile_status_shim(dest: Path) -> bool:
     return proc.returncode == 0
 
 
-def install_status_shim(fmu: Path, ident: str) -> bool:
-    """Put the shim in front of pythonfmu's linux binary (see status_shim.c for why)."""
+def _installed_binaries(dist: str) -> Path | None:
+    """The binaries folder of the *installed* pythonfmu/pythonfmu3 (not an FMU's embedded copy)."""
+    from importlib import metadata
+
+    try:
+        path = Path(metadata.distribution(dist).locate_file(f"{dist}/resources/binaries"))
+    except metadata.PackageNotFoundError:
+        return None
+    return path if path.is_dir() else None
+
+
+def finish_binaries(fmu: Path, ident: str, dist: str, shim: bool) -> bool:
+    """Make sure the FMU has pythonfmu's binaries (a builder imported from an FMU's embedded copy
+    of pythonfmu has none) and, for FMI 2 on Linux, put the status shim in front.  Returns whether
+    the shim went in."""
+    with zipfile.ZipFile(fmu) as src:
+        names = set(src.namelist())
+    missing = {}
+    binaries = _installed_binaries(dist)
+    if binaries is not None:
+        for f in list(binaries.rglob("*.so")) + list(binaries.rglob("*.dll")) + list(binaries.rglob("*.dylib")):
+            arc = f"binaries/{f.parent.relative_to(binaries).as_posix()}/{ident}{f.suffix}"
+            if arc not in names:
+                missing[arc] = f
     so = f"binaries/linux64/{ident}.so"
     with tempfile.TemporaryDirectory() as tmp:
-        shim = Path(tmp) / "shim.so"
-        if not compile_status_shim(shim):
+        shim_so = Path(tmp) / "shim.so"
+        shim = shim and (so in names or so in missing) and compile_status_shim(shim_so)
+        if not missing and not shim:
             return False
         rebuilt = Path(tmp) / "fmu.zip"
         with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(rebuilt, "w", zipfile.ZIP_DEFLATED) as dst:
-            if so not in src.namelist():
-                return False
             for item in src.infolist():
-                data = src.read(item)
-                dst.writestr(so.replace(".so", "_pythonfmu.so") if item.filename == so else item, data)
-            dst.write(shim, so)
+                dst.writestr(so.replace(".so", "_pythonfmu.so") if shim and item.filename == so else item,
+                             src.read(item))
+            for arc, f in missing.items():
+                dst.write(f, so.replace(".so", "_pythonfmu.so") if shim and arc == so else arc)
+            if shim:
+                dst.write(shim_so, so)
         shutil.copyfile(rebuilt, fmu)
-    return True
+    return bool(shim)
 
 
 def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=(), backend: str = "compiled",
@@ -250,11 +274,14 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
                     raise
                 except Exception as e:  # pythonfmu reports build problems as assorted exceptions
                     raise FmuBuildError(f"{out}: pythonfmu could not build the FMU: {type(e).__name__}: {e}") from None
-                if fmi == 2 and status_shim and not install_status_shim(tmp_fmu, ident):
+                shimmed = finish_binaries(tmp_fmu, ident, "pythonfmu" if fmi == 2 else "pythonfmu3",
+                                          shim=fmi == 2 and status_shim)
+                if fmi == 2 and status_shim and not shimmed:
                     warnings.warn("no C compiler: the FMU reports refused calls as fmi2Discard from doStep "
                                   "instead of fmi2Error (install gcc, or pass status_shim=False to silence)")
         finally:
             sys.path[:] = saved_path
-            for mod in [m for m in sys.modules if m == entry.stem or m == pkg or m.startswith(pkg + ".")]:
-                del sys.modules[mod]  # their files were in the staging folder; a later load re-imports
+            for name, mod in list(sys.modules.items()):  # modules whose files were in the staging folder
+                if str(getattr(mod, "__file__", None) or "").startswith(str(stage)) or name == entry.stem:
+                    del sys.modules[name]
     return out
