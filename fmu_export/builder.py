@@ -151,7 +151,7 @@ if _PKG not in sys.modules:
 _fmi = importlib.import_module(_PKG + ".fmu_export.{face}")
 
 
-class {cls}(_fmi.{base}):
+class {cls}({bases}):
     CONFIG = {config}
 '''
 
@@ -259,7 +259,9 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
             digest.update(f.read_bytes())
         entry = stage / f"{ident}_{digest.hexdigest()[:10]}.py"  # unique: FMUs in one process share sys.modules
         face, base = ("fmi2", "FishFmi2") if fmi == 2 else ("fmi3", "FishFmi3")
-        entry.write_text(_ENTRY.format(title=layout.diagram.name, pkg=pkg, face=face, cls=ident, base=base,
+        # pythonfmu3 finds the class by a regex that wants "Fmi3Slave" among the written bases
+        bases = f"_fmi.{base}" if fmi == 2 else f"_fmi.{base}, _fmi.Fmi3Slave"
+        entry.write_text(_ENTRY.format(title=layout.diagram.name, pkg=pkg, face=face, cls=ident, bases=bases,
                                        config=repr(config)))
         saved_path = list(sys.path)
         try:
@@ -268,8 +270,10 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
                 if fmi == 3:
                     options = dict(canGetAndSetFMUState=True, canSerializeFMUState=True)
                 try:
-                    FmuBuilder.build_FMU(entry, dest=tmp_fmu, project_files=[stage / pkg, stage / "assembly"],
-                                         **options)
+                    built_dir = stage / "built"  # pythonfmu3 takes only a folder as destination
+                    built = FmuBuilder.build_FMU(entry, dest=built_dir, project_files=[stage / pkg, stage / "assembly"],
+                                                 **options)
+                    shutil.copyfile(built, tmp_fmu)
                 except RobofishError:
                     raise
                 except Exception as e:  # pythonfmu reports build problems as assorted exceptions

@@ -38,7 +38,7 @@ class FishFmi3(FishModel, Fmi3Slave):
         units = []
         for u in sorted({v.unit for v in self.fish_vars if v.unit not in ("", "1") and not v.integer}):
             base = base_unit(u) or {}
-            units.append(Unit(u, **{k: float(x) for k, x in base.items()}))
+            units.append(Unit(u, **{k: (float(x) if k == "factor" else int(x)) for k, x in base.items()}))
         self.register_units(units)
         for v in self.fish_vars:
             initial = Fmi3Initial.exact if v.causality == "output" else None

@@ -164,6 +164,20 @@ def test_private_package_and_status_shim_inside(fmu):
     assert {"binaries/linux64/Robofish.so", "binaries/linux64/Robofish_pythonfmu.so"} <= set(names)
 
 
+def test_fmi3_fmu_validates_and_matches_native(tmp_path):
+    pytest.importorskip("pythonfmu3")
+    from fmpy.validation import validate_fmu
+
+    fmu3 = build_fmu("robofish", tmp_path / "Fish3.fmu", fmi=3)
+    assert validate_fmu(str(fmu3)) == []
+    assert read_model_description(str(fmu3)).fmiVersion == "3.0"
+    names = ["X", "Y", "yaw", "Vx", "zeta3"]
+    res = fmpy.simulate_fmu(str(fmu3), stop_time=1.0, output_interval=H, output=names,
+                            start_values={**CMD, "hydro3.c_L1": 0.9})
+    ref = native(1.0, ["hydro3.c_L1=0.9"], schedule=[(0.0, CMD)])
+    assert_matches_native(np.column_stack([res[n] for n in names]), names, ref, k0=0)
+
+
 # ------------------------------------------------------------------------------ against native
 def test_simulate_fmu_with_input_signal_and_overrides_matches_native(fmu):
     sig = np.array([(0.0, 1.0, 10.0, 10.0, 15.0, 0.0), (1.0, 1.0, 10.0, 10.0, 15.0, 0.0),
