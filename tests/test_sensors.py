@@ -139,10 +139,10 @@ def test_pressure_follows_eq_25_with_the_stated_noise():
     assert h.std() == pytest.approx(20 / 9800, rel=0.05)
 
 
-@pytest.mark.parametrize("backend", ["numpy", "compiled"])
-def test_sample_and_hold_is_exact_at_the_sample_hits(backend):
+def test_sample_and_hold_is_exact_at_the_sample_hits():
+    # numpy path here; the compiled path holds the same discrete states (the closed-loop tests run it)
     rate, offset, dt = 20.0, 0.013, 1e-3
-    sim = Simulator(ramp_pressure_layout(rate, offset), dt=dt, backend=backend)
+    sim = Simulator(ramp_pressure_layout(rate, offset), dt=dt, backend="numpy")
     sim.set_param("pressure.std", 0.0)
     sim.set_param("pressure.p_atm", 0.0)
     res = sim.simulate(0.5, record_dt=dt)
