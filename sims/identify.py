@@ -105,8 +105,12 @@ def parse_params(specs, layout, bounds=None, steps=None, default_step=None) -> l
             slots.append((key, idx))
         name = str(spec).strip()
         pname = slots[0][0].split(".", 1)[1]
-        if name in bounds:
-            lo, hi = bounds.pop(name)
+        # a tied parameter's bounds/step may be given under any of its slots
+        aliases = [name] + [k if i is None else f"{k}[{i}]" for k, i in slots]
+        alias = next((a for a in aliases if a in bounds), None)
+        step_alias = next((a for a in aliases if a in steps), None)
+        if alias is not None:
+            lo, hi = bounds.pop(alias)
         elif _default_bounds(pname) is not None:
             lo, hi = _default_bounds(pname)
         else:
@@ -115,7 +119,7 @@ def parse_params(specs, layout, bounds=None, steps=None, default_step=None) -> l
             raise IdentifyError(f"bounds of '{name}' must be finite numbers, got {lo}:{hi}")
         if lo >= hi:
             raise IdentifyError(f"bounds of '{name}': low {lo:g} must be below high {hi:g}")
-        step = steps.pop(name, default_step or PAPER_STEP.get(pname, (hi - lo) / 10))
+        step = steps.pop(step_alias) if step_alias else (default_step or PAPER_STEP.get(pname, (hi - lo) / 10))
         if not step > 0:
             raise IdentifyError(f"grid step of '{name}' must be positive, got {step}")
         out.append(FitParam(name, slots, float(lo), float(hi), float(step)))

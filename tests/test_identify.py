@@ -130,6 +130,8 @@ def test_groups_follow_the_paper(layout):
     pect = ident.parse_params(ident.GROUPS["pectoral"], layout)
     assert [p.slots for p in pect][0] == [("hydro1.c_L1", None), ("hydro2.c_L1", None)]  # both pectorals tied
     assert [(p.lo, p.hi) for p in pect] == [(-1, 1), (-3, 3), (-1, 1), (-1, 1), (0, 3)]   # Table II
+    wide = ident.parse_params(ident.GROUPS["pectoral"], layout, bounds={"hydro2.c_D2": (0, 6)})
+    assert (wide[4].lo, wide[4].hi) == (0, 6)   # a tied parameter's bounds under any of its slots
     yaw = ident.parse_params(ident.GROUPS["yaw"], layout)
     assert [p.slots for p in yaw] == [[("hull.C_w", 2)], [("hull.C_v", 2)]] and yaw[0].step == 0.05
 

@@ -5,6 +5,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from robofish.assembly import load_layout
+
 from robofish.sims import calibrate
 from robofish.sims.runner import run_batch
 
@@ -25,9 +27,26 @@ def test_variant_states_only_fitted_parameters_with_their_origin():
             assert "# printed" in line and "Table II" in line
 
 
+def _changed_params() -> dict:
+    """{block.param: value} where the shipped variant differs from the printed set."""
+    printed, calibrated = load_layout("robofish"), load_layout("robofish-calibrated")
+    a, b = printed.default_params(), calibrated.default_params()
+    out = {}
+    for (block, pname), off in calibrated.par_offset.items():
+        size = calibrated.param_decl(f"{block}.{pname}")[1].size
+        if not np.array_equal(a[off:off + size], b[off:off + size]):
+            out[f"{block}.{pname}"] = float(b[off]) if size == 1 else b[off:off + size]
+    return out
+
+
 def test_variant_reproduces_the_recorded_fig9a_speeds():
-    """Rerun Fig. 9a with the shipped file: the speeds are the ones the calibration recorded."""
-    res = run_batch("robofish-calibrated", [calibrate.ASCEND], calibrate.DURATION, record_dt=0.02,
+    """Rerun Fig. 9a with the shipped file's parameters: the speeds are the ones the calibration
+    recorded.  (The printed diagram plus the variant's changed values: same equations, and no
+    second numba compile in the test.)"""
+    changed = _changed_params()
+    assert set(changed) == {s for r in RESULT["stages"] if r["stage"] == RESULT["shipped_stage"]
+                            for p in r["params"] for s in p["slots"]}
+    res = run_batch("robofish", [{**calibrate.ASCEND, **changed}], calibrate.DURATION, record_dt=0.02,
                     channels=["Vx", "Vz"], progress=False)
     sel = (res.t >= calibrate.WINDOW[0] - 1e-9) & (res.t <= calibrate.WINDOW[1] + 1e-9)
     for c in ("Vx", "Vz"):
