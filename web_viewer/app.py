@@ -47,7 +47,8 @@ class ViewerApp:
     """``ViewerApp(layout).start()`` serves the scene; ``stop()`` ends the thread and the server."""
 
     def __init__(self, layout, *, host: str = "127.0.0.1", port: int = 8080, replay: str | None = None,
-                 fps: float = 30.0, dt: float = 1e-3, backend: str = "compiled", verbose: bool = False):
+                 fps: float = 30.0, dt: float = 1e-3, backend: str = "compiled", verbose: bool = False,
+                 forces: bool = False, axes: bool = False):
         import viser  # imported here so `robofish --help` stays fast
 
         self.layout = layout
@@ -55,7 +56,8 @@ class ViewerApp:
         self.lock = threading.RLock()
         self.playing = True
         self.speed = 1.0
-        self.show_forces = False
+        self.show_forces = bool(forces)
+        self.show_axes = bool(axes)
         self.follow = True  # a swimming fish leaves a fixed view within a minute
         self.error: str | None = None
         self.frames_published = 0
@@ -107,12 +109,13 @@ class ViewerApp:
         with gui.add_folder("Display"):
             follow = gui.add_checkbox("Camera follows fish", True)
             follow.on_update(lambda _: setattr(self, "follow", follow.value))
-            axes = gui.add_checkbox("Body axes", False)
+            self.scene.axes.visible = self.show_axes
+            axes = gui.add_checkbox("Body axes", self.show_axes)
             axes.on_update(lambda _: setattr(self.scene.axes, "visible", axes.value))
             trail = gui.add_checkbox("Trail", True)
             trail.on_update(lambda _: setattr(self.scene.trail, "visible", trail.value))
             if self.sim is not None:
-                forces = gui.add_checkbox("Force arrows (fins green, drag magenta)", False)
+                forces = gui.add_checkbox("Force arrows (fins green, drag magenta)", self.show_forces)
                 forces.on_update(lambda _: setattr(self, "show_forces", forces.value))
                 scale = gui.add_slider("Arrow scale [m/N]", 0.05, 2.0, 0.05, 0.3)
                 scale.on_update(lambda _: setattr(self.scene, "force_scale", scale.value))
@@ -179,6 +182,10 @@ class ViewerApp:
             self.playing = bool(playing)
             if self.playing:
                 self.error = None
+                if self.replay is not None and self.replay_t >= self.replay.duration:
+                    self.replay_t = 0.0  # play at the end starts the replay again
+                    self.history.clear()
+                    self.scene.clear_trail()
         self.play_button.label = "Pause" if self.playing else "Play"
 
     def set_speed(self, factor: float) -> None:
@@ -272,7 +279,8 @@ class ViewerApp:
             t0, p0 = self.history[-1][0], self.history[-1][5]
             speed = float(np.linalg.norm(frame.position - p0) / max(frame.t - t0, 1e-9))
         if self.history and frame.t < self.history[-1][0]:
-            self.history.clear()  # scrubbed backwards
+            self.history.clear()  # scrubbed backwards (or reset): the old path no longer leads here
+            self.scene.clear_trail()
         self.history.append((frame.t, speed, float(frame.position[2]), c.get("roll", 0.0),
                              c.get("pitch", 0.0), frame.position.copy(), c.get("yaw", 0.0)))
         h = self.history
@@ -284,6 +292,9 @@ class ViewerApp:
             self.plot_att.data = (t, col(3), col(4), col(6))
         if self.replay is not None:
             self.timeline.value = round(frame.t, 2)
+        label = "Pause" if self.playing else "Play"  # also after a stop the GUI did not ask for
+        if self.play_button.label != label:
+            self.play_button.label = label
         self.readout.content = self.readout_text(frame, speed)
 
     def readout_text(self, frame, speed) -> str:

@@ -19,6 +19,8 @@ def add_arguments(p):
     p.add_argument("--cmd", nargs="*", default=[], metavar="K=V", help="initial commands, e.g. f=1 P3=15")
     p.add_argument("--fps", type=float, default=30.0, help="pose updates per second (default 30)")
     p.add_argument("--dt", type=float, default=1e-3, help="integration step [s] (default 0.001)")
+    p.add_argument("--forces", action="store_true", help="start with the force arrows shown")
+    p.add_argument("--axes", action="store_true", help="start with the body axes shown")
     p.add_argument("--paused", action="store_true", help="start paused")
     p.add_argument("--stats", action="store_true", help="print frame rate and CPU load every 5 s")
 
@@ -41,7 +43,8 @@ def run(args) -> int:
         raise RobofishError("--cmd does not apply to --replay (a replay shows recorded commands)")
     print("robofish view: preparing the simulation (the first run of an assembly compiles it, ~20 s)...",
           file=sys.stderr)
-    app = ViewerApp(layout, host=args.host, port=args.port, replay=args.replay, fps=args.fps, dt=args.dt)
+    app = ViewerApp(layout, host=args.host, port=args.port, replay=args.replay, fps=args.fps, dt=args.dt,
+                    forces=args.forces, axes=args.axes)
     for k, v in cmds.items():
         app.set_command(k, v)
     if args.paused:

@@ -17,6 +17,23 @@ CHROMIUM = "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 TICK = os.sysconf("SC_CLK_TCK")
+PANEL_WIDTH = 340  # viser's control panel on the right
+
+
+def fish_pixels(png: bytes) -> int:
+    """Pixels of the fish's orange (lit anywhere from shadow to highlight) in the 3D view of a
+    screenshot: not the GUI panel, the software-WebGL notice or the axes gizmo."""
+    from io import BytesIO
+
+    import numpy as np
+    from PIL import Image
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(int)
+    if img.shape[1] > PANEL_WIDTH + 100:
+        img = img[:, 80:img.shape[1] - PANEL_WIDTH].copy()
+        img[:200, :260] = 255
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    like_body = (r > 90) & (r - g > 0.25 * r) & (g - b > 0.15 * r) & (r - b > 0.5 * r)
+    return int(like_body.sum())
 
 
 def _cpu_seconds(pids) -> float:
@@ -52,6 +69,17 @@ RAF_COUNTER = """() => new Promise(done => {
   requestAnimationFrame(tick); })"""
 
 
+def _save_small_png(png: bytes, path: str) -> None:
+    """Half size, 128-colour palette: a README screenshot well under 300 KB."""
+    from io import BytesIO
+
+    from PIL import Image
+    img = Image.open(BytesIO(png)).convert("RGB")
+    img = img.resize((img.width * 3 // 4, img.height * 3 // 4), Image.LANCZOS)
+    img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
+    print(f"wrote {path} ({os.path.getsize(path) // 1024} KB)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=20.0)
@@ -61,7 +89,7 @@ def main(argv=None) -> int:
     from playwright.sync_api import sync_playwright
 
     server = subprocess.Popen([sys.executable, "-m", "robofish.cli", "view", "--port", "0", "--stats", "--cmd", "f=1",
-                               "P3=15", "O3=30"], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+                               "P3=15", "O3=30", "--forces", "--axes"], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     try:
         url = None
         while url is None:
@@ -80,13 +108,15 @@ def main(argv=None) -> int:
                 page.goto(url)
                 page.get_by_text("Connected").first.wait_for(timeout=60_000)
                 pages.append(page)
-            time.sleep(10)  # the environment map and first frames
+            end = time.monotonic() + 180  # software WebGL needs a while for the first lit frames
+            while fish_pixels(pages[0].screenshot(timeout=120_000)) < 2000 and time.monotonic() < end:
+                time.sleep(1)
             if args.screenshot:
                 close = pages[0].locator(".mantine-Notification-closeButton")
                 if close.count():
                     close.first.click()
                 time.sleep(3)
-                pages[0].screenshot(path=args.screenshot)
+                _save_small_png(pages[0].screenshot(timeout=120_000), args.screenshot)
             browser = _pids_with(profile)
             s0, b0, w0 = _cpu_seconds([server.pid]), _cpu_seconds(browser), time.perf_counter()
             fps = pages[0].evaluate(RAF_COUNTER)
