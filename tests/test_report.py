@@ -45,3 +45,10 @@ def test_report_refuses_to_overwrite_a_foreign_directory_and_unknown_sets(tmp_pa
 def test_figure_order_follows_the_paper():
     figs = ["Fig. 11", "Fig. 9 (b)", "Fig. 6", "Fig. 9 (a)", "Fig. 7 (c, d)"]
     assert sorted(figs, key=R._figure_key) == ["Fig. 6", "Fig. 7 (c, d)", "Fig. 9 (a)", "Fig. 9 (b)", "Fig. 11"]
+
+
+def test_the_calibrated_set_is_compared_when_shipped():
+    from robofish.assembly import list_assemblies
+    sets = [asm for _, asm in R.parameter_sets()]
+    assert sets[0] == "robofish"
+    assert ("robofish-calibrated" in sets) == ("robofish-calibrated" in list_assemblies())

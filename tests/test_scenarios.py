@@ -77,3 +77,16 @@ def test_bad_scenario_files_name_the_file_and_key(tmp_path, capsys, text, messag
     err = capsys.readouterr().err
     assert message in err and "bad.yaml" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_scenario_file_with_a_schedule(tmp_path):
+    p = tmp_path / "zigzag.yaml"
+    p.write_text("name: zigzag\nduration: 6\ncommands: {f: 1, P3: 15}\nschedule: [{t: 2, O3: 40}]\n"
+                 "initial: {yaw: 90}\npanels: [xy, yaw]\nmetrics: [turn_rate]\n")
+    r = S.run_scenario(S.load_scenario(p))
+    t, yaw = r.cols["t"], r.cols["yaw"]
+    assert yaw[0] == pytest.approx(90.0)
+    assert abs(yaw[t <= 2].mean() - 90) < 5                 # straight until the offset arrives
+    assert r.metrics["turn_rate"] > 1.0                     # then it turns (positive O3: +yaw)
+    S.write_run(r, tmp_path)
+    assert (tmp_path / "zigzag.png").is_file() and (tmp_path / "zigzag.csv").is_file()
