@@ -15,12 +15,10 @@ sync_api = pytest.importorskip("playwright.sync_api")
 
 from robofish.assembly import load_layout  # noqa: E402
 from robofish.web_viewer.app import ViewerApp  # noqa: E402
+from robofish.web_viewer.measure import fish_pixels  # noqa: E402
 from robofish.web_viewer.scene import BODY_COLOR  # noqa: E402
 
-CHROMIUM = "/usr/bin/chromium"
-PANEL_WIDTH = 340  # viser's control panel on the right
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+from robofish.web_viewer.measure import CHROMIUM, FLAGS  # noqa: E402
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")]
 
 
@@ -32,19 +30,6 @@ def wait_for(cond, timeout, what):
             return value
         time.sleep(0.05)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
-def fish_pixels(png: bytes) -> int:
-    """Pixels of the fish's orange (lit anywhere from shadow to highlight), not of tank or GUI."""
-    from io import BytesIO
-    from PIL import Image
-    img = np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(int)
-    if img.shape[1] > PANEL_WIDTH + 100:  # the 3D view only: not the GUI panel, notices or axes gizmo
-        img = img[:, 80:img.shape[1] - PANEL_WIDTH]
-        img[:200, :260] = 255
-    r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    hue_like_body = (r > 90) & (r - g > 0.25 * r) & (g - b > 0.15 * r) & (r - b > 0.5 * r)
-    return int(hue_like_body.sum())
 
 
 def test_body_colour_is_what_the_pixel_check_looks_for():
@@ -104,12 +89,12 @@ def test_browser_session(tmp_path):
             print(f'{time.monotonic() - start:6.1f} s: preset buttons')
             # --- preset buttons change the motion: the yaw rate flips sign between the two turns
             app.set_speed(4.0)
-            page.get_by_role("button", name="Turn left").click()
+            page.get_by_role("button", name="Turn left").click(timeout=120_000)
             wait_for(lambda: app.sim.inputs()["O3"][0] == -30.0, 30, "the Turn left preset to arrive")
             assert app.sim.inputs()["P3"][0] == 15.0
             mean_yaw_rate(app, 3.0)  # let the CPG and the body settle into the turn
             left = mean_yaw_rate(app, 3.0)
-            page.get_by_role("button", name="Turn right").click()
+            page.get_by_role("button", name="Turn right").click(timeout=120_000)
             wait_for(lambda: app.sim.inputs()["O3"][0] == 30.0, 30, "the Turn right preset to arrive")
             mean_yaw_rate(app, 3.0)
             right = mean_yaw_rate(app, 3.0)
@@ -118,10 +103,11 @@ def test_browser_session(tmp_path):
             print(f'{time.monotonic() - start:6.1f} s: two clients')
             # --- two clients at once; one leaving harms nothing
             second = ctx.new_page()
+            second.set_viewport_size({"width": 640, "height": 560})  # two software-WebGL tabs are slow
             second.goto(app.url)
             second.get_by_text("Connected").first.wait_for(timeout=60_000)
             wait_for(lambda: len(app.server.get_clients()) == 2, 30, "two clients")
-            second.get_by_role("button", name="Forward").click()
+            second.get_by_role("button", name="Forward").click(timeout=120_000)
             wait_for(lambda: app.sim.inputs()["O3"][0] == 0.0, 30, "the second tab's preset to arrive")
             wait_for(lambda: page.locator(f'[id="{slider_id}"] [role="slider"]').get_attribute("aria-valuenow")
                      == "15", 30, "the first tab's slider to follow the second tab's preset")

@@ -149,3 +149,41 @@ def test_replay_reads_simulate_csv(tmp_path):
     bad.write_text("t,X,Y\n0,0,0\n1,0,0\n")
     with pytest.raises(RobofishError, match="bad.csv: replay needs a 'Z' column"):
         Replay(bad, fish_geometry(layout))
+
+
+def test_replay_app_timeline_and_controls(tmp_path):
+    from robofish.cli import main
+    out = tmp_path / "run.csv"
+    assert main(["simulate", "robofish", "--cmd", "f=1", "P3=15", "--duration", "1", "--quiet", "--out", str(out)]) == 0
+    app = ViewerApp(load_layout("robofish"), port=0, replay=str(out))
+    try:
+        assert app.sim is None and not app.sliders  # no command sliders when replaying
+        app.single_step()
+        assert not app.playing and abs(app.frame.t - 1 / 30) < 1e-9
+        app.set_playing(True)
+        app._advance(5.0)  # past the end: stops there
+        assert app.replay_t == 1.0 and not app.playing
+        app._publish(app._current_frame(), slow=True)
+        assert app.timeline.value == 1.0
+        app.set_playing(True)  # play at the end starts again
+        assert app.replay_t == 0.0
+    finally:
+        app.stop()
+
+
+def test_live_reset_keeps_commands_and_single_step(app):
+    app.apply_preset("Forward")
+    app.sim.advance_to(app.sim.t + 0.5)
+    app.reset()
+    assert app.sim.t == 0.0 and app.sim.inputs()["P3"][0] == 15.0
+    app.single_step()
+    assert not app.playing and abs(app.sim.t - 1 / 30) < 1.5e-3  # one frame, on the dt grid
+
+
+def test_variants_with_removed_and_added_fins():
+    tail_only = fish_geometry(load_layout("robofish-tail-only"))
+    assert [(f.name, f.kind, f.zeta_source) for f in tail_only.fins] == [("fin3", "caudal", "cpg.zeta[0]")]
+    dorsal = fish_geometry(load_layout("robofish-dorsal"))
+    assert [f.name for f in dorsal.fins] == ["fin1", "fin2", "fin3", "fin4"]
+    fin4 = dorsal.fins[3]
+    assert fin4.zeta_channel == "zeta4" and fin4.hinge[2] < 0  # above the body (z down)
