@@ -119,6 +119,10 @@ def parse_params(specs, layout, bounds=None, steps=None, default_step=None) -> l
             raise IdentifyError(f"bounds of '{name}' must be finite numbers, got {lo}:{hi}")
         if lo >= hi:
             raise IdentifyError(f"bounds of '{name}': low {lo:g} must be below high {hi:g}")
+        p_lo, p_hi = layout.param_decl(slots[0][0])[1].bounds
+        if (p_lo is not None and lo < p_lo) or (p_hi is not None and hi > p_hi):
+            raise IdentifyError(f"bounds of '{name}' [{lo:g}, {hi:g}] leave the parameter's physical range "
+                                f"[{p_lo if p_lo is not None else '-inf'}, {p_hi if p_hi is not None else 'inf'}]")
         step = steps.pop(step_alias) if step_alias else (default_step or PAPER_STEP.get(pname, (hi - lo) / 10))
         if not step > 0:
             raise IdentifyError(f"grid step of '{name}' must be positive, got {step}")
@@ -352,7 +356,7 @@ class Problem:
         self.default = np.array([self._read_default(p) for p in params])
         self.lo = np.array([p.lo for p in params])
         self.hi = np.array([p.hi for p in params])
-        self._init = {r.name: self._init_states(r.init) for r in runs}
+        self._init = [self._init_states(r.init) for r in runs]
         self.m = len(self.residuals(self.default[None, :], progress=False)[0])
         if self.m < len(params) and not underdetermined_ok:
             raise IdentifyError(f"{self.m} data values cannot determine {len(params)} parameters")
@@ -396,7 +400,8 @@ class Problem:
         try:
             return run_batch(self.assembly, members, duration, dt=self.dt, record_dt=self.record_dt,
                              channels=sorted(set(run.data) | set(run.targets)), schedule=run.schedule or None,
-                             init=self._init[run.name], overrides=self.overrides, chunk_size=self.chunk_size,
+                             init=self._init[self.runs.index(run)], overrides=self.overrides,
+                             chunk_size=self.chunk_size,
                              scheduler=self.scheduler, progress=progress)
         except ValueError as e:  # a parameter outside a block's physical bounds
             raise IdentifyError(f"run {run.name}: {e}") from None

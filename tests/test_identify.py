@@ -122,6 +122,8 @@ def test_bounds_low_above_high_is_one_clear_error(tmp_path, capsys, layout):
     assert "NAME=LOW:HIGH" in err
     with pytest.raises(ident.IdentifyError, match="no Table II bounds"):
         ident.parse_params(["fin1.r_x"], layout)
+    with pytest.raises(ident.IdentifyError, match="physical range"):
+        ident.parse_params(["hydro3.S"], layout, bounds={"hydro3.S": (-0.01, 0.01)})
     with pytest.raises(ident.IdentifyError, match=r"write hull.C_w\[0\]"):
         ident.parse_params(["hull.C_w"], layout)
 
