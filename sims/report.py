@@ -122,6 +122,19 @@ def claims_markdown(rows, labels) -> str:
     return "\n".join(out) + "\n"
 
 
+def _copy_images(text: str, src_dir: Path, dest: Path) -> None:
+    """Images a Markdown page links relatively (``![..](fig.png)``) go along, so its links work."""
+    import re
+    import shutil
+
+    for ref in re.findall(r"!\[[^\]]*\]\(([^)\s]+)", text):
+        src = (src_dir / ref).resolve()
+        if "://" in ref or ref.startswith("/") or ".." in Path(ref).parts or not src.is_file():
+            continue
+        (dest / ref).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dest / ref)
+
+
 def _markdown(text: str) -> str:
     try:
         from markdown_it import MarkdownIt
@@ -237,7 +250,9 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
         h.append(f"<figure><img src='{fn}'><figcaption>{m}: {METRICS[m][1]}</figcaption></figure>")
     h.append("<h2>Calibration</h2>")
     if CALIBRATION_DOC.is_file():
-        h.append(_markdown(CALIBRATION_DOC.read_text()))
+        text = CALIBRATION_DOC.read_text()
+        _copy_images(text, CALIBRATION_DOC.parent, tmp)
+        h.append(_markdown(text))
     else:
         h.append("<p>No calibration write-up (<code>docs/calibration.md</code>) yet.</p>")
     if CALIBRATION_JSON.is_file():
