@@ -150,3 +150,23 @@ def test_manifest_targets_and_errors(tmp_path, layout):
     m.write_text("runs:\n  - commands: {f: 1}\n")
     with pytest.raises(ident.IdentifyError, match="exactly one of 'csv'"):
         ident.load_manifest(m, layout)
+
+
+def test_manifest_with_two_runs_fits_both(tmp_path, layout, truth):
+    """Several runs, each with its own commands: a turn and a straight swim, fitted together."""
+    straight = run_batch("robofish", [{"f": 1.0, "P3": 20.0, **TRUE}], 6.0, record_dt=0.02,
+                         channels=["wz", "yaw"], progress=False).member(0)
+    rng = np.random.default_rng(8)
+    write_csv(tmp_path / "straight.csv", {"t": straight["t"], "wz": straight["wz"] + rng.normal(0, 0.5, len(straight["t"]))})
+    _noisy_csv(tmp_path / "turn.csv", truth, seed=9)
+    (tmp_path / "runs.yaml").write_text(
+        "runs:\n"
+        "  - {csv: turn.csv, commands: {f: 1, P3: 20, O3: 20}, channels: [wz, yaw]}\n"
+        "  - {csv: straight.csv, commands: {f: 1, P3: 20}, sigma: {wz: 0.5}}\n")
+    runs = ident.load_manifest(tmp_path / "runs.yaml", layout)
+    assert [r.name for r in runs] == ["turn", "straight"] and list(runs[1].data) == ["wz"]
+    problem = ident.Problem("robofish", runs, ident.parse_params(["hydro3.c_L1", "hydro3.c_D2"], layout))
+    rep = ident.identify(problem, "lsq", starts=1, progress=False)
+    got = {p["name"]: p["value"] for p in rep["params"]}
+    assert abs(got["hydro3.c_L1"] - 0.6) < 0.03 and abs(got["hydro3.c_D2"] - 1.5) < 0.1, got
+    assert {r["name"] for r in rep["runs"]} == {"turn", "straight"}
