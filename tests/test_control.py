@@ -164,3 +164,25 @@ def test_waypoint_mission_reaches_its_waypoints():
             assert np.linalg.norm(pos - wp[k]) < 0.30  # 25 cm radius on the estimates, plus their error
     f = res["f_cmd"]
     assert f.min() >= 0 and f.max() <= 5
+
+
+def test_speed_hold_feeds_forward_and_saturates_to_the_frequency_range():
+    from robofish.blocks.control import SpeedHold
+    d = Diagram(name="speed")
+    d.add("v", Constant(size=2, unit="m/s"))
+    d.add("pid", SpeedHold(rate=5))
+    d.connect("v.y", "pid.v")
+    d.inputs["ref"] = SystemInput("ref", Ref.parse("pid.speed_ref"), "m/s")
+    d.outputs["f"] = SystemOutput("f", Ref.parse("pid.f[0]"), "Hz")
+    sim = Simulator(d.compile(), batch=3, backend="numpy")
+    sim.set_param("pid.ki", 0.0)
+    sim.set_param("v.value", [0.03, 0.04])  # |v| = 0.05 m/s
+    sim.set_inputs(ref=[0.05, 0.06, 1.0])
+    sim.advance_to(0.0)
+    f = sim.channel("f")
+    assert f[0] == pytest.approx(34.0 * 0.05)  # on speed: feed-forward only
+    assert f[1] == pytest.approx(34.0 * 0.06 + 20.0 * 0.01)
+    assert f[2] == 5.0  # saturated at the CPG's upper frequency
+    sim.set_inputs(ref=0.0)
+    sim.advance_to(0.2)
+    assert np.all(sim.channel("f") == 0.0)  # too fast, asks to slow down: clipped at 0 Hz
