@@ -122,16 +122,17 @@ class ViewerApp:
         with gui.add_folder("Plots"):
             from viser import uplot
             empty = (np.zeros(2),) * 2
+            seconds = {"scales": {"x": uplot.Scale(time=False)}, "aspect": 2.0}  # x is simulated time, not a date
             self.plot_speed = gui.add_uplot(empty, (uplot.Series(label="t [s]"),
                                             uplot.Series(label="speed [m/s]", stroke="#d9480f", width=2)),
-                                            title="speed", aspect=2.0)
+                                            title="speed", **seconds)
             self.plot_depth = gui.add_uplot(empty, (uplot.Series(label="t [s]"),
                                             uplot.Series(label="depth Z [m]", stroke="#1971c2", width=2)),
-                                            title="depth", aspect=2.0)
+                                            title="depth (down +)", **seconds)
             self.plot_att = gui.add_uplot((np.zeros(2),) * 4, (
                 uplot.Series(label="t [s]"), uplot.Series(label="roll", stroke="#c92a2a", width=2),
                 uplot.Series(label="pitch", stroke="#2f9e44", width=2),
-                uplot.Series(label="yaw", stroke="#1864ab", width=2)), title="attitude [deg]", aspect=2.0)
+                uplot.Series(label="yaw", stroke="#1864ab", width=2)), title="attitude [deg]", **seconds)
         self.readout = gui.add_markdown("")
 
     def _build_command_gui(self, gui):
