@@ -7,7 +7,6 @@ import shutil
 import tempfile
 import time
 
-import numpy as np
 import pytest
 
 pytest.importorskip("viser")

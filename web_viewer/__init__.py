@@ -1,0 +1,1 @@
+"""Live 3D viewer in the browser (viser): ``robofish view``.  See docs/viewer.md."""

@@ -15,7 +15,7 @@ from collections import deque
 
 import numpy as np
 
-from robofish.errors import CommandError, RobofishError, SimulationError
+from robofish.errors import CommandError, SimulationError
 from robofish.web_viewer.scene import FishScene, Replay, fish_geometry, frame_from_sim
 
 # The paper's maneuvers (Section IV).  Signs checked against the model (10 s runs from rest):
