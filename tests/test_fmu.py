@@ -215,6 +215,24 @@ def test_state_save_at_5s_and_restore_is_bit_for_bit(fmu):
     b.free()
 
 
+def test_state_covers_sampled_sensors_and_their_random_generators(tmp_path):
+    """The sensor assembly (noisy sampled IMU, pressure, camera, Kalman filter), numpy backend."""
+    try:
+        load_layout("robofish-sensors")
+    except Exception as e:  # the sensor blocks are another issue's work
+        pytest.skip(f"no loadable robofish-sensors assembly here: {e}")
+    s = Slave(build_fmu("robofish-sensors", tmp_path / "Sensors.fmu", backend="numpy"), "sensors")
+    noisy = [s.outputs.index(n) for n in ("imu_roll", "pressure", "kf_X") if n in s.outputs]
+    s.run(0.2, SCHEDULE)
+    saved = s.s.getFMUstate()
+    after = s.run(0.4)
+    s.s.setFMUstate(saved)
+    s.t = 0.2
+    assert np.array_equal(after, s.run(0.4))  # the noise after the restore is the same noise
+    assert noisy and np.ptp(after[:, noisy[0]]) > 0
+    s.free()
+
+
 def test_reset_and_reinstantiate_repeat_the_run(fmu):
     first = None
     s = Slave(fmu, "r")
