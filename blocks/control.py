@@ -52,11 +52,11 @@ class PIDController(Sampled):
     meas_port = ("meas", "1", "measurement")
     out_port = ("out", "1", "command")
     angle = False  # wrap the error into [-π, π)
-    defaults = dict(kp=1.0, ki=0.0, kd=0.0, rate_tau=0.5, trim=0.0, out_min=-1.0, out_max=1.0)
+    defaults = dict(kp=1.0, ki=0.0, kd=0.0, meas_tau=0.0, rate_tau=0.5, trim=0.0, out_min=-1.0, out_max=1.0)
 
     def __init__(self, rate=20.0, offset=0.0):
         self._sampling(rate, offset)
-        (rn, ru, rd), (mn, mu, md), (on, ou, od) = self.ref_port, self.meas_port, self.out_port
+        (rn, ru, rd), (_, mu, _), (on, ou, od) = self.ref_port, self.meas_port, self.out_port
         self.inputs = (Port(rn, 1, ru, rd), self._meas_input())
         self.outputs = (Port(on, 1, ou, od),)
         d = self.defaults
@@ -91,24 +91,14 @@ class PIDController(Sampled):
 
     def update(self, t, x, u, p, rng):
         dt = self.sample[0]
-        meas, ref = self.measure(u), self.reference(u)
+        wrap = _wrap if self.angle else (lambda a: a)
         primed = x.primed[0] > 0.5
-        step = meas - x.last[0]
-        if self.angle:
-            step = _wrap(step)
-        # first-order low-passes, discretised exactly enough: y += dt/(tau + dt) (input - y)
-        filt = np.where(primed, x.last[0] + dt / (p.meas_tau + dt) * step, meas)
-        if self.angle:
-            filt = _wrap(filt)
-        diff = filt - x.last[0]
-        if self.angle:
-            diff = _wrap(diff)
-        a = dt / (p.rate_tau + dt)
-        rate = np.where(primed, x.rate[0] + a * (diff / dt - x.rate[0]), 0.0)
-        meas = filt
-        e = ref - meas
-        if self.angle:
-            e = _wrap(e)
+        # first-order low-passes (backward Euler): y += dt / (tau + dt) * (input - y)
+        raw = self.measure(u)
+        meas = np.where(primed, wrap(x.last[0] + dt / (p.meas_tau + dt) * wrap(raw - x.last[0])), raw)
+        step_rate = wrap(meas - x.last[0]) / dt
+        rate = np.where(primed, x.rate[0] + dt / (p.rate_tau + dt) * (step_rate - x.rate[0]), 0.0)
+        e = wrap(self.reference(u) - meas)
         integral = x.integral[0] + e * dt
         unclipped = p.trim + p.kp * e + p.ki * integral - p.kd * rate
         # anti-windup: stop integrating while saturated and the error pushes further out

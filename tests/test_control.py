@@ -135,13 +135,14 @@ HEADING_BOUND_DEG = 6.0  # |yaw - yaw_ref| after 25 s, tail beat (±3°) and IMU
 
 def test_heading_hold_keeps_the_error_within_its_bound():
     sim = Simulator(load_layout("robofish-heading-hold"), batch=2, seed=6)
-    sim.set_inputs(yaw_ref=30.0)
+    refs = np.array([30.0, -30.0])  # a right and a left turn
+    sim.set_inputs(yaw_ref=refs)
     res = sim.simulate(45.0, record_dt=0.05, channels=["yaw", "O_tail"])
     late = res.t >= 25.0
-    err = res["yaw"][late] - 30.0
+    err = res["yaw"][late] - refs
     print(f"heading error after 25 s: max {np.abs(err).max():.2f} deg, mean {np.abs(err).mean():.2f} deg")
     assert np.abs(err).max() < HEADING_BOUND_DEG
-    assert abs(err.mean()) < 2.0  # the integral removes eq. 16's drift
+    assert np.all(np.abs(err.mean(axis=0)) < 2.0)  # the integral removes eq. 16's drift
     assert np.all(np.abs(res["O_tail"]) <= 90 + 1e-9)
 
 
