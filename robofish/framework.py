@@ -236,7 +236,9 @@ _JIT_CACHE: dict[Callable, Callable] = {}
 def jit_kernel(fn: Callable) -> Callable:
     """The numba-compiled version of a kernel function (compiled lazily, cached on disk)."""
     if fn not in _JIT_CACHE:
-        _JIT_CACHE[fn] = numba.njit(cache=True, fastmath=False)(fn)
+        # inlined into the generated glue: the kernels' port views become local to one function,
+        # so numba can drop their reference counting (the largest cost per step otherwise)
+        _JIT_CACHE[fn] = numba.njit(cache=True, fastmath=False, inline="always")(fn)
     return _JIT_CACHE[fn]
 
 

@@ -12,6 +12,32 @@ from __future__ import annotations
 
 import numpy as np
 
+try:
+    import numba
+    from numba import types as _nbtypes
+    from numba.core import cgutils as _cgutils
+    from numba.extending import intrinsic as _intrinsic, register_jitable as _register_jitable
+except ImportError:  # pragma: no cover - the numpy path needs none of this
+    numba = None
+
+if numba is not None:
+    @_intrinsic
+    def _voidptr(typingctx, address):
+        def codegen(context, builder, sig, args):
+            return builder.inttoptr(args[0], _cgutils.voidptr_t)
+        return _nbtypes.voidptr(address), codegen
+
+    @_register_jitable
+    def raw_view(a):
+        """The same memory as 1-D float array ``a``, without a reference count.
+
+        Every slice the glue takes (x[9:12], y[73:76], ...) of a counted array increments and
+        decrements its owner's count atomically; with all members' rows sharing Y's and PAR's owner
+        those atomics bounce between the cores and cost more than the physics (perf showed ~40 % of
+        the time in two lock instructions).  Views of an uncounted array skip them.  The caller keeps
+        ``a`` alive for as long as the view is used."""
+        return numba.carray(_voidptr(a.ctypes.data), a.shape, np.float64)
+
 
 def _renormalise(x, unit_norm):
     for off, size in unit_norm:
@@ -62,14 +88,17 @@ def advance(t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe
     for b in numba.prange(N):  # noqa: F821 (numba is imported in the glue module)
         if failed[b]:
             continue
-        x = X[b].copy()
-        y = Y[b]
-        par = PAR[b]
-        k1 = np.zeros(nx)
-        k2 = np.zeros(nx)
-        k3 = np.zeros(nx)
-        k4 = np.zeros(nx)
-        xt = np.empty(nx)
+        x_owner = X[b].copy()
+        work = np.zeros(5 * nx)          # k1..k4 and the stage state, one block per member
+        # uncounted views (see raw_view); x_owner, work, Y and PAR outlive them
+        x = raw_view(x_owner)
+        y = raw_view(Y[b])
+        par = raw_view(PAR[b])
+        k1 = raw_view(work[0:nx])
+        k2 = raw_view(work[nx:2 * nx])
+        k3 = raw_view(work[2 * nx:3 * nx])
+        k4 = raw_view(work[3 * nx:4 * nx])
+        xt = raw_view(work[4 * nx:5 * nx])
         for s in range(n_steps):
             t = t0 + s * dt
             rhs(t, x, y, par, k1)
@@ -109,7 +138,8 @@ def advance(t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe
                     rec[r, b, i] = y[probe[i]]
         outputs(t0 + n_steps * dt, x, y, par)
         for i in range(nx):
-            X[b, i] = x[i]
+            X[b, i] = x_owner[i]
+        work[0] = 0.0                    # the owners are used last here: alive until now
 
 
 def all_outputs(t, X, Y, PAR):
@@ -121,4 +151,5 @@ def all_outputs(t, X, Y, PAR):
 def compiled_entry_points() -> str:
     """Source of the compiled entry points appended to a diagram's glue module."""
     import inspect
-    return "\n\nimport numba\nimport numpy as np\n\n\n" + inspect.getsource(advance) + "\n\n" + inspect.getsource(all_outputs)
+    return ("\n\nimport numba\nimport numpy as np\nfrom robofish.integrators import raw_view\n\n\n"
+            + inspect.getsource(advance) + "\n\n" + inspect.getsource(all_outputs))
