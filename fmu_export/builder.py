@@ -54,8 +54,10 @@ def _package_files() -> dict[str, str]:
     for sub, root in trees.items():
         for f in sorted(root.glob("*.py")):
             files[f"{sub}/{f.name}".lstrip("/")] = f.read_text()
+    # the FMU reads its own assembly from resources/assembly; shipped YAML files stay out so that
+    # editing one does not change the package hash (and cost a numba recompile)
     assemblies = Path(robofish.assemblies.__file__).parent
-    for f in sorted(assemblies.glob("*.py")) + sorted(assemblies.glob("*.yaml")):
+    for f in sorted(assemblies.glob("*.py")):
         files[f"assemblies/{f.name}"] = f.read_text()
     for name in FMU_MODULES:
         if name == "__init__.py":
