@@ -187,3 +187,11 @@ def test_variants_with_removed_and_added_fins():
     assert [f.name for f in dorsal.fins] == ["fin1", "fin2", "fin3", "fin4"]
     fin4 = dorsal.fins[3]
     assert fin4.zeta_channel == "zeta4" and fin4.hinge[2] < 0  # above the body (z down)
+
+
+def test_tank_from_the_assembly_or_the_paper():
+    from robofish.web_viewer.scene import TANK_X, TANK_Y, TANK_Z
+    assert fish_geometry(load_layout("robofish")).tank == (TANK_X, TANK_Y, TANK_Z)
+    assert (TANK_X[1] - TANK_X[0], TANK_Y[1] - TANK_Y[0], TANK_Z[1] - TANK_Z[0]) == (4.0, 2.0, 0.9)
+    moved = fish_geometry(load_layout("robofish-sensors", overrides=["camera.tank_min=[-1,-0.5]"]))
+    assert moved.tank[:2] == ((-1.0, 2.0), (-0.5, 1.0))

@@ -17,11 +17,12 @@ from robofish.pose import euler_to_quaternion, rigid_body_name
 #: 180° about X: maps the Z-down inertial frame onto viser's Z-up world (x, y, z) -> (x, -y, -z)
 Z_DOWN_TO_UP = (0.0, 1.0, 0.0, 0.0)
 
-# The paper's tank (4 m x 2 m x 0.9 m), in inertial coordinates.  The fish starts 1 m from the back
-# wall, on the centre line, 0.3 m below the surface.
-TANK_X = (-1.0, 3.0)
+# The paper's tank (4 m x 2 m x 0.9 m), in inertial coordinates as the rest of the project reads it:
+# centred on the origin, surface at Z = 0 (Z is depth).  An assembly whose blocks declare
+# tank_min / tank_max (the overhead camera does) moves the walls there.
+TANK_X = (-2.0, 2.0)
 TANK_Y = (-1.0, 1.0)
-TANK_Z = (-0.3, 0.6)  # (surface, bottom): Z is depth, down positive
+TANK_Z = (0.0, 0.9)  # (surface, bottom)
 
 BODY_COLOR = (240, 110, 30)   # orange: tests look for it in screenshots
 FIN_COLOR = (250, 190, 60)
@@ -54,11 +55,17 @@ class FishGeometry:
     drag: list[str] = field(default_factory=list)      # BodyHydrodynamics blocks
     tail_x: float = -0.10
     nose_x: float = 0.30
+    tank: tuple = (TANK_X, TANK_Y, TANK_Z)
 
 
 def _param(layout, params, key) -> float:
     off, decl = layout.param_decl(key)
     return float(params[off])
+
+
+def _param_vector(layout, params, key) -> np.ndarray:
+    off, decl = layout.param_decl(key)
+    return np.asarray(params[off:off + decl.size], float)
 
 
 def _source_of(layout, block: str, port: str) -> str:
@@ -111,6 +118,11 @@ def fish_geometry(layout, params: np.ndarray | None = None) -> FishGeometry:
             verts, faces = caudal_mesh(P("r_c"), area)
             fin = Fin(name, "caudal", hinge, 2, -1.0, src, _channel_reading(layout, src), hydro, verts, faces)
         geom.fins.append(fin)
+    for name, block in layout.blocks.items():
+        lo, hi = block.param("tank_min"), block.param("tank_max")
+        if lo is not None and hi is not None and lo.size == hi.size == 2:
+            a = [_param_vector(layout, params, f"{name}.tank_min"), _param_vector(layout, params, f"{name}.tank_max")]
+            geom.tank = ((a[0][0], a[1][0]), (a[0][1], a[1][1]), TANK_Z)
     caudal = [f for f in geom.fins if f.kind == "caudal"]
     geom.tail_x = min((f.hinge[0] for f in caudal), default=-0.10)
     geom.nose_x = geom.tail_x + BODY_LENGTH - 0.14  # the caudal fin makes the rest of the 0.4 m
@@ -186,9 +198,9 @@ def caudal_mesh(r_c: float, area: float | None):
     return _double_sided(v, [(0, 1, 2), (0, 2, 3)] + fan)
 
 
-def tank_edges() -> np.ndarray:
+def tank_edges(tank_x, tank_y, tank_z) -> np.ndarray:
     """The tank's 12 edges as (12, 2, 3) segments, inertial frame."""
-    corners = np.array([[x, y, z] for x in TANK_X for y in TANK_Y for z in TANK_Z])
+    corners = np.array([[x, y, z] for x in tank_x for y in tank_y for z in tank_z])
     edges = [(i, j) for i in range(8) for j in range(i + 1, 8)
              if np.count_nonzero(corners[i] != corners[j]) == 1]
     return corners[np.array(edges)]
@@ -293,16 +305,17 @@ class FishScene:
         # viser's default fog washes a 0.4 m fish out at 1 m; a faint far blue fog reads as water
         sc.configure_fog(1.5, 9.0, color=(215, 232, 245))
         self.world = sc.add_frame("/world", wxyz=Z_DOWN_TO_UP, show_axes=False)
-        sc.add_line_segments("/world/tank/edges", tank_edges(), (90, 110, 130), thickness=0.006)
+        TX, TY, TZ = geom.tank
+        sc.add_line_segments("/world/tank/edges", tank_edges(TX, TY, TZ), (90, 110, 130), thickness=0.006)
         # the water surface as a blue grid: a translucent mesh here washed out the whole view
-        self.water = sc.add_grid("/world/tank/surface", width=TANK_X[1] - TANK_X[0], height=TANK_Y[1] - TANK_Y[0],
-                                 position=(np.mean(TANK_X), np.mean(TANK_Y), TANK_Z[0]), cell_size=0.1,
+        self.water = sc.add_grid("/world/tank/surface", width=TX[1] - TX[0], height=TY[1] - TY[0],
+                                 position=(np.mean(TX), np.mean(TY), TZ[0]), cell_size=0.1,
                                  section_size=0.5, cell_color=(150, 200, 240), section_color=(60, 140, 220),
                                  plane_color=(70, 150, 220), plane_opacity=0.08, shadow_opacity=0.0)
-        v, f = rect(TANK_X, TANK_Y, TANK_Z[1])
+        v, f = rect(TX, TY, TZ[1])
         sc.add_mesh_simple("/world/tank/bottom", v, f, color=(205, 195, 160), side="double", cast_shadow=False)
-        sc.add_grid("/world/tank/grid", width=TANK_X[1] - TANK_X[0], height=TANK_Y[1] - TANK_Y[0],
-                    position=(np.mean(TANK_X), np.mean(TANK_Y), TANK_Z[1] - 0.002), cell_size=0.25,
+        sc.add_grid("/world/tank/grid", width=TX[1] - TX[0], height=TY[1] - TY[0],
+                    position=(np.mean(TX), np.mean(TY), TZ[1] - 0.002), cell_size=0.25,
                     section_size=1.0, plane="xy")
         self.fish = sc.add_frame("/world/fish", show_axes=False)
         v, f = body_mesh(geom.tail_x, geom.nose_x)
