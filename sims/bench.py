@@ -1,0 +1,381 @@
+"""``robofish bench``: speed and accuracy on this machine, in one run.
+
+    robofish bench                  # the full set (about 5 minutes on 2 cores)
+    robofish bench --quick          # shorter spans (about a minute)
+    python -m robofish.sims.bench   # the same without the CLI (also: python sims/bench.py)
+
+Prints, for the same command (f = 1 Hz, P3 = 15°) and dt = 1 ms RK4:
+(a) one fish 60 s through robofish; (b) the same with the plain numpy baseline (sims/baseline.py),
+and how far apart the trajectories are; accuracy against dt = 0.5 ms and of larger steps;
+(c) batches N = 1, 100, 10 000 of different members (through run_batch, recording every channel at
+100 Hz, N = 10 000 streamed to a memmap) and the baseline on the same batches; (d) the exported FMU
+through fmpy.  Speeds are fish·simulated-seconds per wall second; walls are the best of a few repeats
+where a run is short, because other processes share the cores.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from robofish.errors import RobofishError
+
+COMMAND = {"f": 1.0, "P3": 15.0}
+MANEUVER = {"f": 1.2, "P1": 20.0, "P2": 10.0, "P3": 25.0, "O1": -30.0, "O2": 20.0, "O3": 10.0}
+TARGETS = {"realtime": 100.0, "vs_baseline": 50.0, "n10000": 1000.0, "memory_gib": 4.0}
+
+
+# ---------------------------------------------------------------------------------- machine
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": np.__version__, "load_avg": [round(x, 2) for x in os.getloadavg()]}
+    try:
+        import numba
+        info["numba"] = numba.__version__
+        info["numba_threads"] = numba.config.NUMBA_NUM_THREADS
+    except ImportError:  # pragma: no cover
+        info["numba"] = None
+    return info
+
+
+class AnonMemory:
+    """Peak anonymous memory (RssAnon) of this process while the block runs, sampled every 20 ms.
+    File-backed pages of a memmap do not count: the kernel writes them out and drops them."""
+
+    def __init__(self):
+        self.peak = self.base = self._now()
+        self._stop = threading.Event()
+
+    @staticmethod
+    def _now() -> int:
+        try:
+            for line in Path("/proc/self/status").read_text().splitlines():
+                if line.startswith("RssAnon:"):
+                    return int(line.split()[1]) * 1024
+        except OSError:
+            pass
+        return 0
+
+    def _watch(self):
+        while not self._stop.wait(0.02):
+            self.peak = max(self.peak, self._now())
+
+    def __enter__(self):
+        self._t = threading.Thread(target=self._watch, daemon=True)
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._t.join()
+        self.peak = max(self.peak, self._now())
+
+
+def _best(fn, repeats: int):
+    """(best wall, last result) of ``repeats`` calls."""
+    best, out = float("inf"), None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _say(*a):
+    print(*a, flush=True)
+
+
+# ---------------------------------------------------------------------------------- parts
+def one_fish(layout, duration: float, repeats: int) -> dict:
+    from robofish.simulator import Simulator
+
+    t0 = time.perf_counter()
+    warm = Simulator(layout, batch=1)          # loads (or compiles) the generated glue
+    warm.set_inputs(**COMMAND)
+    warm.advance_to(0.01)
+    prepare = time.perf_counter() - t0
+
+    def run():
+        sim = Simulator(layout, batch=1)
+        sim.set_inputs(**COMMAND)
+        return sim.simulate(duration, record_dt=0.01)
+
+    wall, res = _best(run, repeats)
+    return {"duration_s": duration, "wall_s": wall, "fish_s_per_s": duration / wall,
+            "prepare_s": prepare, "result": res}
+
+
+def baseline_fish(duration: float) -> dict:
+    from robofish.sims import baseline
+
+    t0 = time.perf_counter()
+    t, d = baseline.simulate(duration, f=COMMAND["f"], P=(0.0, 0.0, COMMAND["P3"]), record_dt=0.01)
+    wall = time.perf_counter() - t0
+    return {"duration_s": duration, "wall_s": wall, "fish_s_per_s": duration / wall, "t": t, "data": d}
+
+
+def accuracy(layout, duration: float, dts=(1e-3, 2e-3, 4e-3, 5e-3)) -> list[dict]:
+    """Position error after ``duration`` (and its max over the run) against dt = 0.5 ms RK4."""
+    from robofish.simulator import Simulator
+
+    def run(dt):
+        sim = Simulator(layout, batch=2, dt=dt)
+        for k in set(COMMAND) | set(MANEUVER):
+            sim.set_input(k, [COMMAND.get(k, 0.0), MANEUVER.get(k, 0.0)])
+        t0 = time.perf_counter()
+        res = sim.simulate(duration, record_dt=0.02, channels=["X", "Y", "Z"])
+        return res, time.perf_counter() - t0
+
+    ref, _ = run(5e-4)
+    out = []
+    for dt in dts:
+        res, wall = run(dt)
+        err = np.linalg.norm(res.data - ref.data, axis=2)         # (T, 2) metres
+        out.append({"dt_ms": dt * 1e3, "final_err_m": err[-1].tolist(), "max_err_m": err.max(axis=0).tolist(),
+                    "travel_m": np.linalg.norm(ref.data[-1], axis=1).tolist(), "wall_s": wall})
+    return out
+
+
+def grid_members(n: int) -> list[dict]:
+    """n different members: a sweep over frequency, caudal amplitude and offset, pectoral amplitude."""
+    rng = np.random.default_rng(1)
+    return [{"f": float(rng.uniform(0.5, 2.0)), "P3": float(rng.uniform(5, 30)), "O3": float(rng.uniform(-30, 30)),
+             "P1": float(rng.uniform(0, 20)), "P2": float(rng.uniform(0, 20))} for _ in range(n)]
+
+
+def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None) -> dict:
+    from robofish.sims.runner import run_batch
+
+    members = grid_members(n)
+    out = None
+    if stream_dir is not None:
+        shape = (int(round(duration / 0.01)) + 1, n, 19)
+        out = np.lib.format.open_memmap(Path(stream_dir) / f"bench_{n}.npy", mode="w+", shape=shape)
+    with AnonMemory() as mem:
+        wall, res = _best(lambda: run_batch("robofish", members, duration, record_dt=0.01, out=out,
+                                            progress=False), repeats)
+    return {"n": n, "duration_s": duration, "wall_s": wall, "fish_s_per_s": n * duration / wall,
+            "failures": len(res.failures), "anon_peak_mib": (mem.peak - mem.base) / 2 ** 20,
+            "streamed": out is not None}
+
+
+def parallel_efficiency(n: int, duration: float) -> dict:
+    """The prange loop over members with one numba thread against all of them (same batch)."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover
+        return {}
+    from robofish.sims.runner import run_batch
+
+    members = grid_members(n)
+    threads = numba.get_num_threads()
+    walls = {}
+    for k in sorted({1, threads}):
+        numba.set_num_threads(k)
+        t0 = time.perf_counter()
+        run_batch("robofish", members, duration, record_dt=0.01, channels=["X"], progress=False)
+        walls[k] = time.perf_counter() - t0
+    numba.set_num_threads(threads)
+    return {"threads": threads, "speedup": walls[1] / walls[threads],
+            "efficiency": walls[1] / walls[threads] / threads, "n": n, "duration_s": duration}
+
+
+def baseline_batch(n: int, duration: float) -> dict:
+    from robofish.sims import baseline
+
+    ms = grid_members(n)
+    t0 = time.perf_counter()
+    baseline.simulate(duration, f=[m["f"] for m in ms], P=[(m["P1"], m["P2"], m["P3"]) for m in ms],
+                      O=[(0.0, 0.0, m["O3"]) for m in ms], record_dt=0.01)
+    wall = time.perf_counter() - t0
+    return {"n": n, "duration_s": duration, "wall_s": wall, "fish_s_per_s": n * duration / wall}
+
+
+def fmu(duration: float, fmu_path: str | None, workdir: str) -> dict:
+    """(d): build the FMU if none is given, then time it in fmpy; a dict with 'skipped' otherwise."""
+    try:
+        from robofish.fmu_export import bench_fmu
+    except ImportError as e:
+        return {"skipped": f"robofish.fmu_export.bench_fmu is not available ({e})"}
+    try:
+        if fmu_path is None:
+            from robofish.fmu_export import build_fmu
+            t0 = time.perf_counter()
+            fmu_path = str(build_fmu("robofish", Path(workdir) / "robofish.fmu"))
+            built = time.perf_counter() - t0
+        else:
+            built = None
+        r = bench_fmu(fmu_path, duration, 0.01)
+        r["build_s"] = built
+        return r
+    except Exception as e:  # the FMU is another team's work in progress: report, do not crash the bench
+        return {"skipped": f"FMU bench failed: {type(e).__name__}: {e}"}
+
+
+# ---------------------------------------------------------------------------------- report
+def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool = False,
+              n_large: int = 10000) -> dict:
+    from robofish.assembly import load_layout
+
+    span_one = 10.0 if quick else 60.0
+    span_base = 5.0 if quick else 60.0
+    span = {1: span_one, 100: 5.0 if quick else 10.0, n_large: 0.5 if quick else 2.0}
+    base_span = {1: 2.0 if quick else 10.0, 100: 1.0 if quick else 2.0, n_large: 0.05 if quick else 0.2}
+    report = {"machine": machine(), "quick": quick}
+    m = report["machine"]
+    _say(f"machine: {m['cpu']}, {m['cores']} cores, load average {m['load_avg']} "
+         f"(python {m['python']}, numpy {m['numpy']}, numba {m.get('numba')})")
+    layout = load_layout("robofish")
+
+    a = one_fish(layout, span_one, repeats=3)
+    _say(f"(a) robofish, one fish, {span_one:g} s at dt = 1 ms RK4: {a['wall_s']:.3f} s wall "
+         f"= {a['fish_s_per_s']:.0f}x real time (best of 3; loading the compiled glue took {a['prepare_s']:.1f} s)")
+    b = baseline_fish(span_base)
+    res = a.pop("result")
+    k = len(b["t"])
+    diff_pos = float(np.abs(res.data[:k, 0, 0:3] - b["data"][:, 0, 0:3]).max())
+    diff_all = float(np.nanmax(np.abs(res.data[:k, 0, :] - b["data"][:, 0, :])))
+    b.update(pos_diff_m=diff_pos, max_channel_diff=diff_all, ratio=a["fish_s_per_s"] / b["fish_s_per_s"])
+    del b["t"], b["data"]
+    _say(f"(b) plain numpy baseline, same fish, {span_base:g} s: {b['wall_s']:.2f} s wall = "
+         f"{b['fish_s_per_s']:.2f}x real time; robofish/baseline = {b['ratio']:.0f}x; "
+         f"same trajectory: max |position difference| {diff_pos:.1e} m (largest channel difference {diff_all:.1e})")
+    report["one_fish"], report["baseline"] = a, b
+
+    acc = accuracy(layout, 60.0)
+    report["accuracy"] = acc
+    _say("accuracy, position error against dt = 0.5 ms RK4 after 60 s (swim f=1 P3=15 | 3D maneuver):")
+    for r in acc:
+        _say(f"    dt = {r['dt_ms']:g} ms: final {r['final_err_m'][0]:.1e} m | {r['final_err_m'][1]:.1e} m, "
+             f"max over the run {max(r['max_err_m']):.1e} m (travel {r['travel_m'][0]:.2f} m | {r['travel_m'][1]:.2f} m)")
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="robofish-bench-") as tmp:
+        for n in (1, 100, n_large):
+            r = batch(n, span[n], repeats=3 if n == 1 else 1, stream_dir=tmp if n == n_large else None)
+            bb = baseline_batch(n, base_span[n])
+            r["baseline_fish_s_per_s"] = bb["fish_s_per_s"]
+            r["baseline_duration_s"] = bb["duration_s"]
+            r["ratio"] = r["fish_s_per_s"] / bb["fish_s_per_s"]
+            rows.append(r)
+            _say(f"(c) batch N = {n:>5}, {span[n]:g} s each: {r['fish_s_per_s']:8.0f} fish·s/s "
+                 f"({r['wall_s']:.2f} s wall{', streamed to a memmap' if r['streamed'] else ''}, "
+                 f"peak extra memory {r['anon_peak_mib']:.0f} MiB); baseline {bb['fish_s_per_s']:.1f} fish·s/s "
+                 f"({bb['duration_s']:g} s) -> {r['ratio']:.0f}x")
+        report["batches"] = rows
+        big = rows[-1]
+        pe = parallel_efficiency(n_large, span[n_large] / 2)
+        report["parallel"] = pe
+        if pe:
+            _say(f"    parallel efficiency of the member loop, N = {n_large}: {pe['speedup']:.2f}x on "
+                 f"{pe['threads']} threads ({100 * pe['efficiency']:.0f} %)")
+        full_gib = 6001 * n_large * 19 * 8 / 2 ** 30
+        report["memory"] = {"in_memory_60s_gib": full_gib, "streamed_peak_mib": big["anon_peak_mib"]}
+        _say(f"    memory: N = {n_large} x 60 s x 100 Hz x 19 channels would be {full_gib:.1f} GiB in RAM; "
+             f"run_batch(out=np.memmap) streams it: peak extra memory {big['anon_peak_mib']:.0f} MiB "
+             f"(independent of the duration: pieces of {32} MiB per chunk)")
+        if skip_fmu:
+            d = {"skipped": "--no-fmu"}
+        else:
+            d = fmu(2.0 if quick else 10.0, fmu_path, tmp)
+    report["fmu"] = d
+    if "skipped" in d:
+        _say(f"(d) FMU through fmpy: skipped: {d['skipped']}")
+    else:
+        _say(f"(d) FMU through fmpy, one fish {d['duration_s']:g} s, communication step {d['comm_step_s']:g} s: "
+             f"{d['wall_s']:.2f} s wall = {d['fish_sim_s_per_s']:.0f} fish·s/s ({d['per_step_us']:.0f} µs per doStep)")
+
+    ok = {"one fish >= 100x real time": a["fish_s_per_s"] >= TARGETS["realtime"],
+          "one fish >= 50x the baseline": b["ratio"] >= TARGETS["vs_baseline"],
+          f"N = {n_large}: >= 1000 fish·s/s": big["fish_s_per_s"] >= TARGETS["n10000"],
+          "N = 10 000 x 60 s recording < 4 GiB (streamed)": big["anon_peak_mib"] < TARGETS["memory_gib"] * 1024}
+    report["targets"] = ok
+    report["machine"]["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]
+    _say("targets: " + "; ".join(f"{k}: {'met' if v else 'MISSED'}" for k, v in ok.items()))
+    _say(f"load average at the end: {report['machine']['load_avg_end']}")
+    return report
+
+
+def plot(report: dict, path: str):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robofish.io import atomic_path
+
+    labels, fast, slow = [], [], []
+    for r in report["batches"]:
+        labels.append(f"N = {r['n']}")
+        fast.append(r["fish_s_per_s"])
+        slow.append(r["baseline_fish_s_per_s"])
+    x = np.arange(len(labels))
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.bar(x - 0.2, fast, 0.4, label="robofish (compiled)")
+    ax.bar(x + 0.2, slow, 0.4, label="plain numpy baseline")
+    ax.axhline(TARGETS["n10000"], ls="--", c="gray", lw=0.8)
+    ax.set_yscale("log")
+    ax.set_xticks(x, labels)
+    ax.set_ylabel("fish · simulated s / wall s")
+    m = report["machine"]
+    ax.set_title(f"{m['cpu'][:40]}, {m['cores']} cores", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------- CLI
+def add_arguments(p: argparse.ArgumentParser):
+    p.add_argument("--quick", action="store_true", help="shorter spans (about a minute)")
+    p.add_argument("--fmu", metavar="PATH", help="time this FMU in fmpy (default: build one from the prototype)")
+    p.add_argument("--no-fmu", action="store_true", help="skip (d), the FMU")
+    p.add_argument("--n-large", type=int, default=10000, metavar="N", help="the large batch (default 10000)")
+    p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    p.add_argument("--plot", metavar="PATH", help="bar chart of the batch speeds (png/pdf/svg)")
+
+
+def run(args) -> int:
+    if args.n_large < 2:
+        raise RobofishError(f"--n-large must be at least 2, got {args.n_large}")
+    report = run_bench(quick=args.quick, fmu_path=args.fmu, skip_fmu=args.no_fmu, n_large=args.n_large)
+    if args.json:
+        from robofish.io import atomic_path
+        with atomic_path(args.json) as tmp:
+            Path(tmp).write_text(json.dumps(report, indent=2, default=float))
+        _say(f"wrote {args.json}")
+    if args.plot:
+        plot(report, args.plot)
+        _say(f"wrote {args.plot}")
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="robofish bench", description=__doc__.split("\n")[0])
+    add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return run(args)
+    except RobofishError as e:
+        print(f"robofish bench: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
