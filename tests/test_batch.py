@@ -98,3 +98,11 @@ def test_bad_members_are_named_in_one_line(member, words):
     msg = str(e.value)
     assert "\n" not in msg and all(w in msg for w in words), msg
     assert isinstance(e.value, ValueError)   # callers that catch ValueError for bad parameters still do
+
+
+def test_bench_cli_rejects_a_bad_option_in_one_line(capsys):
+    from robofish.cli import main
+
+    assert main(["bench", "--n-large", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--n-large" in err and "\n" not in err
