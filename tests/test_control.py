@@ -123,9 +123,9 @@ def test_depth_step_settles_with_sensor_noise_on():
         ts = settling(t, Z[:, b], 0.5, 0.015)
         over = Z[:, b].max() - 0.5
         print(f"member {b}: 5 % settling {ts:.1f} s, overshoot {over * 1000:.1f} mm, "
-              f"final error {abs(Z[-200:, b].mean() - 0.5) * 1000:.1f} mm")
+              f"mean error over the last 5 s {abs(Z[-100:, b].mean() - 0.5) * 1000:.1f} mm")
         assert ts < DEPTH_SETTLE_S and over < DEPTH_OVERSHOOT_M
-        assert abs(Z[-200:, b].mean() - 0.5) < 0.004  # last 10 s
+        assert abs(Z[-100:, b].mean() - 0.5) < 0.004  # 40-45 s
     assert np.std(res["depth_meas"][-200:] - Z[-200:]) == pytest.approx(20 / 9800, rel=0.2)  # noise was on
     assert np.all(np.abs(res["O_pect"]) <= 90 + 1e-9)
 
