@@ -1,6 +1,6 @@
 """Calibration against the paper's stated numbers (issue 3 item 5), reproducibly.
 
-    python -m robofish.sims.calibrate            # writes assemblies/robofish-calibrated.yaml,
+    python -m robofish.sims.calibrate --inertial # writes assemblies/robofish-calibrated.yaml,
                                                  # sims/calibration_result.json, docs/calibration-fit.png
 
 The only steady-state numbers the paper's text states are Fig. 9a's (ascending, f = 1.5 Hz,
@@ -10,13 +10,20 @@ They are fitted with :mod:`robofish.sims.identify` in stages of growing freedom:
 1. ``table-ii``: the paper's pectoral group {c_L1, c_L2, c_D0, c_D1, c_D2} (both pectorals tied)
    inside Table II's bounds, which is what Section IV-A did (those bounds admit negative drag);
 2. ``physical``: the same with c_D0, c_D1 >= 0, so the fin drag is never negative;
-3. ``widened``: the same coefficients with bounds widened beyond Table II, plus the pectoral fin area
-   S (tied) allowed up to 10x the printed value - an explicit departure from the paper.
+3. ``geometry``: printed coefficients, only the pectoral fin area S and C.P. chord offset r_x move;
+4. ``widened``: the same coefficients with bounds widened beyond Table II, plus the pectoral fin area
+   S (tied) allowed up to 10x the printed value - an explicit departure from the paper;
+5. ``widened-rx``: as 4, plus r_x up to 4x the printed value.
 
-The first physically admissible stage (drag never negative) that reaches both targets within
-2 sigma is shipped; if none does, the closest admissible one (lowest cost), labelled as such.  The stated trends that are not fitted (pitch sign in
-Fig. 9a, Fig. 9b's V_x/V_z vs offset, backward vs forward speed, the spiral's 60 s descent) are
-evaluated for the printed and the calibrated set and written to the JSON as checks.
+With ``--inertial`` the measured 0.133 / -0.045 m/s are fitted too, as the inertial rates dX/dt and
+dZ/dt over the same window (camera and pressure sensor measure those; the paper reports its
+body-frame simulation and its inertial measurement as agreeing, which also implies a small pitch).
+
+The first physically admissible stage (drag never negative) that reaches every target within
+2 sigma is shipped; if none does, the closest admissible one (lowest cost), labelled as such.  The
+stated trends that are not fitted (pitch sign in Fig. 9a, Fig. 9b's V_x/V_z vs offset, backward vs
+forward speed, the spiral's 60 s descent) are evaluated for the printed and the calibrated set and
+written to the JSON as checks.
 """
 from __future__ import annotations
 
@@ -37,12 +44,16 @@ OUT_PLOT = ROOT / "docs" / "calibration-fit.png"
 
 ASCEND = {"f": 1.5, "P1": 15.0, "P2": 15.0, "P3": 0.0, "O1": -45.0, "O2": -45.0, "O3": 0.0}
 DURATION, WINDOW = 20.0, (12.0, 20.0)   # from rest; the window is 12 whole beat periods at 1.5 Hz
+INERTIAL = False                        # set by --inertial: also fit the measured inertial speeds
 SIGMA = 0.01                            # m/s: the paper's own simulation-vs-experiment gap (0.011, 0.006)
 TARGETS = {"Vx": 0.122, "Vz": -0.051}   # Fig. 9a, simulated (the paper's model)
 MEASURED = {"Vx": 0.133, "Vz": -0.045}  # Fig. 9a, experiment
 
 _PECTORAL = ident.GROUPS["pectoral"]
 _S = "hydro1.S+hydro2.S"
+_RX = "fin1.r_x+fin2.r_x"
+_WIDE = {_PECTORAL[0]: (-3.0, 3.0), _PECTORAL[1]: (-6.0, 6.0), _PECTORAL[2]: (0.0, 2.0),
+         _PECTORAL[3]: (0.0, 3.0), _PECTORAL[4]: (0.0, 6.0), _S: (0.0056, 0.056)}
 _PHYSICAL = {_PECTORAL[2]: (0.0, 1.0), _PECTORAL[3]: (0.0, 1.0)}  # c_D0, c_D1 >= 0: drag never negative
 STAGES = [
     {"name": "table-ii", "params": _PECTORAL, "bounds": {}, "physical": False,
@@ -51,17 +62,28 @@ STAGES = [
     {"name": "physical", "params": _PECTORAL, "bounds": dict(_PHYSICAL), "physical": True,
      "why": "the pectoral group inside Table II with c_D0, c_D1 >= 0, so that the drag "
             "c_D0 + c_D1 a + c_D2 a^2 is never negative"},
-    {"name": "widened", "params": _PECTORAL + [_S], "physical": True,
-     "bounds": {_PECTORAL[0]: (-3.0, 3.0), _PECTORAL[1]: (-6.0, 6.0), _PECTORAL[2]: (0.0, 2.0),
-                _PECTORAL[3]: (0.0, 3.0), _PECTORAL[4]: (0.0, 6.0), _S: (0.0056, 0.056)},
+    {"name": "geometry", "params": [_S, _RX], "physical": True,
+     "bounds": {_S: (0.0056, 0.056), _RX: (0.03, 0.12)},
+     "why": "printed coefficients; only the pectoral fin area S (up to 10x) and its C.P. chord offset "
+            "r_x (up to 4x the printed 0.03 m) move (explicitly beyond the paper)"},
+    {"name": "widened", "params": _PECTORAL + [_S], "physical": True, "bounds": dict(_WIDE),
      "why": "non-negative drag, lift/drag bounds widened 2-3x beyond Table II, and the pectoral fin "
             "area S up to 10x the printed 0.0056 m^2 (explicitly beyond the paper)"},
+    {"name": "widened-rx", "params": _PECTORAL + [_S, _RX], "physical": True,
+     "bounds": {**_WIDE, _RX: (0.03, 0.12)},
+     "why": "as 'widened', and the pectoral C.P. chord offset r_x up to 4x the printed 0.03 m "
+            "(explicitly beyond the paper)"},
 ]
 
 
-def target_run() -> ident.Run:
-    return ident.Run("fig9a-ascending", dict(ASCEND), DURATION,
-                     targets={c: {"value": v, "sigma": SIGMA, "window": WINDOW} for c, v in TARGETS.items()})
+def target_run(inertial=False) -> ident.Run:
+    """Fig. 9a's body-frame means; with ``inertial`` also the measured values as inertial rates
+    (camera: dX/dt, pressure sensor: dZ/dt), since the paper reports the two as agreeing."""
+    targets = {c: {"value": v, "sigma": SIGMA, "window": WINDOW} for c, v in TARGETS.items()}
+    if inertial:
+        targets["X"] = {"value": MEASURED["Vx"], "sigma": SIGMA, "window": WINDOW, "kind": "rate"}
+        targets["Z"] = {"value": MEASURED["Vz"], "sigma": SIGMA, "window": WINDOW, "kind": "rate"}
+    return ident.Run("fig9a-ascending", dict(ASCEND), DURATION, targets=targets)
 
 
 def fit_stage(stage, starts, explore, seed, progress) -> tuple:
@@ -70,14 +92,14 @@ def fit_stage(stage, starts, explore, seed, progress) -> tuple:
     layout = load_layout("robofish")
     params = ident.parse_params(stage["params"], layout, stage["bounds"])
     # two stated numbers and five or six parameters: the fit reaches a point, it cannot single one out
-    problem = ident.Problem("robofish", [target_run()], params, underdetermined_ok=True)
+    problem = ident.Problem("robofish", [target_run(INERTIAL)], params, underdetermined_ok=True)
     t0 = time.perf_counter()
     report = ident.identify(problem, "lsq", starts=starts, seed=seed, progress=progress, explore=explore,
                             max_nfev=40)
     report["wall_s"] = round(time.perf_counter() - t0, 1)
     report["stage"], report["why"] = stage["name"], stage["why"]
     ch = report["runs"][0]["channels"]
-    report["reached"] = bool(all(abs(ch[c]["model_fit"] - v) <= 2 * SIGMA for c, v in TARGETS.items()))
+    report["reached"] = bool(all(abs(v["model_fit"] - v["target"]) <= 2 * v["sigma"] for v in ch.values()))
     return problem, report
 
 
@@ -142,15 +164,17 @@ def checks(sets: dict, progress=False) -> dict:
 def write_yaml(chosen, path=OUT_YAML):
     from robofish.io import atomic_path
 
-    reached = "reaches" if chosen["reached"] else "does NOT reach (closest found)"
+    reached = "reaches the targets" if chosen["reached"] else "does NOT reach the targets (the closest found)"
+    command = "python -m robofish.sims.calibrate" + (" --inertial" if INERTIAL else "")
     lines = [
-        "# Calibrated variant of the prototype: GENERATED by `python -m robofish.sims.calibrate`; do not edit by",
+        f"# Calibrated variant of the prototype: GENERATED by `{command}`; do not edit by",
         "# hand (rerun the script).  Fitted with robofish.sims.identify (bounded least squares, several starts)",
         "# to the paper's stated Fig. 9a steady speeds (f = 1.5 Hz, P1 = P2 = 15 deg, O1 = O2 = -45 deg):",
         f"# V_x = {TARGETS['Vx']} m/s, V_z = {TARGETS['Vz']} m/s (sigma {SIGMA} m/s each, mean over t = "
-        f"{WINDOW[0]:g}-{WINDOW[1]:g} s from rest).",
+        f"{WINDOW[0]:g}-{WINDOW[1]:g} s from rest)"
+        + (f", and the measured {MEASURED['Vx']} / {MEASURED['Vz']} m/s as inertial dX/dt, dZ/dt." if INERTIAL else "."),
         f"# Stage '{chosen['stage']}': {chosen['why']}.",
-        f"# This set {reached} the targets; see sims/calibration_result.json and docs/calibration.md.",
+        f"# This set {reached}; see sims/calibration_result.json and docs/calibration.md.",
         "# Only the changed parameters are stated; everything else is robofish.yaml (Table III as read).",
         "name: robofish-calibrated",
         "extends: robofish.yaml",
@@ -178,7 +202,7 @@ def write_yaml(chosen, path=OUT_YAML):
     for block, items in by_block.items():
         lines += [f"  {block}:", "    params:"]
         for pname, value, note in items:
-            unit = " m^2" if pname == "S" else ""
+            unit = {"S": " m^2", "r_x": " m"}.get(pname, "")
             lines.append(f"      {pname}: {value:.6g}{unit}".ljust(34) + f"# {note}")
     text = "\n".join(lines) + "\n"
     with atomic_path(path) as tmp:
@@ -206,7 +230,7 @@ def plot_stages(summary: dict, path) -> None:
                     color="0.5" if j == 0 else f"C{j}")
     for ax, c in zip(axes[:2], ("Vx", "Vz")):
         ax.hlines(TARGETS[c], *WINDOW, color="k", lw=2.5, label="paper, simulated")
-        ax.hlines(MEASURED[c], *WINDOW, color="k", lw=1.5, ls="--", label="paper, measured")
+        ax.hlines(MEASURED[c], *WINDOW, color="k", lw=1.5, ls="--", label="paper, measured (inertial)")
         ax.axhspan(TARGETS[c] - 2 * SIGMA, TARGETS[c] + 2 * SIGMA, color="k", alpha=0.08)
         ax.set_ylabel(f"{c} [m/s] (body frame)")
     axes[2].axhline(0, color="k", lw=0.6)
@@ -231,17 +255,25 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=str(OUT_JSON))
     ap.add_argument("--yaml", default=str(OUT_YAML))
     ap.add_argument("--plot", default=str(OUT_PLOT))
-    ap.add_argument("--plot-only", action="store_true", help="redraw the figure from the existing JSON")
+    ap.add_argument("--from-json", action="store_true",
+                    help="rewrite the YAML and the figure from the existing JSON, without refitting")
+    ap.add_argument("--inertial", action="store_true",
+                    help="also fit the measured 0.133 / -0.045 m/s as inertial dX/dt, dZ/dt")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
+    global INERTIAL
     from robofish.io import atomic_path
 
-    if args.plot_only:
-        plot_stages(json.loads(Path(args.json).read_text()), args.plot)
-        print(f"wrote {args.plot}")
+    if args.from_json:
+        summary = json.loads(Path(args.json).read_text())
+        INERTIAL = bool(summary.get("inertial_targets_fitted"))
+        write_yaml(next(r for r in summary["stages"] if r["stage"] == summary["shipped_stage"]), Path(args.yaml))
+        plot_stages(summary, args.plot)
+        print(f"wrote {args.yaml}, {args.plot}")
         return 0
 
     progress = not args.quiet
+    INERTIAL = args.inertial
     results, problems = [], {}
     for stage in STAGES:
         if stage["name"] not in args.stages:
@@ -264,11 +296,12 @@ def main(argv=None) -> int:
         "targets": {c: {"paper_simulated": TARGETS[c], "paper_measured": MEASURED[c], "sigma": SIGMA,
                         "window_s": list(WINDOW), "model_printed": ch[c]["model_start"],
                         "model_calibrated": ch[c]["model_fit"]} for c in TARGETS},
-        "commands": ASCEND, "shipped_stage": chosen["stage"], "reached": chosen["reached"],
+        "commands": ASCEND, "inertial_targets_fitted": INERTIAL,
+        "shipped_stage": chosen["stage"], "reached": chosen["reached"],
         "parameters": {p["name"]: {k: p[k] for k in ("value", "std", "std_pseudo_inverse", "start", "bounds", "table_ii",
                                                       "beyond_table_ii", "at_bound")} for p in chosen["params"]},
         "checks": chk, "stages": results,
-        "reproduce": "python -m robofish.sims.calibrate " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "reproduce": "python -m robofish.sims.calibrate" + (" --inertial" if INERTIAL else ""),
     }
     with atomic_path(args.json) as tmp:
         tmp.write_text(json.dumps(summary, indent=1))

@@ -288,7 +288,11 @@ def _manifest_run(entry, base: Path, where, layout, i) -> Run:
             raise IdentifyError(f"{w}: window [{t0:g}, {t1:g}] must satisfy 0 <= t0 < t1")
         if not sigma > 0:
             raise IdentifyError(f"{w}: sigma must be positive")
-        targets[ch] = {"value": value, "sigma": sigma, "window": (t0, t1)}
+        kind = str(spec.get("kind", "mean"))
+        if kind not in ("mean", "rate"):
+            raise IdentifyError(f"{w}: kind must be 'mean' (channel mean over the window) or 'rate' "
+                                f"(its change per second, e.g. Z -> climb rate)")
+        targets[ch] = {"value": value, "sigma": sigma, "window": (t0, t1), "kind": kind}
     duration = float(entry.get("duration", max(s["window"][1] for s in targets.values())))
     if duration < max(s["window"][1] for s in targets.values()):
         raise IdentifyError(f"{where}: duration {duration:g} s ends before a target window")
@@ -414,6 +418,10 @@ class Problem:
             out[c] = np.stack([np.interp(run.t, res.t, sim[:, b]) for b in range(sim.shape[1])])
         for c, spec in run.targets.items():
             t0, t1 = spec["window"]
+            if spec.get("kind", "mean") == "rate":  # e.g. Z -> inertial vertical speed
+                ends = np.stack([np.interp([t0, t1], res.t, res[c][:, b]) for b in range(res[c].shape[1])])
+                out[c] = ((ends[:, 1] - ends[:, 0]) / (t1 - t0))[:, None]
+                continue
             sel = (res.t >= t0 - 1e-9) & (res.t <= t1 + 1e-9)
             out[c] = res[c][sel].mean(axis=0)[:, None]
         return out
