@@ -5,7 +5,8 @@
 
 Data are CSVs as ``robofish simulate`` writes them (a ``t`` column plus any subset of its channels),
 one per run, each with the commands that produced it; or, for calibration against numbers stated in
-a paper, a run with ``targets`` (a channel's mean over a time window) instead of a CSV.  Residuals are
+a paper, a run with ``targets`` (a channel's mean over a time window, or with ``kind: rate`` its
+change per second, e.g. Z -> climb rate) instead of a CSV.  Residuals are
 (model - data) / sigma with sigma the sensor accuracy of each channel, so the cost is a chi-square and
 the parameter covariance is cov = s² (JᵀJ)⁻¹ with s² = cost / (m - p).
 
