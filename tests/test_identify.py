@@ -170,3 +170,19 @@ def test_manifest_with_two_runs_fits_both(tmp_path, layout, truth):
     got = {p["name"]: p["value"] for p in rep["params"]}
     assert abs(got["hydro3.c_L1"] - 0.6) < 0.03 and abs(got["hydro3.c_D2"] - 1.5) < 0.1, got
     assert {r["name"] for r in rep["runs"]} == {"turn", "straight"}
+
+
+def test_target_mean_and_rate_on_a_known_trajectory():
+    """A channel's window mean and its rate (e.g. dZ/dt) on a trajectory with known answers."""
+    from robofish.simulator import Result
+
+    t = np.arange(0, 20.0001, 0.02)
+    Z = -0.05 * t + 0.01 * np.sin(2 * np.pi * 1.5 * t)        # climbing at 0.05 m/s, oscillating
+    Vx = 0.1 + 0.02 * np.sin(2 * np.pi * 1.5 * t)              # 12 whole periods in [12, 20]
+    res = Result(t, ["Vx", "Z"], np.stack([Vx, Z], axis=1)[:, None, :])
+    run = ident.Run("r", {}, 20.0, targets={
+        "Vx": {"value": 0.1, "sigma": 0.01, "window": (12.0, 20.0)},
+        "Z": {"value": -0.05, "sigma": 0.01, "window": (12.0, 20.0), "kind": "rate"}})
+    pred = ident.Problem.predictions(None, run, res)
+    assert abs(pred["Vx"][0, 0] - 0.1) < 1e-3      # mean of whole periods (endpoints both included)
+    assert abs(pred["Z"][0, 0] + 0.05) < 1e-9       # the sine is at the same phase at both ends
