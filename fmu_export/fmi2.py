@@ -15,7 +15,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Integer, Real
 
-from robofish.fmu_export.slave import FishModel, FmuError
+from robofish.fmu_export.slave import FishModel
 from robofish.fmu_export.units import base_unit
 
 

@@ -235,7 +235,6 @@ def load_assembly(name: str | Path) -> Diagram:
     path = find_assembly(name)
     m = _merge_files(path)
     d = Diagram(name=m["name"][0], source=str(path))
-    removed = set()
     for bname, spec in m["blocks"].items():
         tname, twhere = spec["type"]
         cls = registry.get(str(tname))

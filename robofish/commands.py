@@ -4,9 +4,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import yaml
-
 from robofish.errors import CommandError
+from robofish.io import read_yaml
 
 
 def parse_assignments(items, what: str = "--cmd") -> dict:
@@ -41,13 +40,7 @@ def load_schedule(path, inputs: dict) -> list:
     """A schedule file: a list of ``{t: seconds, <command>: value, ...}`` entries (or a mapping
     ``schedule:`` of the same).  Returns [(t, {command: value})] sorted by time."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise CommandError(f"{path}: cannot read ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise CommandError(f"{path}{':' + str(mark.line + 1) if mark else ''}: malformed YAML") from None
+    data = read_yaml(path, CommandError)
     if isinstance(data, dict):
         data = data.get("schedule")
     if not isinstance(data, list):

@@ -61,6 +61,22 @@ def write_csv(path, columns: dict, fmt: str = "%.9g") -> None:
             np.savetxt(fh, data, delimiter=",", fmt=fmt)
 
 
+def read_yaml(path, error=None):
+    """Parse a YAML file; errors (missing file, bad YAML with its line) raise ``error`` naming the file."""
+    import yaml
+
+    from robofish.errors import RobofishError
+    error = error or RobofishError
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise error(f"{path}: cannot read ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        raise error(f"{path}{':' + str(mark.line + 1) if mark else ''}: malformed YAML") from None
+
+
 def read_csv(path) -> dict:
     """A CSV with a header row of names and numeric rows -> {name: array}; errors name the column."""
     path = Path(path)
@@ -106,27 +122,16 @@ def plot_run(result, path, title: str = "") -> None:
     a.axis("equal")
     a.legend(fontsize=8)
     a.set_title("trajectory")
-    a = ax[0, 1]
-    for k in ("roll", "pitch", "yaw"):
-        a.plot(t, r[k], label=k)
-    a.set_xlabel("t [s]")
-    a.set_ylabel("[deg]")
-    a.legend(fontsize=8)
-    a.set_title("attitude")
-    a = ax[1, 0]
-    for k in ("Vx", "Vy", "Vz"):
-        a.plot(t, r[k], label=k)
-    a.set_xlabel("t [s]")
-    a.set_ylabel("[m/s] (body frame)")
-    a.legend(fontsize=8)
-    a.set_title("linear velocity")
-    a = ax[1, 1]
-    for k in ("wx", "wy", "wz"):
-        a.plot(t, r[k], label=k)
-    a.set_xlabel("t [s]")
-    a.set_ylabel("[deg/s] (body frame)")
-    a.legend(fontsize=8)
-    a.set_title("angular velocity")
+    panels = ((ax[0, 1], ("roll", "pitch", "yaw"), "[deg]", "attitude"),
+              (ax[1, 0], ("Vx", "Vy", "Vz"), "[m/s] (body frame)", "linear velocity"),
+              (ax[1, 1], ("wx", "wy", "wz"), "[deg/s] (body frame)", "angular velocity"))
+    for a, keys, ylabel, title_ in panels:
+        for k in keys:
+            a.plot(t, r[k], label=k)
+        a.set_xlabel("t [s]")
+        a.set_ylabel(ylabel)
+        a.legend(fontsize=8)
+        a.set_title(title_)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

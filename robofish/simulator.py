@@ -470,11 +470,16 @@ class Simulator:
                             return f"derivative of {bname} ({type(b).__name__})"
             return None
 
+        # the largest state before the failing step: a blow-up shows as a huge but finite value
+        j = int(np.argmax(np.abs(x[:, 0])))
+        big = next((f"; before it {bn}.{sn}[{j - off}] = {x[j, 0]:.3g}" for (bn, sn), off in L.state_offset.items()
+                    if off <= j < off + L.state_decl(f"{bn}.{sn}")[1].size), "")
+        big = big if abs(x[j, 0]) > 1e6 else ""
         xs = x
         for c, tt in ((0.0, t), (0.5, t + 0.5 * dt), (0.5, t + 0.5 * dt), (1.0, t + dt)):
             xs = x + c * dt * k
             bad = stage(tt, xs)
             if bad:
-                return bad
+                return bad + big
         bad_states = [key for key, off in L.state_offset.items() if not np.all(np.isfinite(xs[off]))]
-        return f"the state of {bad_states[0][0]}.{bad_states[0][1]}" if bad_states else "the integrator (state overflow)"
+        return (f"the state of {bad_states[0][0]}.{bad_states[0][1]}" if bad_states else "the integrator (state overflow)") + big

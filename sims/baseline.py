@@ -11,7 +11,6 @@ p, o, τ (3 each; fins 1 = left pectoral, 2 = right pectoral, 3 = caudal).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -148,7 +147,7 @@ def rotation(q):
 
 def derivative(t, s, f, P, O, prm: Params):
     """d/dt of the whole state s (N, 22)."""
-    X, q, V, w = s[:, 0:3], s[:, 3:7], s[:, 7:10], s[:, 10:13]
+    q, V, w = s[:, 3:7], s[:, 7:10], s[:, 10:13]
     p, o, tau = s[:, 13:16], s[:, 16:19], s[:, 19:22]
     dp, do, dtau = cpg_rates(p, o, tau, f, P, O, prm)
     zeta = o + p * np.sin(tau)

@@ -25,9 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
-
 from robofish.errors import RobofishError
+from robofish.io import read_yaml
 
 # ------------------------------------------------------------------ the paper's groups and bounds
 #: Table II: bounds of the hydrodynamic parameters (the same for both fin kinds)
@@ -223,13 +222,7 @@ def load_csv_run(path, commands: dict, channels=None, name=None, layout=None, **
 def load_manifest(path, layout) -> list:
     """A YAML (or JSON) list of runs; see the module docstring and docs/calibration.md."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise IdentifyError(f"{path}: cannot read ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise IdentifyError(f"{path}{':' + str(mark.line + 1) if mark else ''}: malformed YAML") from None
+    raw = read_yaml(path, IdentifyError)
     runs = raw.get("runs") if isinstance(raw, dict) else raw
     if not isinstance(runs, list) or not runs:
         raise IdentifyError(f"{path}: expected 'runs:' with a list of runs (csv + commands, or targets)")

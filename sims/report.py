@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError
 from robofish.sims import scenarios as S
 from robofish.sims import sweep as W
 from robofish.sims.metrics import METRICS

@@ -20,15 +20,12 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-import yaml
-
 from robofish.errors import RobofishError
+from robofish.io import read_yaml
 from robofish.sims.metrics import METRICS, summarize
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -87,13 +84,7 @@ def load_scenario(name) -> Scenario:
     from robofish.pose import POSE_KEYS
 
     path = find_scenario(name)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot read ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise ScenarioError(f"{path}{':' + str(mark.line + 1) if mark else ''}: malformed YAML") from None
+    data = read_yaml(path, ScenarioError)
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: a scenario is a mapping with duration, commands, ... ")
     unknown = set(data) - _KEYS

@@ -13,7 +13,6 @@ import itertools
 import math
 import os
 import shutil
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -22,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from robofish.errors import RobofishError
-from robofish.sims.metrics import METRICS, beat_period, summarize
+from robofish.sims.metrics import METRICS, summarize
 
 CHANNELS = ["X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wz"]
 DEFAULT_METRICS = ["Vx", "Vz", "turn_rate", "turn_radius", "climb_rate", "pitch_mean", "roll_mean"]

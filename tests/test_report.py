@@ -1,7 +1,6 @@
 """report --quick: every scenario and preset sweep, index.html with the claims table; bad input."""
 import json
 
-import pytest
 
 from robofish.cli import main
 from robofish.sims import report as R
