@@ -91,12 +91,14 @@ def test_browser_session(tmp_path):
             page.get_by_role("button", name="Turn left").click(timeout=120_000)
             wait_for(lambda: app.sim.inputs()["O3"][0] == -30.0, 30, "the Turn left preset to arrive")
             assert app.sim.inputs()["P3"][0] == 15.0
+            app.reset()  # from rest (keeps the commands): the P3 = 87 deg swim before must not linger
             mean_yaw_rate(app, 3.0)  # let the CPG and the body settle into the turn
-            left = mean_yaw_rate(app, 3.0)
+            left = mean_yaw_rate(app, 4.0)
             page.get_by_role("button", name="Turn right").click(timeout=120_000)
             wait_for(lambda: app.sim.inputs()["O3"][0] == 30.0, 30, "the Turn right preset to arrive")
+            app.reset()
             mean_yaw_rate(app, 3.0)
-            right = mean_yaw_rate(app, 3.0)
+            right = mean_yaw_rate(app, 4.0)
             assert left < -0.3 and right > 0.3, (left, right)
 
             print(f'{time.monotonic() - start:6.1f} s: two clients')
