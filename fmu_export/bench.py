@@ -38,10 +38,12 @@ def bench_fmu(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inputs=
     if cmds:
         slave.setReal([vr[k] for k in cmds], list(cmds.values()))
     slave.exitInitializationMode()
+    # the first step compiles (or loads numba's cache for) this FMU's private robofish: not timed
+    slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=comm_step)
     t_init = time.perf_counter() - t0
     n = int(round(duration / comm_step))
     t0 = time.perf_counter()
-    for k in range(n):
+    for k in range(1, n + 1):
         slave.doStep(currentCommunicationPoint=k * comm_step, communicationStepSize=comm_step)
         slave.getReal(outputs)
     wall = time.perf_counter() - t0

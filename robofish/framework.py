@@ -238,7 +238,7 @@ def jit_kernel(fn: Callable) -> Callable:
     if fn not in _JIT_CACHE:
         # inlined into the generated glue: the kernels' port views become local to one function,
         # so numba can drop their reference counting (the largest cost per step otherwise)
-        _JIT_CACHE[fn] = numba.njit(cache=True, fastmath=False, inline="always")(fn)
+        _JIT_CACHE[fn] = numba.njit(cache=True, fastmath=False, inline="always", error_model="numpy")(fn)
     return _JIT_CACHE[fn]
 
 

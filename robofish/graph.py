@@ -462,7 +462,7 @@ _GLUE_DIR = Path(os.environ.get("ROBOFISH_CACHE", Path.home() / ".cache" / "robo
 def _kernel_fingerprint(layout: Layout) -> str:
     h = hashlib.sha256(layout.source.encode())
     for mod in sorted({sys.modules[type(b).__module__].__file__ for b in layout.blocks.values()}
-                      | {sys.modules["robofish.framework"].__file__, sys.modules["robofish.integrators"].__file__}):
+                      | {sys.modules[m].__file__ for m in ("robofish.framework", "robofish.integrators", __name__)}):
         h.update(Path(mod).read_bytes())
     return h.hexdigest()[:20]
 
@@ -491,9 +491,11 @@ def _compiled_glue(layout: Layout):
     mod.__dict__.update(ns)
     sys.modules[modname] = mod  # numba's cache re-imports the module of a cached function
     spec.loader.exec_module(mod)
+    # error_model="numpy": a division by zero gives inf/nan (caught as a divergence, as on the numpy
+    # path) instead of raising inside compiled code, and drops a check from every division
     for name in ("outputs", "rhs", "all_outputs"):  # callees first: callers see them compiled
-        setattr(mod, name, numba.njit(cache=True)(getattr(mod, name)))
-    mod.advance = numba.njit(cache=True, parallel=True)(mod.advance)
+        setattr(mod, name, numba.njit(cache=True, error_model="numpy")(getattr(mod, name)))
+    mod.advance = numba.njit(cache=True, parallel=True, error_model="numpy")(mod.advance)
     return mod.outputs, mod.rhs, mod.advance, mod.all_outputs
 
 

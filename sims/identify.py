@@ -702,6 +702,8 @@ def add_arguments(p):
     p.add_argument("--record-dt", type=float, default=0.02, help="model sampling before interpolation [s]")
     p.add_argument("--out", metavar="FIT.json", help="write the fit as JSON")
     p.add_argument("--plot", metavar="FIT.png", help="plot data vs model at the start and at the fit")
+    p.add_argument("--scheduler", help="run the batches on dask: 'local' (a LocalCluster here) or tcp://host:port "
+                   "(default: in-process, both cores)")
     p.add_argument("--quiet", action="store_true")
 
 
@@ -724,7 +726,7 @@ def run(args) -> int:
                           parse_ranges(args.bounds), steps, default_step)
     sigma = parse_assignments(args.sigma, "--sigma")
     problem = Problem(args.assembly, runs, params, overrides=args.set, dt=args.dt, record_dt=args.record_dt,
-                      sigma=sigma)
+                      sigma=sigma, scheduler=args.scheduler)
     if args.starts < 1:
         raise IdentifyError(f"--starts must be >= 1, got {args.starts}")
     report = identify(problem, args.method, args.starts, args.seed, args.max_grid, progress=not args.quiet,

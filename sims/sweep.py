@@ -385,7 +385,8 @@ def add_arguments(p):
     p.add_argument("--metric", nargs="*", metavar="NAME", help=f"metrics (default: {' '.join(DEFAULT_METRICS)}); "
                    f"any of {', '.join(METRICS)}")
     p.add_argument("--duration", type=float, help="simulated time per member [s] (default 40, quick 15)")
-    p.add_argument("--scheduler", help="dask scheduler: 'local' (both cores) or tcp://host:port")
+    p.add_argument("--scheduler", help="run on dask: 'local' (a LocalCluster here) or tcp://host:port "
+                   "(default: in-process, both cores; identical results)")
     p.add_argument("--out", required=True, help="output directory (tidy CSV and plots)")
     p.add_argument("--quiet", action="store_true")
 
