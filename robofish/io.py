@@ -12,15 +12,21 @@ import numpy as np
 from robofish.errors import OutputError
 
 
-@contextlib.contextmanager
-def atomic_path(path: str | Path, suffix: str | None = None):
-    """Yield a temporary path next to ``path``; on success it replaces ``path`` in one rename."""
-    path = Path(path)
+def _target_dir(path: Path) -> Path:
+    """The directory ``path`` will be written in, or an OutputError naming what is wrong."""
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"{path}: cannot write, directory '{parent}' does not exist")
     if path.is_dir():
         raise OutputError(f"{path}: cannot write, it is a directory")
+    return parent
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str | None = None):
+    """Yield a temporary path next to ``path``; on success it replaces ``path`` in one rename."""
+    path = Path(path)
+    parent = _target_dir(path)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=parent)
     except OSError as e:
@@ -42,11 +48,7 @@ def atomic_path(path: str | Path, suffix: str | None = None):
 def check_writable(path: str | Path) -> None:
     """Fail early (before a long run) if ``path`` cannot be written."""
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise OutputError(f"{path}: cannot write, directory '{parent}' does not exist")
-    if path.is_dir():
-        raise OutputError(f"{path}: cannot write, it is a directory")
+    parent = _target_dir(path)
     if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
         raise OutputError(f"{path}: cannot write (permission denied)")
 
