@@ -7,6 +7,7 @@ import shutil
 import tempfile
 import time
 
+import numpy as np
 import pytest
 
 pytest.importorskip("viser")
@@ -46,11 +47,23 @@ def test_body_colour_is_what_the_pixel_check_looks_for():
 
 
 def mean_yaw_rate(app, seconds):
-    """Mean dψ/dt [deg/s] over ``seconds`` of simulated time (whole beats average the tail's wiggle)."""
-    t0, y0 = app.frame.t, app.frame.channels["yaw"]
-    wait_for(lambda: app.frame.t >= t0 + seconds, 60, f"{seconds} s of simulated time")
-    t1, y1 = app.frame.t, app.frame.channels["yaw"]
-    return (y1 - y0) / (t1 - t0)
+    """dψ/dt [deg/s] over ``seconds`` of simulated time: the slope of a line fitted to every frame's
+    yaw (a two-point difference picks up the tail beat's ±3° wiggle at whatever phase the frames hit)."""
+    t0 = app.frame.t
+    samples = {}
+    deadline = time.monotonic() + 60
+    while app.frame.t < t0 + seconds:
+        assert time.monotonic() < deadline, f"{seconds} s of simulated time did not pass"
+        samples[app.frame.t] = app.frame.channels["yaw"]
+        time.sleep(0.01)
+    t = np.array(sorted(samples))
+    return float(np.polyfit(t, np.unwrap(np.radians([samples[k] for k in t])), 1)[0] * 180 / np.pi)
+
+
+def reset_and_wait(app):
+    """Restart the swim from rest and wait until the frames show it."""
+    app.reset()
+    wait_for(lambda: app.frame.t < 0.5, 30, "the reset to reach the frames")
 
 
 def test_browser_session(tmp_path):
@@ -91,14 +104,13 @@ def test_browser_session(tmp_path):
             page.get_by_role("button", name="Turn left").click(timeout=120_000)
             wait_for(lambda: app.sim.inputs()["O3"][0] == -30.0, 30, "the Turn left preset to arrive")
             assert app.sim.inputs()["P3"][0] == 15.0
-            app.reset()  # from rest (keeps the commands): the P3 = 87 deg swim before must not linger
-            mean_yaw_rate(app, 3.0)  # let the CPG and the body settle into the turn
-            left = mean_yaw_rate(app, 4.0)
+            reset_and_wait(app)  # from rest (keeps the commands): the P3 = 87 deg swim before must not linger
+            left = mean_yaw_rate(app, 8.0)  # the model's left turn: about -1.2 deg/s over 1-9 s
             page.get_by_role("button", name="Turn right").click(timeout=120_000)
             wait_for(lambda: app.sim.inputs()["O3"][0] == 30.0, 30, "the Turn right preset to arrive")
-            app.reset()
-            mean_yaw_rate(app, 3.0)
-            right = mean_yaw_rate(app, 4.0)
+            reset_and_wait(app)
+            right = mean_yaw_rate(app, 8.0)
+            print(f"turn left {left:+.2f} deg/s, turn right {right:+.2f} deg/s")
             assert left < -0.3 and right > 0.3, (left, right)
 
             print(f'{time.monotonic() - start:6.1f} s: two clients')
