@@ -15,7 +15,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Integer, Real
 
-from robofish.fmu_export.slave import FishModel
+from robofish.fmu_export.slave import FmiFace
 from robofish.fmu_export.units import base_unit
 
 
@@ -41,7 +41,7 @@ _VARIABILITY = {"continuous": Fmi2Variability.continuous, "tunable": Fmi2Variabi
                 "fixed": Fmi2Variability.fixed}
 
 
-class FishFmi2(FishModel, Fmi2Slave):
+class FishFmi2(FmiFace, Fmi2Slave):
     """Subclassed by the entry script, which sets CONFIG (and the class name = model identifier)."""
 
     CONFIG: dict = {}
@@ -49,11 +49,8 @@ class FishFmi2(FishModel, Fmi2Slave):
     def __init__(self, **kwargs):
         Fmi2Slave.__init__(self, **kwargs)
         cfg = type(self).CONFIG
-        self.description = cfg.get("description", "")
-        self.author = "robofish export-fmu"
+        self._describe(cfg, DefaultExperiment)
         self.version = cfg.get("version", "")
-        self.default_experiment = DefaultExperiment(0.0, cfg.get("stop_time", 10.0), cfg.get("step_size", 0.01))
-        self.fish_status = 0
         self.register_variable(Integer("fmu_status", causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
                                        description="3 after a refused call (read and cleared by the status shim), else 0",
                                        getter=self._take_status), nested=False)
@@ -72,15 +69,6 @@ class FishFmi2(FishModel, Fmi2Slave):
             var = _Real(v.name, unit=v.unit, vmin=v.min, vmax=v.max, start=v.start, **kw)
         self.register_variable(var, nested=False)
 
-    def _guard(self, name, setter):
-        def set_(value):
-            try:
-                setter(value)
-                self.fish_accept(name)
-            except Exception as e:  # an exception reaching pythonfmu's C layer is fatal to the instance
-                self._refuse(self.fish_reject(name, e))
-        return set_
-
     def _take_status(self):
         status, self.fish_status = self.fish_status, 0
         return status
@@ -93,9 +81,8 @@ class FishFmi2(FishModel, Fmi2Slave):
     # ------------------------------------------------------------------------------ FMI calls
     def to_xml(self, model_options=dict()):
         root = super().to_xml(model_options)
-        units = sorted({v.unit for v in self.fish_vars if v.unit not in ("", "1") and not v.integer})
         defs = Element("UnitDefinitions")
-        for u in units:
+        for u in self._units():
             node = SubElement(defs, "Unit", {"name": u})
             base = base_unit(u)
             if base:
@@ -106,34 +93,3 @@ class FishFmi2(FishModel, Fmi2Slave):
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.fish_setup(start_time)
-
-    def exit_initialization_mode(self):
-        try:
-            self.fish_exit_init()
-        except Exception as e:
-            self._refuse(self.fish_fail("initialisation", e))
-
-    def do_step(self, current_time, step_size):
-        try:
-            self.fish_do_step(current_time, step_size)
-            return True
-        except Exception as e:
-            self._refuse(self.fish_fail(f"doStep at t = {current_time:g} s", e))
-            return False  # pythonfmu reports fmi2Discard (fmi2Error through the status shim)
-
-    def _get_fmu_state(self):
-        return self.fish_get_state()
-
-    def _set_fmu_state(self, state):
-        try:
-            self.fish_set_state(state)
-        except Exception as e:
-            self._refuse(self.fish_fail("setFMUstate", e))
-
-    @staticmethod
-    def _fmu_state_to_bytes(state) -> bytes:
-        return FishModel.state_to_bytes(state)
-
-    @staticmethod
-    def _fmu_state_from_bytes(data) -> dict:
-        return FishModel.state_from_bytes(data)

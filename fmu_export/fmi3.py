@@ -12,7 +12,7 @@ from pythonfmu3.enums import Fmi3Initial, Fmi3Status
 from pythonfmu3.unit import Unit
 from pythonfmu3.variables import Float64, Int32
 
-from robofish.fmu_export.slave import FishModel
+from robofish.fmu_export.slave import FmiFace
 from robofish.fmu_export.units import base_unit
 
 _CAUSALITY = {"input": Fmi3Causality.input, "output": Fmi3Causality.output,
@@ -21,22 +21,19 @@ _VARIABILITY = {"continuous": Fmi3Variability.continuous, "tunable": Fmi3Variabi
                 "fixed": Fmi3Variability.fixed}
 
 
-class FishFmi3(FishModel, Fmi3Slave):
+class FishFmi3(FmiFace, Fmi3Slave):
     CONFIG: dict = {}
 
     def __init__(self, **kwargs):
         Fmi3Slave.__init__(self, **kwargs)
         cfg = type(self).CONFIG
-        self.description = cfg.get("description", "")
-        self.author = "robofish export-fmu"
-        self.default_experiment = DefaultExperiment(0.0, cfg.get("stop_time", 10.0), cfg.get("step_size", 0.01))
+        self._describe(cfg, DefaultExperiment)
         self.time = 0.0
-        self.fish_status = 0
         self.register_variable(Float64("time", causality=Fmi3Causality.independent,
                                        variability=Fmi3Variability.continuous))
         self._fish_init(self.resources, cfg)
         units = []
-        for u in sorted({v.unit for v in self.fish_vars if v.unit not in ("", "1") and not v.integer}):
+        for u in self._units():
             base = base_unit(u) or {}
             units.append(Unit(u, **{k: (float(x) if k == "factor" else int(x)) for k, x in base.items()}))
         self.register_units(units)
@@ -51,47 +48,9 @@ class FishFmi3(FishModel, Fmi3Slave):
                 var = Float64(v.name, start=v.start, unit=v.unit if v.unit not in ("", "1") else None, **kw)
             self.register_variable(var, nested=False)
 
-    def _guard(self, name, setter):
-        def set_(value):
-            try:
-                setter(value)
-                self.fish_accept(name)
-            except Exception as e:
-                self._refuse(self.fish_reject(name, e))
-        return set_
-
     def _refuse(self, msg: str):
         self.fish_status = 3
         self.log(f"{self.instance_name}: {msg}", Fmi3Status.error)
 
-    def exit_initialization_mode(self):
-        try:
-            self.fish_exit_init()
-        except Exception as e:
-            self._refuse(self.fish_fail("initialisation", e))
-
-    def do_step(self, current_time, step_size):
-        try:
-            self.fish_do_step(current_time, step_size)
-            self.time = current_time + step_size
-            return True
-        except Exception as e:
-            self._refuse(self.fish_fail(f"doStep at t = {current_time:g} s", e))
-            return False
-
-    def _get_fmu_state(self):
-        return self.fish_get_state()
-
-    def _set_fmu_state(self, state):
-        try:
-            self.fish_set_state(state)
-        except Exception as e:
-            self._refuse(self.fish_fail("setFMUstate", e))
-
-    @staticmethod
-    def _fmu_state_to_bytes(state) -> bytes:
-        return FishModel.state_to_bytes(state)
-
-    @staticmethod
-    def _fmu_state_from_bytes(data) -> dict:
-        return FishModel.state_from_bytes(data)
+    def _stepped(self, t: float):
+        self.time = t

@@ -272,3 +272,62 @@ class FishModel:
     @staticmethod
     def state_from_bytes(data: bytes) -> dict:
         return pickle.loads(bytes(data))
+
+
+class FmiFace(FishModel):
+    """What the FMI 2 and FMI 3 faces share: refused calls never raise (a Python exception is fatal
+    to the instance in pythonfmu and pythonfmu3); each face supplies ``_refuse(msg)``, which logs it."""
+
+    def _describe(self, cfg: dict, default_experiment_cls):
+        self.description = cfg.get("description", "")
+        self.author = "robofish export-fmu"
+        self.default_experiment = default_experiment_cls(0.0, cfg.get("stop_time", 10.0), cfg.get("step_size", 0.01))
+        self.fish_status = 0
+
+    def _guard(self, name, setter):
+        def set_(value):
+            try:
+                setter(value)
+                self.fish_accept(name)
+            except Exception as e:  # an exception reaching the C layer is fatal to the instance
+                self._refuse(self.fish_reject(name, e))
+        return set_
+
+    def _units(self) -> list:
+        """The distinct units of the Real variables (for the unit definitions)."""
+        return sorted({v.unit for v in self.fish_vars if v.unit not in ("", "1") and not v.integer})
+
+    def _stepped(self, t: float):
+        """Hook after a successful step (FMI 3 keeps its independent variable)."""
+
+    def exit_initialization_mode(self):
+        try:
+            self.fish_exit_init()
+        except Exception as e:
+            self._refuse(self.fish_fail("initialisation", e))
+
+    def do_step(self, current_time, step_size):
+        try:
+            self.fish_do_step(current_time, step_size)
+            self._stepped(current_time + step_size)
+            return True
+        except Exception as e:
+            self._refuse(self.fish_fail(f"doStep at t = {current_time:g} s", e))
+            return False  # fmi2Discard from pythonfmu (fmi2Error through the status shim)
+
+    def _get_fmu_state(self):
+        return self.fish_get_state()
+
+    def _set_fmu_state(self, state):
+        try:
+            self.fish_set_state(state)
+        except Exception as e:
+            self._refuse(self.fish_fail("setFMUstate", e))
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return FishModel.state_to_bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data) -> dict:
+        return FishModel.state_from_bytes(data)
