@@ -48,9 +48,9 @@ def test_euler_angles_drop_out_of_the_derivatives():
     """Outputs no derivative reads (the Euler angles: atan2, asin) are not in the RK4 stages."""
     L = load_layout("robofish")
     c = model_sources(L)["rf_model.c"]
-    derivs = c[c.index("static void rf_derivs"):c.index("static void rf_update") if "rf_update_" in c else None]
-    derivs = derivs[:derivs.index("\n}\n")]
-    assert "atan2(" not in derivs and "atan2(" in c
+    step = c[c.index("static int rf_rk4_step"):]
+    step = step[:step.index("\n}\n")]
+    assert "atan2(" not in step and "atan2(" in c
 
 
 @pytest.mark.parametrize("name", ["robofish", "robofish-dorsal", "robofish-tail-only"])

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.codegen import CodegenError
+from robofish.codegen import CodegenError, slp
 from robofish.codegen.trace import LEAVES, Expr, trace_layout
 from robofish.io import cache_dir
 
@@ -164,7 +164,8 @@ def _grouped_order(nodes):
     return out
 
 
-def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", vector_calls: bool = False) -> str:
+def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", vector_calls: bool = False,
+                    seeds=(), invariants=None, sizes=None) -> str:
     """C statements that compute every root into the C lvalue named by its key.
 
     ``load(kind, index)`` returns the C expression of a leaf: kind is ``x``, ``par``, ``y``, ``t`` or
@@ -172,17 +173,48 @@ def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", 
     come last, so a root may overwrite an array its expression reads.  ``vector_calls``: independent
     calls of one libm function are made together, four per 4-lane libmvec call (the code then needs
     :data:`VECTOR_PRELUDE` and :data:`VECTOR_FLAGS`); each result is the function's value at its own
-    argument, so only the last-ulp accuracy of libmvec differs from scalar libm."""
+    argument, so only the last-ulp accuracy of libmvec differs from scalar libm.  ``seeds`` (with
+    ``vector_calls``): groups of nodes to compute side by side in vector lanes, extended down their
+    isomorphic operands (:mod:`robofish.codegen.slp`; the code then needs its PRELUDE too).
+    ``invariants`` (a :class:`robofish.codegen.slp.Invariants`): what depends on the parameters
+    alone goes there, computed once per advance instead of at every evaluation."""
+    home: dict = {}
+    hoisted: set = set()
+
     def ref(a):
         if not isinstance(a, Expr):
             return c_const(a)
         if a.op in LEAVES:
             return load(a.op, a.args[0] if a.args else 0)
+        if a.id in hoisted:
+            return invariants.ref(a.id)
+        h = home.get(a.id)
+        if h is not None:  # a lane of a pack
+            return f"({prefix}p{h[0].id}[{h[1]}] != 0)" if h[0].is_bool else f"{prefix}p{h[0].id}[{h[1]}]"
         return f"{prefix}{a.id}"
 
     nodes = ordered_nodes(list(roots.values()))
+    hoist = fixed = None
+    if invariants is not None:
+        def fixed(a):
+            return not isinstance(a, Expr) or a.op == "par" or a.id in hoisted
+        for n in nodes:  # children first, so an invariant's operands are hoisted before it
+            if not n.is_bool and all(fixed(a) for a in n.args):
+                invariants.scalar(n.id, _expression(n, ref))
+                hoisted.add(n.id)
+        nodes = [n for n in nodes if n.id not in hoisted]
+
+        def hoist(lanes, text):
+            return invariants.gather(text, text) if all(fixed(a) for a in lanes) else None
+    if vector_calls and seeds:
+        home, items = slp.plan(nodes, seeds, VECTOR_CALLS, fixed)
+    else:
+        items = _grouped_order(nodes) if vector_calls else nodes
     lines = []
-    for item in (_grouped_order(nodes) if vector_calls else nodes):
+    for item in items:
+        if isinstance(item, slp.Pack):
+            lines.append(indent + slp.emit_pack(item, home, ref, c_const, prefix, hoist, sizes))
+            continue
         if isinstance(item, list):
             op, k = item[0].op, item[0].id
             lanes = item + [item[0]] * (4 - len(item))  # a full vector: spare lanes repeat the first
@@ -236,15 +268,19 @@ def _noise_source(trace) -> str:
 def _functions(layout, trace, vector: bool = False) -> str:
     """The diagram's static C functions: outputs, derivatives, one update per sampled block
     (``vector``: libm calls grouped into 4-lane libmvec calls, see :func:`emit_statements`)."""
-    parts = [PRELUDE, VECTOR_PRELUDE if vector else "", _noise_source(trace)]
+    parts = [PRELUDE, VECTOR_PRELUDE + slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector else "",
+             _noise_source(trace)]
     load = _scalar_load({"x": "x", "par": "par", "y": "y"})
+    seeds = slp.seed_groups(layout, trace) if vector else ()
+    sizes = {"x": layout.x_size, "y": layout.y_size, "par": layout.par_size}
+    inv = slp.Invariants(vector)
     outs = {f"y[{i}]": v for i, v in sorted(trace.outputs.items())
             if not (isinstance(v, Expr) and v.op == "y" and v.args[0] == i)}
-    parts.append("static void rf_outputs(double t, const double *x, double *y, const double *par)\n{\n"
-                 "    (void)t; (void)x; (void)par;\n" + emit_statements(outs, load, vector_calls=vector) + "\n}\n")
-    ders = {f"dx[{i}]": v for i, v in sorted(trace.derivs.items())}
-    parts.append("static void rf_derivs(double t, const double *x, const double *y, const double *par, double *dx)\n{\n"
-                 "    (void)t; (void)x; (void)y; (void)par;\n" + emit_statements(ders, load, vector_calls=vector) + "\n}\n")
+    outputs = ("static void rf_outputs(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
+               "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
+               + emit_statements(outs, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
+    step = _step_function(layout, trace, load, vector, seeds, inv, sizes)
+    parts += [inv.source(), outputs, step]  # the invariants of both, known once both are written
     for k, up in enumerate(trace.updates):
         news = {f"x[{i}]": v for i, v in sorted(up.states.items())
                 if not (isinstance(v, Expr) and v.op == "x" and v.args[0] == i)}
@@ -255,6 +291,25 @@ def _functions(layout, trace, vector: bool = False) -> str:
                      "    (void)t; (void)y; (void)par; (void)seed; (void)sample; (void)key;\n"
                      + emit_statements(news, load) + "\n}\n")
     return "\n".join(parts)
+
+
+def _step_function(layout, trace, load, vector, seeds, inv, sizes) -> str:
+    """``rf_rk4_step``: one RK4 step of h from t as straight-line code (:mod:`robofish.codegen.step`);
+    0 ok, 1 non-finite (x is then left as it was)."""
+    from robofish.codegen.step import rk4_step
+
+    g = rk4_step(layout, trace)
+    if vector:  # the diagram's groups at every stage, and the stage updates of vector states
+        seeds = [tuple(memo.get(n.id, n) for n in grp) for memo in g.stages for grp in seeds]
+        seeds += [grp for states in g.stage_states for grp in slp.state_groups(layout, states)]
+    roots = {f"xt[{i}]": v for i, v in enumerate(g.new_state)}
+    body = emit_statements(roots, lambda kind, i: "h" if kind == "h" else load(kind, i), vector_calls=vector,
+                           seeds=seeds, invariants=inv, sizes=sizes)
+    return ("/* One fixed-step RK4 step of h from t (as robofish.integrators.advance); 0 ok, 1 non-finite */\n"
+            "static int rf_rk4_step(double t, double h, double *x, const double *y, const double *par, "
+            "const rf_inv *inv)\n{\n    (void)t; (void)h; (void)y; (void)par; (void)inv;\n    double xt[RF_NX];\n"
+            + body + "\n    for (int i = 0; i < RF_NX; ++i) if (!isfinite(xt[i])) return 1;\n"
+            "    for (int i = 0; i < RF_NX; ++i) x[i] = xt[i];\n    return 0;\n}\n")
 
 
 def _block_key(name: str) -> int:
@@ -299,40 +354,18 @@ static void rf_inputs(const double *u, double *y)
     for (int i = 0; i < RF_NU; ++i) y[RF_UINDEX[i]] = u[i] * RF_USCALE[i];
 }
 
-/* One fixed-step RK4 step of h from t (as robofish.integrators.advance); 0 ok, 1 non-finite */
-static int rf_rk4_step(double t, double h, double *x, double *y, const double *par)
-{
-    double k1[RF_NX], k2[RF_NX], k3[RF_NX], k4[RF_NX], xt[RF_NX];
-    rf_derivs(t, x, y, par, k1);
-    for (int i = 0; i < RF_NX; ++i) xt[i] = x[i] + 0.5 * h * k1[i];
-    rf_derivs(t + 0.5 * h, xt, y, par, k2);
-    for (int i = 0; i < RF_NX; ++i) xt[i] = x[i] + 0.5 * h * k2[i];
-    rf_derivs(t + 0.5 * h, xt, y, par, k3);
-    for (int i = 0; i < RF_NX; ++i) xt[i] = x[i] + h * k3[i];
-    rf_derivs(t + h, xt, y, par, k4);
-    for (int i = 0; i < RF_NX; ++i) xt[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-    for (int j = 0; j < RF_NUNIT; ++j) {
-        const int off = RF_UNIT[2 * j], size = RF_UNIT[2 * j + 1];
-        double nrm = 0.0;
-        for (int i = off; i < off + size; ++i) nrm += xt[i] * xt[i];
-        nrm = sqrt(nrm);
-        for (int i = off; i < off + size; ++i) xt[i] /= nrm;
-    }
-    for (int i = 0; i < RF_NX; ++i) if (!isfinite(xt[i])) return 1;
-    for (int i = 0; i < RF_NX; ++i) x[i] = xt[i];
-    return 0;
-}
-
 /* n steps of h from t0 on one member; outputs refreshed at the end (failed members are left alone) */
 static void rf_integrate(double t0, double h, int64_t n, double *x, double *y, const double *par,
                          int *failed, double *fail_time)
 {
     if (*failed) return;
+    rf_inv inv;
+    rf_invariants(par, &inv);
     for (int64_t s = 0; s < n; ++s) {
         const double t = t0 + s * h;
-        if (rf_rk4_step(t, h, x, y, par)) { *failed = 1; *fail_time = t; break; }
+        if (rf_rk4_step(t, h, x, y, par, &inv)) { *failed = 1; *fail_time = t; break; }
     }
-    rf_outputs(t0 + n * h, x, y, par);
+    rf_outputs(t0 + n * h, x, y, par, &inv);
 }
 
 void rf_init(rf_model *m)
@@ -347,8 +380,10 @@ void rf_init(rf_model *m)
 
 void rf_refresh(rf_model *m)
 {
+    rf_inv inv;
+    rf_invariants(m->par, &inv);
     rf_inputs(m->u, m->y);
-    rf_outputs(m->t, m->x, m->y, m->par);
+    rf_outputs(m->t, m->x, m->y, m->par, &inv);
 }
 
 static double rf_next_event(const rf_model *m)
@@ -410,22 +445,28 @@ RF_EXPORT void rf_batch_advance(double t0, double dt, int64_t n_steps, int64_t N
         if (failed[b]) continue;
         double *x = X + b * RF_NX, *y = Y + b * RF_NY;
         const double *par = PAR + b * RF_NPAR;
+        rf_inv inv;
+        rf_invariants(par, &inv);
         for (int64_t s = 0; s < n_steps; ++s) {
             const double t = t0 + s * dt;
-            if (rf_rk4_step(t, dt, x, y, par)) { failed[b] = 1; fail_time[b] = t; break; }
+            if (rf_rk4_step(t, dt, x, y, par, &inv)) { failed[b] = 1; fail_time[b] = t; break; }
             if (rec_every > 0 && (step0 + s + 1) % rec_every == 0) {
-                rf_outputs(t + dt, x, y, par);
+                rf_outputs(t + dt, x, y, par, &inv);
                 double *r = rec + (((step0 + s + 1) / rec_every - rec_base) * N + b) * n_probe;
                 for (int64_t i = 0; i < n_probe; ++i) r[i] = y[probe[i]];
             }
         }
-        rf_outputs(t0 + n_steps * dt, x, y, par);
+        rf_outputs(t0 + n_steps * dt, x, y, par, &inv);
     }
 }
 
 RF_EXPORT void rf_batch_outputs(double t, int64_t N, const double *X, double *Y, const double *PAR)
 {
-    for (int64_t b = 0; b < N; ++b) rf_outputs(t, X + b * RF_NX, Y + b * RF_NY, PAR + b * RF_NPAR);
+    for (int64_t b = 0; b < N; ++b) {
+        rf_inv inv;
+        rf_invariants(PAR + b * RF_NPAR, &inv);
+        rf_outputs(t, X + b * RF_NX, Y + b * RF_NY, PAR + b * RF_NPAR, &inv);
+    }
 }
 """
 
@@ -433,15 +474,12 @@ RF_EXPORT void rf_batch_outputs(double t, int64_t N, const double *X, double *Y,
 def _tables(layout, trace) -> str:
     d = layout.diagram
     names = list(d.inputs)
-    unit = [v for off, size in layout.unit_norm for v in (off, size)]
     lines = [
         _array("RF_X0", "double", layout.initial_state()),
         _array("RF_PAR0", "double", layout.default_params()),
         _array("RF_U0", "double", [d.inputs[n].start for n in names]),
         _array("RF_USCALE", "double", [layout.input_scale[n] for n in names]),
         _array("RF_UINDEX", "int", [layout.input_index[n] for n in names]),
-        f"#define RF_NUNIT {len(layout.unit_norm)}",
-        _array("RF_UNIT", "int", unit),
         _array("RF_PERIOD", "double", [u.period for u in trace.updates]),
         _array("RF_OFFSET", "double", [u.offset for u in trace.updates]),
     ]

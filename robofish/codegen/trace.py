@@ -18,6 +18,7 @@ import inspect
 import linecache
 import sys
 import traceback
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,7 +50,7 @@ _UFUNCS = {
     "logical_not": ("not", 1), "isfinite": ("isfinite", 1), "isnan": ("isnan", 1),
 }
 BOOL_OPS = {"gt", "ge", "lt", "le", "eq", "ne", "and", "or", "not", "isfinite", "isnan"}
-LEAVES = {"x", "par", "y", "t", "normal"}
+LEAVES = {"x", "par", "y", "t", "normal", "h"}  # h: the integration step (in a traced RK4 step)
 
 
 def _numpy_eval(op: str, vals):
@@ -328,6 +329,7 @@ class DiagramTrace:
     derivs: dict = field(default_factory=dict)   # x index -> node: every continuous state (0 if none)
     updates: list = field(default_factory=list)  # UpdateTrace per sampled block, in layout order
     n_nodes: int = 0
+    table: dict = field(default_factory=dict, repr=False)  # the hash-cons table (see extending)
 
 
 def _frame_in(tb, files):
@@ -451,7 +453,20 @@ def _trace(layout, table, updates=True) -> DiagramTrace:
                     up.states[off + i] = v
         tr.updates.append(up)
     tr.n_nodes = len(table)
+    tr.table = table
     return tr
+
+
+@contextmanager
+def extending(trace: DiagramTrace):
+    """Build more nodes into ``trace``'s graph (hash-consed with its own: a value that is already
+    there, such as one that depends on the parameters alone, is the same node)."""
+    global _TABLE
+    outer, _TABLE = _TABLE, trace.table
+    try:
+        yield
+    finally:
+        _TABLE = outer
 
 
 # ------------------------------------------------------------------------------- evaluation

@@ -1,0 +1,70 @@
+"""One fixed RK4 step as one expression graph: the derivative graph at each of the four stage
+states, the RK4 combination and the unit-norm renormalisation, exactly as
+:func:`robofish.integrators.advance` computes them (same operations, same order).
+
+Written as one straight-line function, a step keeps its stage states in registers instead of
+storing and reloading them between four calls, the processor can start a stage's early parts (the
+oscillators, which do not wait for the body) while the previous stage finishes, and the packer
+(:mod:`robofish.codegen.slp`) can pack the stage updates of vector states too."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from robofish.codegen.c import ordered_nodes
+from robofish.codegen.trace import LEAVES, Expr, extending, leaf, node
+
+
+@dataclass
+class StepGraph:
+    new_state: list                                   # x index -> node, after renormalisation
+    stages: list = field(default_factory=list)        # per stage: old node id -> node at that stage
+    stage_states: list = field(default_factory=list)  # the states of stages 2-4 and the new state
+
+
+def _at(roots: dict, state, t, memo: dict) -> dict:
+    """``roots`` with the leaves x[i] replaced by ``state[i]`` and t by ``t`` (``memo``: old id -> new)."""
+    def sub(a):
+        if not isinstance(a, Expr):
+            return a
+        if a.op == "x":
+            return state[a.args[0]]
+        if a.op == "t":
+            return t
+        if a.op in LEAVES:
+            return a
+        return memo[a.id]
+
+    for n in ordered_nodes(list(roots.values())):
+        memo[n.id] = node(n.op, *[sub(a) for a in n.args])
+    return {k: sub(v) for k, v in roots.items()}
+
+
+def rk4_step(layout, trace) -> StepGraph:
+    """The step from leaves x[i], t and h (see the module docstring)."""
+    nx = layout.x_size
+    with extending(trace):
+        x = [leaf("x", i) for i in range(nx)]
+        t, h = leaf("t"), leaf("h")
+        half = node("mul", 0.5, h)
+        g = StepGraph(new_state=[])
+        memo = [{} for _ in range(4)]
+        k1 = _at(trace.derivs, x, t, memo[0])
+        x2 = [node("add", x[i], node("mul", half, k1[i])) for i in range(nx)]
+        k2 = _at(trace.derivs, x2, node("add", t, half), memo[1])
+        x3 = [node("add", x[i], node("mul", half, k2[i])) for i in range(nx)]
+        k3 = _at(trace.derivs, x3, node("add", t, half), memo[2])
+        x4 = [node("add", x[i], node("mul", h, k3[i])) for i in range(nx)]
+        k4 = _at(trace.derivs, x4, node("add", t, h), memo[3])
+        sixth = node("div", h, 6.0)
+        xn = [node("add", x[i], node("mul", sixth, node("add", node("add", node("add", k1[i], node("mul", 2.0, k2[i])),
+                                                                           node("mul", 2.0, k3[i])), k4[i])))
+              for i in range(nx)]
+        for off, size in layout.unit_norm:
+            nrm = 0.0
+            for i in range(off, off + size):
+                nrm = node("add", nrm, node("mul", xn[i], xn[i]))
+            nrm = node("sqrt", nrm)
+            for i in range(off, off + size):
+                xn[i] = node("div", xn[i], nrm)
+    g.new_state, g.stages, g.stage_states = xn, memo, [x2, x3, x4, xn]
+    return g
