@@ -165,7 +165,7 @@ def _grouped_order(nodes):
 
 
 def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", vector_calls: bool = False,
-                    seeds=(), invariants=None, sizes=None) -> str:
+                    seeds=(), invariants=None, sizes=None, cluster_calls: bool = False) -> str:
     """C statements that compute every root into the C lvalue named by its key.
 
     ``load(kind, index)`` returns the C expression of a leaf: kind is ``x``, ``par``, ``y``, ``t`` or
@@ -208,8 +208,12 @@ def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", 
             return invariants.gather(text, text) if all(fixed(a) for a in lanes) else None
     if vector_calls and seeds:
         home, items = slp.plan(nodes, seeds, VECTOR_CALLS, fixed)
+    elif vector_calls:
+        items = _grouped_order(nodes)
+    elif cluster_calls:  # the same order, each call on its own (a lane loop vectorises each one)
+        items = [n for item in _grouped_order(nodes) for n in (item if isinstance(item, list) else [item])]
     else:
-        items = _grouped_order(nodes) if vector_calls else nodes
+        items = nodes
     lines = []
     for item in items:
         if isinstance(item, slp.Pack):
@@ -300,7 +304,7 @@ def _step_function(layout, trace, load, vector, seeds, inv, sizes) -> str:
 
     g = rk4_step(layout, trace)
     if vector:  # the diagram's groups at every stage, and the stage updates of vector states
-        seeds = [tuple(memo.get(n.id, n) for n in grp) for memo in g.stages for grp in seeds]
+        seeds = [(tier, tuple(memo.get(n.id, n) for n in grp)) for memo in g.stages for tier, grp in seeds]
         seeds += [grp for states in g.stage_states for grp in slp.state_groups(layout, states)]
     roots = {f"xt[{i}]": v for i, v in enumerate(g.new_state)}
     body = emit_statements(roots, lambda kind, i: "h" if kind == "h" else load(kind, i), vector_calls=vector,

@@ -64,12 +64,7 @@ double hypot(double, double);
    keeps the whole lane loop scalar.  cos(a + 0.0) is cos(a) for every a (cos is even and -0.0 + 0.0
    is +0.0; gcc may not fold a + 0.0 without -fno-signed-zeros) but no longer the same argument. */
 #define cos(a) (cos)((a) + 0.0)
-/* libmvec's asin differs between its 4- and 8-lane forms in the last bit; atan2 and sqrt do not, so
-   asin(a) = atan2(a, sqrt((1 - a)(1 + a))) gives the same bits at every width (1 - a is exact near 1) */
-#define asin(a) rf_asin(a)
-#define acos(a) rf_acos(a)
-#define atan(a) atan2((a), 1.0)
-#pragma omp declare simd notinbranch
+{width_safe}#pragma omp declare simd notinbranch
 static inline double rf_asin(double a) {{ return atan2(a, sqrt((1.0 - a) * (1.0 + a))); }}
 #pragma omp declare simd notinbranch
 static inline double rf_acos(double a) {{ return atan2(sqrt((1.0 - a) * (1.0 + a)), a); }}
@@ -90,22 +85,15 @@ static void outputs_chunk(const double t, const double *restrict x, double *rest
     }}
 }}
 
-/* the continuous-state derivatives (only what they need of the outputs) */
+/* one RK4 step of h from t as one graph (robofish.codegen.step): the four stages, the combination
+   and the unit-norm renormalisation, with no stage state stored between them */
 __attribute__((noinline))
-static void derivs_chunk(const double t, const double *restrict x, const double *restrict y,
-                         const double *restrict par, double *restrict dx)
+static void step_chunk(const double t, const double h, const double *restrict x, const double *restrict y,
+                       const double *restrict par, double *restrict xt)
 {{
 #pragma omp simd simdlen(W)
     for (int l = 0; l < W; l++) {{
-{derivs}
-    }}
-}}
-
-static void renormalise(double *restrict xt)
-{{
-#pragma omp simd simdlen(W)
-    for (int l = 0; l < W; l++) {{
-{renormalise}
+{step}
     }}
 }}
 """
@@ -127,7 +115,7 @@ static void advance_chunk(const int64_t c, const double t0, const double dt, con
     double *restrict y = Y + c * NY * W;
     const double *restrict par = PAR + c * NP * W;
     uint8_t *restrict dead = failed + c * W;
-    double k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], xt[NX * W];
+    double xt[NX * W];
     int any_live = 0;
     for (int l = 0; l < W; l++)
         any_live |= !dead[l];
@@ -135,19 +123,7 @@ static void advance_chunk(const int64_t c, const double t0, const double dt, con
         return;
     for (int64_t s = 0; s < n_steps; s++) {{
         const double t = t0 + s * dt;
-        derivs_chunk(t, x, y, par, k1);
-        for (int j = 0; j < NX * W; j++)
-            xt[j] = x[j] + 0.5 * dt * k1[j];
-        derivs_chunk(t + 0.5 * dt, xt, y, par, k2);
-        for (int j = 0; j < NX * W; j++)
-            xt[j] = x[j] + 0.5 * dt * k2[j];
-        derivs_chunk(t + 0.5 * dt, xt, y, par, k3);
-        for (int j = 0; j < NX * W; j++)
-            xt[j] = x[j] + dt * k3[j];
-        derivs_chunk(t + dt, xt, y, par, k4);
-        for (int j = 0; j < NX * W; j++)
-            xt[j] = x[j] + (dt / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
-        renormalise(xt);
+        step_chunk(t, dt, x, y, par, xt);
         /* a member whose new state is not finite keeps its last state and stops */
         uint8_t keep[W];
         for (int l = 0; l < W; l++) {{
@@ -215,15 +191,16 @@ def _indent(text: str, spaces: int = 8) -> str:
     return "\n".join(pad + line if line.strip() else line for line in text.splitlines())
 
 
-def _renormalise_source(unit_norm) -> str:
-    """Unit-norm state segments (the quaternion) divided by their norm, summed in order as
-    robofish.integrators does."""
-    lines = []
-    for j, (off, size) in enumerate(unit_norm):
-        terms = " + ".join(f"xt[{off + i} * W + l] * xt[{off + i} * W + l]" for i in range(size))
-        lines.append(f"const double nrm{j} = sqrt(0.0 + {terms});")
-        lines += [f"xt[{off + i} * W + l] /= nrm{j};" for i in range(size)]
-    return "\n".join(lines) or "(void)xt;"
+#: in a batch that mixes 4- and 8-lane chunks (see simd_batch.SimdBatch), the inverse trigonometric
+#: functions go through atan2: libmvec's asin differs between its 4- and 8-lane forms in the last bit,
+#: atan2 and sqrt do not, and 1 - a is exact near 1
+_SAME_BITS_AT_EVERY_WIDTH = """\
+/* libmvec's asin differs between its 4- and 8-lane forms in the last bit; atan2 and sqrt do not, so
+   asin(a) = atan2(a, sqrt((1 - a)(1 + a))) gives the same bits at every width (1 - a is exact near 1) */
+#define asin(a) rf_asin(a)
+#define acos(a) rf_acos(a)
+#define atan(a) atan2((a), 1.0)
+"""
 
 
 def graph_ops(trace) -> set:
@@ -239,20 +216,21 @@ def _is_leaf(node, kind: str, index: int) -> bool:
     return getattr(node, "op", None) == kind and tuple(node.args) == (index,)
 
 
-def simd_source(layout, trace, width: int) -> str:
+def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     """C source of the vector batch of ``layout`` with W = ``width`` lanes; ``trace`` is
-    ``robofish.codegen.trace.trace_layout(layout)``."""
+    ``robofish.codegen.trace.trace_layout(layout)``.  ``mixed_widths``: the batch also runs chunks of
+    another width, whose members must get the same bits (asin then goes through atan2)."""
     from robofish.codegen.c import PRELUDE, emit_statements
+    from robofish.codegen.step import rk4_step
 
     outputs = emit_statements({f"y[{i} * W + l]": node for i, node in sorted(trace.outputs.items())
                                if not _is_leaf(node, "y", i)}, _lane)
-    derivs_roots = {f"dx[{i} * W + l]": node for i, node in sorted(trace.derivs.items())}
-    derivs = emit_statements(derivs_roots, _lane) if derivs_roots else ""
-    held = [f"dx[{i} * W + l] = 0.0;" for i in range(layout.x_size) if i not in trace.derivs]
-    derivs = "\n".join(s for s in (derivs, "\n".join(held)) if s)
+    new_state = rk4_step(layout, trace).new_state
+    step = emit_statements({f"xt[{i} * W + l]": v for i, v in enumerate(new_state)},
+                           lambda kind, i: "h" if kind == "h" else _lane(kind, i), cluster_calls=True)
     fields = dict(prelude=PRELUDE, name=layout.diagram.name, W=int(width), NX=max(1, layout.x_size),
-                  NY=max(1, layout.y_size), NP=max(1, layout.par_size))
+                  NY=max(1, layout.y_size), NP=max(1, layout.par_size),
+                  width_safe=_SAME_BITS_AT_EVERY_WIDTH if mixed_widths else "")
     return (_HEADER.format(**fields)
-            + _KERNELS.format(outputs=_indent(outputs or "(void)x;"), derivs=_indent(derivs or "(void)x;"),
-                              renormalise=_indent(_renormalise_source(layout.unit_norm)))
+            + _KERNELS.format(outputs=_indent(outputs or "(void)x;"), step=_indent(step or "(void)xt;"))
             + _DRIVER.format())

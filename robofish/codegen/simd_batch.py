@@ -17,7 +17,7 @@ import numpy as np
 
 from robofish.errors import RobofishError
 
-_BASE_FLAGS = ["-O3", "-fopenmp", "-fno-math-errno", "-fno-trapping-math", "-fPIC"]
+_BASE_FLAGS = ["-O3", "-fopenmp", "-fno-math-errno", "-fno-trapping-math", "-fno-tree-pre", "-fPIC"]
 _LIBS = ("-lmvec", "-lm")
 _LOADED: dict = {}
 
@@ -75,11 +75,11 @@ _I64 = ctypes.c_int64
 class _Library:
     """The diagram's vector C compiled for one lane count W."""
 
-    def __init__(self, layout, trace, width: int):
+    def __init__(self, layout, trace, width: int, mixed_widths: bool = True):
         from robofish.codegen.c_simd import simd_source
 
         self.W, isa = vector_isa(width)
-        self.source = simd_source(layout, trace, self.W)
+        self.source = simd_source(layout, trace, self.W, mixed_widths)
         self.path = build(self.source, _BASE_FLAGS + isa, tag=f"simd{self.W}")
         key = str(self.path)
         if key not in _LOADED:
@@ -128,9 +128,10 @@ class SimdBatch:
         trace = trace_layout(layout, updates=False)  # sample hits run in the simulator
         from robofish.codegen.c_simd import WIDTH_SAFE_OPS, graph_ops
 
-        wide = _Library(layout, trace, width)
-        mix = wide.W == 8 and width is None and graph_ops(trace) <= WIDTH_SAFE_OPS
-        self.libs = [wide] + ([_Library(layout, trace, 4)] if mix else [])
+        W = vector_isa(width)[0]
+        mix = W == 8 and width is None and graph_ops(trace) <= WIDTH_SAFE_OPS
+        wide = _Library(layout, trace, width, mixed_widths=mix)
+        self.libs = [wide] + ([_Library(layout, trace, 4, mixed_widths=True)] if mix else [])
         self.W = wide.W
         self.path = wide.path
 

@@ -2,15 +2,17 @@
 
 One fish is computed one member at a time, yet much of its graph repeats: three instances of one fin
 block, three oscillators of the CPG, the x/y/z components of a drag law.  Their nodes do the same
-operations on different values, so 2 or 4 of them can be one 128- or 256-bit instruction (the
+operations on different values, so 2 to 4 of them can be one 256-bit AVX2 instruction (the
 "superword-level parallelism" of Larsen & Amarasinghe, the idea behind LLVM's SLP vectoriser).
 
 The generator knows where to look, the compiler does not: :func:`seed_groups` takes the elements of
 the same port of every instance of one block class (``hydro1.F[0]``, ``hydro2.F[0]``, ...) and the
 elements of one vector port or state.  :func:`find_packs` packs each seed whose nodes have the same
 operation and extends the pack down their operands while the lanes stay isomorphic; where they stop
-being so, the operands are gathered from scalars.  A cost model then drops the packs whose gathers
-and extractions cost more than they save.
+being so, the operands are gathered from scalars, shuffled from other packs or loaded as neighbours.
+A cost model then drops each tree of packs whose gathers and extractions cost more than it saves.
+Groups of three or four go before pairs (the two pectoral fins must not split the CPG's three
+oscillators into a pair and a single) and instances before elements.
 
 Nothing changes the arithmetic: a lane of ``a + b`` on vectors is the IEEE sum of its two doubles, so
 a packed node has the bits of the scalar one (only the libm calls go through libmvec, as the grouped
@@ -25,21 +27,23 @@ _SIMPLE = {"add", "sub", "mul", "div", "neg", "abs", "square", "sqrt", "where", 
 #: cost of one scalar operation, in simple operations (a libm call: ~20)
 _COST = {"div": 4.0, "sqrt": 6.0}
 _CALL_COST = 20.0
-#: leaves that are arrays (a window of 4 neighbours can be loaded as one vector)
+#: leaves that are arrays whose 4 neighbours can be loaded as one vector.  Not the state x: the
+#: step's last scalar stores wrote it, and a wide load of narrow stores stalls (measured slower)
 WINDOW_LEAVES = {"y", "par"}
 #: cost of the vector form against one scalar operation
 _VCOST = {"div": 8.0, "sqrt": 12.0}
 
 
 class Pack:
-    """2-4 nodes of one operation computed as one vector (lanes in order; width 2 or 4)."""
+    """2-4 nodes of one operation computed as one 4-lane vector (lanes in order, spare lanes
+    repeat the first)."""
 
     __slots__ = ("lanes", "op", "width", "id")
 
     def __init__(self, lanes, id_):
         self.lanes = tuple(lanes)
         self.op = lanes[0].op
-        self.width = 4  # 2-lane packs too: AVX2 does 4 lanes at the price of 2, and libmvec's 2-lane forms are slower
+        self.width = 4  # pairs too: AVX2 does 4 lanes at the price of 2, and libmvec's 2-lane forms are slower
         self.id = id_
 
     @property
@@ -50,20 +54,25 @@ class Pack:
         return f"Pack({self.op}, {[n.id for n in self.lanes]})"
 
 
+#: seed tiers: the instances of one block class run the same kernel, so their graphs are isomorphic
+#: deep down; the elements of one vector port only sometimes are
+INSTANCES, ELEMENTS = 0, 1
+
+
 def seed_groups(layout, trace) -> list[tuple]:
-    """Groups of nodes worth computing side by side: the same element of the same port (or state
-    derivative) of every instance of one block class, then the elements of each vector port."""
+    """(tier, nodes) groups worth computing side by side: the same element of the same port (or
+    state derivative) of every instance of one block class, and the elements of each vector port."""
     kinds: dict = {}
     for bname, b in layout.blocks.items():
         sig = (type(b), tuple((q.name, q.size) for q in b.outputs), tuple((s.name, s.size) for s in b.states))
         kinds.setdefault(sig, []).append(bname)
     groups = []
 
-    def take(nodes):
+    def take(nodes, tier=INSTANCES):
         nodes = [n for n in nodes if isinstance(n, Expr) and n.op not in LEAVES]
         for i in range(0, len(nodes), 4):
             if len(nodes[i:i + 4]) > 1:
-                groups.append(tuple(nodes[i:i + 4]))
+                groups.append((tier, tuple(nodes[i:i + 4])))
 
     for names in kinds.values():
         if len(names) < 2:
@@ -78,10 +87,10 @@ def seed_groups(layout, trace) -> list[tuple]:
     for bname, b in layout.blocks.items():
         for q in b.outputs:
             if q.size > 1:
-                take([trace.outputs.get(layout.out_offset[(bname, q.name)] + i) for i in range(q.size)])
+                take([trace.outputs.get(layout.out_offset[(bname, q.name)] + i) for i in range(q.size)], ELEMENTS)
         for s in b.states:
             if s.size > 1:
-                take([trace.derivs.get(layout.state_offset[(bname, s.name)] + i) for i in range(s.size)])
+                take([trace.derivs.get(layout.state_offset[(bname, s.name)] + i) for i in range(s.size)], ELEMENTS)
     return groups
 
 
@@ -94,7 +103,7 @@ def state_groups(layout, states) -> list[tuple]:
             off = layout.state_offset[(bname, s.name)]
             nodes = [states[off + i] for i in range(s.size)]
             nodes = [n for n in nodes if isinstance(n, Expr) and n.op not in LEAVES]
-            groups += [tuple(nodes[i:i + 4]) for i in range(0, len(nodes), 4) if len(nodes[i:i + 4]) > 1]
+            groups += [(ELEMENTS, tuple(nodes[i:i + 4])) for i in range(0, len(nodes), 4) if len(nodes[i:i + 4]) > 1]
     return groups
 
 
@@ -123,25 +132,29 @@ def find_packs(nodes, seeds, vector_calls, fixed=None) -> dict:
                     return False
         return True
 
-    def pack(lanes):
-        if len(lanes) < 2 or not all(_packable(n, vector_calls) and n.id in index for n in lanes):
-            return
-        if len({n.id for n in lanes}) < len(lanes) or any(n.id in home for n in lanes):
-            return
-        op, arity = lanes[0].op, len(lanes[0].args)
-        if any(n.op != op or len(n.args) != arity or n.is_bool != lanes[0].is_bool for n in lanes):
-            return
-        if not independent(lanes):
-            return
-        p = Pack(lanes, len(packs))
-        packs.append(p)
-        for k, n in enumerate(lanes):
-            home[n.id] = (p, k)
-        for j in range(arity):
-            pack(tuple(n.args[j] for n in lanes))
+    def pack(seed):
+        """Pack ``seed`` and, depth first, the operands of its lanes while they stay isomorphic."""
+        stack = [seed]
+        while stack:
+            lanes = stack.pop()
+            if len(lanes) < 2 or not all(_packable(n, vector_calls) and n.id in index for n in lanes):
+                continue
+            if len({n.id for n in lanes}) < len(lanes) or any(n.id in home for n in lanes):
+                continue
+            op, arity = lanes[0].op, len(lanes[0].args)
+            if any(n.op != op or len(n.args) != arity or n.is_bool != lanes[0].is_bool for n in lanes):
+                continue
+            if not independent(lanes):
+                continue
+            p = Pack(lanes, len(packs))
+            packs.append(p)
+            for k, n in enumerate(lanes):
+                home[n.id] = (p, k)
+            stack += [tuple(n.args[j] for n in lanes) for j in reversed(range(arity))]
 
-    for g in sorted(seeds, key=len, reverse=True):  # wide groups first: a pair must not split a triple
-        pack(g)
+    # groups of three or four before pairs (a pair must not split a triple), instances before elements
+    for _, g in sorted(seeds, key=lambda s: (len(s[1]) < 3, s[0], -len(s[1]))):
+        pack(tuple(g))
     _prune(nodes, packs, home, fixed)
     return home
 
@@ -188,15 +201,46 @@ def source_cost(kind, src) -> float:
     return float(src)
 
 
-def _prune(nodes, packs, home, fixed=None):
-    """Drop each tree of packs (packs feeding one another whole) that costs more as vectors than
-    as scalars: the vector operations, the gathers of operands from scalars and the extraction of
-    lanes that scalar code reads, against the scalar operations they replace."""
+def _users(nodes) -> dict:
     users: dict = {}
     for n in nodes:
         for a in n.args:
             if isinstance(a, Expr):
                 users.setdefault(a.id, []).append(n)
+    return users
+
+
+def _gain(p, home, users, fixed, paid=frozenset()):
+    """(simple operations saved by pack ``p``, the packs it reads whole or shuffled, the gathers it
+    makes): the scalar operations it replaces, less its vector operation, the gathers of operands
+    from scalars (one that ``paid`` holds is made already: the same vector is built once) and the
+    extraction of lanes that scalar code reads."""
+    k = len(p.lanes)
+    g = k * _cost(p.op) - (_VCOST.get(p.op, 1.0) if p.op in _SIMPLE else _CALL_COST)
+    linked, gathers = [], []
+    for j in range(len(p.lanes[0].args)):
+        lanes = tuple(n.args[j] for n in p.lanes)
+        kind, m = operand_source(lanes, home)
+        if kind in ("gather", "broadcast", "window"):
+            key = _ids(lanes)
+            gathers.append(key)
+            if key in paid:
+                continue
+        g -= 0.5 if kind == "gather" and fixed and all(fixed(a) for a in lanes) else source_cost(kind, m)
+        if kind == "pack":
+            linked.append(m)
+        elif kind == "shuffle":
+            linked += m[0]
+    for n in p.lanes:
+        if not users.get(n.id) or any(u.id not in home for u in users[n.id]):
+            g -= 1.0
+    return g, linked, gathers
+
+
+def _prune(nodes, packs, home, fixed=None):
+    """Drop each tree of packs (packs feeding one another whole) that costs more as vectors than
+    as scalars (see _gain)."""
+    users = _users(nodes)
     parent = list(range(len(packs)))
 
     def find(i):
@@ -206,22 +250,12 @@ def _prune(nodes, packs, home, fixed=None):
         return i
 
     gain = [0.0] * len(packs)
+    paid: set = set()
     for p in packs:
-        k = len(p.lanes)
-        g = k * _cost(p.op) - (_VCOST.get(p.op, 1.0) if p.op in _SIMPLE else _CALL_COST)
-        for j in range(len(p.lanes[0].args)):
-            lanes = tuple(n.args[j] for n in p.lanes)
-            kind, m = operand_source(lanes, home)
-            g -= 0.5 if kind == "gather" and fixed and all(fixed(a) for a in lanes) else source_cost(kind, m)
-            if kind == "pack":
-                parent[find(p.id)] = find(m.id)
-            elif kind == "shuffle":
-                for q in m[0]:
-                    parent[find(p.id)] = find(q.id)
-        for n in p.lanes:
-            if not users.get(n.id) or any(u.id not in home for u in users[n.id]):
-                g -= 1.0
-        gain[p.id] = g
+        gain[p.id], linked, gathers = _gain(p, home, users, fixed, paid)
+        paid.update(gathers)
+        for q in linked:
+            parent[find(p.id)] = find(q.id)
     total: dict = {}
     for p in packs:
         total[find(p.id)] = total.get(find(p.id), 0.0) + gain[p.id]
@@ -313,8 +347,6 @@ def _order(nodes, home, vector_calls):
 PRELUDE = r"""
 typedef double rf_v4d __attribute__((vector_size(32)));
 typedef long long rf_v4l __attribute__((vector_size(32)));
-typedef double rf_v2d __attribute__((vector_size(16)));
-typedef long long rf_v2l __attribute__((vector_size(16)));
 #define RF_LANES(W, D, L, SQRT) \
 static inline D rf_v##W##_sel(L m, D a, D b) { return (D)(((L)a & m) | ((L)b & ~m)); } \
 static inline L rf_v##W##_selm(L m, L a, L b) { return (a & m) | (b & ~m); } \
@@ -324,7 +356,6 @@ static inline D rf_v##W##_max(D a, D b) { return rf_v##W##_sel((a > b) | (a != a
 static inline D rf_v##W##_sqrt(D a) { return SQRT(a); } \
 static inline D rf_v##W##_load(const double *p) { D v; memcpy(&v, p, sizeof v); return v; }
 RF_LANES(4, rf_v4d, rf_v4l, __builtin_ia32_sqrtpd256)
-RF_LANES(2, rf_v2d, rf_v2l, __builtin_ia32_sqrtpd)
 """
 
 _VBINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "gt": ">", "ge": ">=", "lt": "<", "le": "<=",
@@ -332,13 +363,9 @@ _VBINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "gt": ">", "ge": ">=
 
 
 def call_prelude(functions) -> str:
-    """Declarations of libmvec's 2- and 4-lane forms of ``functions`` (x86_64 vector ABI names)."""
-    out = []
-    for f in sorted(functions):
-        two = f == "atan2"
-        for w, isa, t in ((4, "d", "rf_v4d"), (2, "b", "rf_v2d")):
-            out.append(f"{t} _ZGV{isa}N{w}{'vv' if two else 'v'}_{f}({t}{', ' + t if two else ''});")
-    return "\n".join(out) + "\n"
+    """Declarations of libmvec's 4-lane AVX2 forms of ``functions`` (x86_64 vector ABI names)."""
+    return "".join(f"rf_v4d _ZGVdN4{'vv' if f == 'atan2' else 'v'}_{f}(rf_v4d{', rf_v4d' if f == 'atan2' else ''});\n"
+                   for f in sorted(functions))
 
 
 def _mask_use(p, j) -> bool:
@@ -402,7 +429,7 @@ def emit_pack(p, home, scalar_ref, c_const, prefix, hoist=None, sizes=None) -> s
     elif op in ("abs", "min", "max", "sqrt"):
         e = f"rf_v{W}_{op}({', '.join(args)})"
     else:  # a libmvec call
-        e = f"_ZGV{'d' if W == 4 else 'b'}N{W}{'v' * len(args)}_{op}({', '.join(args)})"
+        e = f"_ZGVdN4{'v' * len(args)}_{op}({', '.join(args)})"
     return f"const {L if p.is_bool else D} {prefix}p{p.id} = {e};"
 
 
