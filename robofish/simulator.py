@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import pickle
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,6 +111,8 @@ class Result:
 
 
 class Simulator:
+    _deferred = False  # inside changing(): signals are recomputed once, at its end
+
     def __init__(self, layout: Layout, batch: int = 1, dt: float = 1e-3, integrator: str = "rk4",
                  backend: str = "compiled", seed: int = 0, rtol: float = 1e-9, atol: float = 1e-12):
         if integrator not in INTEGRATORS:
@@ -264,8 +267,22 @@ class Simulator:
         off, decl = self.layout.state_decl(key)
         return self.X[:, off:off + decl.size].copy()
 
+    @contextmanager
+    def changing(self):
+        """Several set_input / set_param / set_initial calls with one recomputation of the signals
+        at the end instead of one per call (a batch's columns of inputs and parameters)."""
+        outer, self._deferred = self._deferred, True
+        try:
+            yield self
+        finally:
+            self._deferred = outer
+            if not outer:
+                self._refresh()
+
     def _refresh(self):
         """Recompute every signal from the current state, inputs and parameters."""
+        if self._deferred:
+            return
         L = self.layout
         for name, i in L.input_index.items():
             self.Y[:, i] = self.U[:, i] * L.input_scale[name]

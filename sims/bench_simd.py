@@ -108,7 +108,7 @@ def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
     c1["rel_diff_numba"] = _rel_diff(c1.pop("result").data, numba_run.data)
     c1["vs_numba"] = c1["fish_s_per_s"] / report["one_fish"]["fish_s_per_s"]
     out["one_fish_c"] = c1
-    _say(f"(e) scalar C (backend c: one member, its independent libm calls four at a time through libmvec), "
+    _say(f"(e) one-member C (backend c: the RK4 step as one function, the block instances in AVX2 lanes), "
          f"one fish {c1['duration_s']:g} s: {c1['fish_s_per_s']:.0f}x real time (best of 3); "
          f"{c1['vs_numba']:.1f}x the numba path (a); largest channel difference from (a): "
          f"{c1['rel_diff_numba']:.1e} of the channel's range")

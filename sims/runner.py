@@ -68,6 +68,11 @@ def _layout(assembly: str, overrides: tuple):
 
 def _apply_members(sim: Simulator, members, start: int):
     """Per-member inputs and parameters: columns built from the member dicts, with defaults filled in."""
+    with sim.changing():  # the signals once, after every column is set
+        _set_columns(sim, members, start)
+
+
+def _set_columns(sim: Simulator, members, start: int):
     names = sim.input_names
     keys = []
     for m in members:

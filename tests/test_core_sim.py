@@ -186,3 +186,22 @@ def test_system_input_feeding_a_vector_port_needs_every_element(layout):
     dup["P2b"] = SystemInput("P2b", Ref.parse("cpg.P[1]"), "deg")
     with pytest.raises(AssemblyError, match="fed twice"):
         Diagram(name="x", blocks=dict(d.blocks), connections=list(d.connections), inputs=dup).compile()
+
+
+def test_changing_recomputes_the_signals_once_with_the_same_result():
+    """Inside Simulator.changing() the signals wait; at its end they are what one set at a time gives."""
+    from robofish.assembly import load_layout
+    from robofish.simulator import Simulator
+
+    L = load_layout("robofish")
+    one, many = (Simulator(L, batch=3, backend="numpy") for _ in range(2))
+    for s in (one, many):
+        s.set_initial("body.V", [0.2, 0.0, 0.05])
+    one.set_input("P3", [10.0, 20.0, 30.0])
+    one.set_param("hull.C_D", [[0.5], [0.7], [0.9]])
+    before = many.Y.copy()
+    with many.changing():
+        many.set_input("P3", [10.0, 20.0, 30.0])
+        many.set_param("hull.C_D", [[0.5], [0.7], [0.9]])
+        assert np.array_equal(many.Y, before)  # nothing recomputed yet
+    assert np.array_equal(many.Y, one.Y) and not np.array_equal(many.Y, before)
