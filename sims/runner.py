@@ -297,7 +297,7 @@ def _run_local(jobs, progress, data):
             a, b = j.start, j.start + len(j.members)
 
             # the vector C records straight into the chunk's columns of data (a strided view, saving two
-            # passes over the recording); the numba and scalar C entry points take contiguous arrays
+            # passes over the recording); the numba and one-member C entry points take contiguous arrays
             direct = j.backend == "simd"
 
             def write(row0, d, a=a, b=b, j=j, direct=direct):

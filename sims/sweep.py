@@ -430,7 +430,7 @@ def add_arguments(p):
                    "(default: in-process, both cores; identical results)")
     p.add_argument("--backend", choices=BACKENDS, default="compiled",
                    help="compiled (numba, default), simd (vector C, several fish per instruction, ~5x faster; "
-                        "needs gcc), c (scalar C) or numpy")
+                        "needs gcc), c (one member at a time in C) or numpy")
     p.add_argument("--out", required=True, type=V.output_dir, help="output directory (tidy CSV and plots)")
     p.add_argument("--quiet", action="store_true")
 

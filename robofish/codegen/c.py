@@ -9,8 +9,14 @@ Two products from one trace (:func:`robofish.codegen.trace.trace_layout`):
 * :func:`batch_library` — the same model compiled into a shared library with batch entry points of the
   numba glue's contract (``advance``, ``all_outputs``), which ``Simulator(backend="c")`` calls.
 
+Both step with ``rf_rk4_step``, the whole RK4 step traced as one graph (:mod:`robofish.codegen.step`)
+and written as straight-line code; values of the parameters alone are computed once per advance
+(``rf_invariants``).  The batch library's build (AVX2) packs the isomorphic parts of one member into
+4-lane vectors (:mod:`robofish.codegen.slp`).
+
 The arithmetic is the kernels' own, in the kernels' order: no reassociation, no fast-math, no FMA
-contraction in the scalar build, so results agree with the numpy path to rounding.
+contraction, so results agree with the numpy path to rounding (and packed lanes have the scalar
+bits; libmvec's calls differ from libm's in the last ulp).
 """
 from __future__ import annotations
 
@@ -605,7 +611,8 @@ def vector_flags():
 
 def batch_library(layout) -> BatchLibrary:
     """The layout compiled as a batch library (cached on disk by source hash, and per layout): one
-    member at a time, its independent libm calls four at a time where the CPU has AVX2."""
+    member at a time; where the CPU has AVX2 + FMA its isomorphic parts run in 4-lane vectors
+    (robofish.codegen.slp) and its remaining independent libm calls four at a time."""
     lib = _LIBS.get(id(layout))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
