@@ -91,14 +91,20 @@ class AnonMemory:
         self.peak = max(self.peak, self._now())
 
 
-def _best(fn, repeats: int):
-    """(best wall, last result) of ``repeats`` calls."""
-    best, out = float("inf"), None
+def _walls(fn, repeats: int):
+    """(wall of each of ``repeats`` calls, last result)."""
+    walls, out = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        walls.append(time.perf_counter() - t0)
+    return walls, out
+
+
+def _best(fn, repeats: int):
+    """(best wall, last result) of ``repeats`` calls."""
+    walls, out = _walls(fn, repeats)
+    return min(walls), out
 
 
 def _say(*a):
@@ -120,9 +126,10 @@ def one_fish(layout, duration: float, repeats: int, backend: str = "compiled") -
         sim.set_inputs(**COMMAND)
         return sim.simulate(duration, record_dt=0.01)
 
-    wall, res = _best(run, repeats)
-    return {"duration_s": duration, "wall_s": wall, "fish_s_per_s": duration / wall,
-            "prepare_s": prepare, "result": res}
+    walls, res = _walls(run, repeats)
+    wall, median = min(walls), float(np.median(walls))
+    return {"duration_s": duration, "wall_s": wall, "fish_s_per_s": duration / wall, "median_wall_s": median,
+            "median_fish_s_per_s": duration / median, "repeats": repeats, "prepare_s": prepare, "result": res}
 
 
 def baseline_fish(duration: float) -> dict:
@@ -313,7 +320,8 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
     ok.update(report.get("simd", {}).get("targets", {}))
     report["targets"] = ok
     report["machine"]["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]
-    _say("targets: " + "; ".join(f"{k}: {'met' if v else 'MISSED'}" for k, v in ok.items()))
+    _say(("targets (--quick: shorter spans than the targets are set for, so fixed costs weigh more): " if quick
+          else "targets: ") + "; ".join(f"{k}: {'met' if v else 'MISSED'}" for k, v in ok.items()))
     _say(f"load average at the end: {report['machine']['load_avg_end']}")
     return report
 

@@ -104,12 +104,13 @@ def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
          f"{a['vs_numba']:.1f}x the numba path (a), {a['vs_baseline']:.0f}x the baseline (b); largest channel "
          f"difference from (a) over {a['duration_s']:g} s: {a['rel_diff_numba']:.1e} of the channel's range")
 
-    c1 = one_fish(layout, a["duration_s"], repeats=3, backend="c")
+    c1 = one_fish(layout, a["duration_s"], repeats=5, backend="c")
     c1["rel_diff_numba"] = _rel_diff(c1.pop("result").data, numba_run.data)
     c1["vs_numba"] = c1["fish_s_per_s"] / report["one_fish"]["fish_s_per_s"]
     out["one_fish_c"] = c1
     _say(f"(e) one-member C (backend c: the RK4 step as one function, the block instances in AVX2 lanes), "
-         f"one fish {c1['duration_s']:g} s: {c1['fish_s_per_s']:.0f}x real time (best of 3); "
+         f"one fish {c1['duration_s']:g} s: {c1['median_fish_s_per_s']:.0f}x real time (median of 5; best "
+         f"{c1['fish_s_per_s']:.0f}x); "
          f"{c1['vs_numba']:.1f}x the numba path (a); largest channel difference from (a): "
          f"{c1['rel_diff_numba']:.1e} of the channel's range")
 
@@ -167,8 +168,8 @@ def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
         f"simd N = {n_large} >= {TARGETS['simd_n10000']:.0f} fish·s/s": big["fish_s_per_s"] >= TARGETS["simd_n10000"],
         f"simd N = {n_large} >= {TARGETS['simd_vs_baseline_batch']:.0f}x the batched baseline":
             big["vs_baseline"] >= TARGETS["simd_vs_baseline_batch"],
-        f"one fish (simd or c) >= {TARGETS['simd_realtime']:.0f}x real time":
-            max(a["fish_s_per_s"], c1["fish_s_per_s"]) >= TARGETS["simd_realtime"],
+        f"one fish (simd or c, median) >= {TARGETS['simd_realtime']:.0f}x real time":
+            max(a["median_fish_s_per_s"], c1["median_fish_s_per_s"]) >= TARGETS["simd_realtime"],
         "simd agrees with the numpy path to 1e-9": ag["rel_diff"] <= TARGETS["simd_rel_diff"],
     }
     return out
