@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,26 @@ def _apply_members(sim: Simulator, members, start: int):
         _set_columns(sim, members, start)
 
 
+#: a member key naming one element of a vector parameter: ``hull.A[0]`` (as FMU variables do)
+_ELEMENT = re.compile(r"^([A-Za-z_]\w*\.[A-Za-z_]\w*)\[(\d+)\]$")
+
+
+def _element(layout, key: str, member: int):
+    """(``block.param``, index) of an element key, None for any other key."""
+    m = _ELEMENT.match(key)
+    if m is None:
+        return None
+    base, index = m.group(1), int(m.group(2))
+    try:
+        decl = layout.param_decl(base)[1]
+    except RobofishError as e:
+        raise MemberError(f"member {member}: {e}") from None
+    if index >= decl.size:
+        raise MemberError(f"member {member}: {key}: {base} has {decl.size} element{'s' * (decl.size != 1)} "
+                          f"(indices 0..{decl.size - 1})")
+    return base, index
+
+
 def _set_columns(sim: Simulator, members, start: int):
     names = sim.input_names
     keys = []
@@ -79,7 +100,20 @@ def _set_columns(sim: Simulator, members, start: int):
         for k in m:
             if k not in keys:
                 keys.append(k)
+    keys.sort(key=lambda k: _ELEMENT.match(k) is not None)  # whole parameters first, then their elements
     for k in keys:
+        element = _element(sim.layout, k, start)
+        if element is not None:
+            base, index = element
+            rows = sim.get_param(base)
+            for i, m in enumerate(members):
+                if k in m:
+                    rows[i, index] = _number(m[k], k, start + i)
+            try:
+                sim.set_param(base, rows)
+            except (RobofishError, ValueError) as e:
+                raise MemberError(f"member {start + _first_bad_param(sim, base, rows)}: {e}") from None
+            continue
         if k in names:
             col = sim.inputs()[k].copy()
             for i, m in enumerate(members):
@@ -264,15 +298,19 @@ def _check_members(members, layout):
                 continue
             if "." not in k:
                 raise MemberError(f"member {i}: unknown key '{k}' (inputs: {', '.join(inputs)}; or block.param)")
-            if k not in decls:
+            element = _element(layout, k, i)
+            base = element[0] if element else k
+            if base not in decls:
                 try:
-                    decls[k] = layout.param_decl(k)[1]
+                    decls[base] = layout.param_decl(base)[1]
                 except RobofishError as e:
                     raise MemberError(f"member {i}: {e}") from None
+            if element and x.size != 1:
+                raise MemberError(f"member {i}: {k} = {v!r} is not one number")
             try:
-                decls[k].check(x, f"{k.split('.')[0]}.")
-            except ValueError as e:
-                raise MemberError(f"member {i}: {e}") from None
+                decls[base].check(np.full(decls[base].size, float(x)) if element else x, f"{k.split('.')[0]}.")
+            except ValueError as e:  # an element's value is checked as the whole vector: name the element
+                raise MemberError(f"member {i}: {str(e).replace(f'{base} = ', f'{k} = ', 1)}") from None
 
 
 def _check_job(job: _Job, layout):

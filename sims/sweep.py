@@ -514,5 +514,6 @@ def run(args) -> int:
                   + (f"; not plotted (zero or constant everywhere): {', '.join(pr.skipped)}" if pr.skipped else ""))
         for c in claims:
             print(f"  [{c['verdict']}] {c['figure']}: {c['claim']}: {c['shown']} (target {c['target']})")
-        print(f"wrote {args.out}/ (sweep.csv, " + ", ".join(f.name for f in files) + ")")
+        names = list(dict.fromkeys(["sweep.csv"] + [f.name for f in files]))  # a one-part sweep's table is sweep.csv
+        print(f"wrote {args.out}/ ({', '.join(names)})")
     return 0

@@ -91,6 +91,9 @@ def test_recording_streams_into_a_memmap_piece_by_piece(tmp_path, monkeypatch, l
     ({"speed": 1.0}, ["member 1", "unknown key 'speed'"]),
     ({"nofin.S": 1.0}, ["member 1", "nofin"]),
     ({"f": "fast"}, ["member 1", "not a number"]),
+    ({"hull.A[3]": 0.02}, ["member 1", "hull.A[3]", "3 elements"]),
+    ({"hull.A[0]": -1.0}, ["member 1", "hull.A[0] = -1", "lower bound"]),
+    ({"hull.A[0]": [1.0, 2.0]}, ["member 1", "hull.A[0]", "not one number"]),
 ])
 def test_bad_members_are_named_in_one_line(member, words):
     with pytest.raises(MemberError) as e:
@@ -106,3 +109,12 @@ def test_bench_cli_rejects_a_bad_option_in_one_line(capsys):
     assert main(["bench", "--n-large", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--n-large" in err and "\n" not in err
+
+
+def test_a_member_may_set_one_element_of_a_vector_parameter():
+    """hull.A[0] changes that element only: the same run as the whole vector with it changed."""
+    swim = {"f": 1.0, "P3": 20.0}
+    res = run_batch("robofish", [{**swim, "hull.A[0]": 0.09}, {**swim, "hull.A": [0.09, 0.05, 0.05]}, swim],
+                    2.0, record_dt=0.1, backend="numpy", progress=False)
+    np.testing.assert_array_equal(res.data[:, 0, :], res.data[:, 1, :])
+    assert res["X"][-1][0] < res["X"][-1][2]  # more frontal area, more drag, less distance
