@@ -99,6 +99,28 @@ def test_divergence_is_reported_by_the_model():
     assert s.failed == 1 and 0.0 <= s.fail_time < 1.0
 
 
+@pytest.mark.parametrize("key, value", [("body.mass", 1e-9), ("hydro3.c_L1", 1e12), ("hull.C_D", 1e6)])
+def test_the_model_names_the_failing_block_as_the_simulator_does(key, value):
+    """After a divergence the C model names the first non-finite block of the failing step: the
+    simulator's own diagnosis of the same run (an independent replay, block by block in numpy)."""
+    L = load_layout("robofish")
+    m = ModelLibrary(L)
+    s = m.new()
+    off = L.par_offset[tuple(key.split("."))]
+    s.par[off] = value
+    m.set_input(s, "f", 3.0)
+    m.set_input(s, "P3", 80.0)
+    assert m.advance_to(s, 2.0) == 1
+    sim = Simulator(L, batch=1, backend="numpy")
+    sim.set_inputs(f=3.0, P3=80.0)
+    sim.set_param(key, value)
+    with np.errstate(all="ignore"):
+        fail = sim.simulate(2.0, record_dt=0.1).failures[0]
+    assert fail.time == s.fail_time
+    # the block; the state before the blow-up ("; before it ...") is chaotic in its last digits
+    assert m.failure_cause(s).split(";")[0] == fail.block.split(";")[0] != ""
+
+
 # ------------------------------------------------------------------------ translation errors
 @register
 class _BranchyGain(Block):

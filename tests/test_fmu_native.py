@@ -387,6 +387,7 @@ def test_a_step_after_a_divergence_is_refused_and_reset_recovers(fmus, fmi):
     with pytest.raises(FMICallException):
         s.run(1.0)
     assert "member 0 diverged at t = " in s.messages[-1][1] and "doStep from t = " in s.messages[-1][1]
+    assert "(first non-finite value in hydro1.F (FinHydrodynamics)" in s.messages[-1][1]  # the block, as the simulator says
     with pytest.raises(FMICallException):
         s.s.doStep(s.t, H)
     assert "already failed" in s.messages[-1][1]

@@ -223,9 +223,11 @@ int rf_fmu_do_step(rf_fmu_state *s, double t, double h, char *msg) {
     }
     fresh(s);
     if (rf_advance_to(&s->m, t_sim + h)) {
+        char cause[RF_MSG];
         s->failed = 1;
-        snprintf(s->failure, RF_MSG, "member 0 diverged at t = %.4f s (a state turned non-finite in the RK4 step "
-                 "from that time)", s->m.fail_time);
+        rf_failure_cause(&s->m, cause, RF_MSG);
+        snprintf(s->failure, RF_MSG, "member 0 diverged at t = %.4f s (first non-finite value in %s)",
+                 s->m.fail_time, cause);
         snprintf(msg, RF_MSG, "doStep from t = %g s by %g s: %s", t, h, s->failure);
         return 1;
     }

@@ -290,7 +290,8 @@ def _functions(layout, trace, vector: bool = False) -> str:
                "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
                + emit_statements(outs, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
     step = _step_function(layout, trace, load, vector, seeds, inv, sizes)
-    parts += [inv.source(), outputs, step]  # the invariants of both, known once both are written
+    diagnosis = _diagnosis_function(layout, trace, load, inv)
+    parts += [inv.source(), outputs, step, diagnosis]  # the invariants of all three, known once they are written
     for k, up in enumerate(trace.updates):
         news = {f"x[{i}]": v for i, v in sorted(up.states.items())
                 if not (isinstance(v, Expr) and v.op == "x" and v.args[0] == i)}
@@ -320,6 +321,65 @@ def _step_function(layout, trace, load, vector, seeds, inv, sizes) -> str:
             "const rf_inv *inv)\n{\n    (void)t; (void)h; (void)y; (void)par; (void)inv;\n    double xt[RF_NX];\n"
             + body + "\n    for (int i = 0; i < RF_NX; ++i) if (!isfinite(xt[i])) return 1;\n"
             "    for (int i = 0; i < RF_NX; ++i) x[i] = xt[i];\n    return 0;\n}\n")
+
+
+def _diagnosis_function(layout, trace, load, inv) -> str:
+    """``rf_diagnose``: which block's outputs or derivatives turn non-finite first in the RK4 step of
+    h from t, checked as :meth:`robofish.simulator.Simulator._diagnose` does (each stage: every
+    block's output ports in evaluation order, then every block's derivatives; then the new state),
+    and the descriptions it returns an index into.  One stage is generated and run four times; it
+    runs only after a failure, so it is compiled for size and speed of compilation."""
+    import json
+    from robofish.codegen.trace import extending, node
+
+    checks = []  # (description, nodes that must all be finite), for one stage at state x and time t
+    for bname in layout.order:
+        b = layout.blocks[bname]
+        for q in b.outputs:
+            off = layout.out_offset[(bname, q.name)]
+            checks.append((f"{bname}.{q.name} ({type(b).__name__})", [trace.outputs.get(off + i) for i in range(q.size)]))
+    for bname in layout.order:
+        b = layout.blocks[bname]
+        if b.states:
+            ks = [trace.derivs[layout.state_offset[(bname, st.name)] + i] for st in b.states for i in range(st.size)]
+            checks.append((f"derivative of {bname} ({type(b).__name__})", ks))
+    roots = {f"k[{i}]": v for i, v in sorted(trace.derivs.items())}
+    with extending(trace):
+        for i, (_, nodes) in enumerate(checks):
+            bad = None
+            for v in nodes:
+                if isinstance(v, Expr):
+                    nb = node("not", node("isfinite", v))
+                    bad = nb if bad is None else node("or", bad, nb)
+            if bad is not None:
+                roots[f"bad[{i}]"] = bad
+    states = [(f"the state of {bn}.{sn}", off, layout.state_decl(f"{bn}.{sn}")[1].size)
+              for (bn, sn), off in layout.state_offset.items()]
+    names = [f"{bn}.{sn}[{i}]" for (bn, sn), off in layout.state_offset.items()
+             for i in range(layout.state_decl(f"{bn}.{sn}")[1].size)]
+    body = emit_statements(roots, load, invariants=inv)
+    n, ns = len(checks), len(states)
+    descriptions = [d for d, _ in checks] + [d for d, _, _ in states]
+    state_checks = "".join(f"    for (int i = {off}; i < {off + size}; ++i) if (!isfinite(xn[i])) return {n + j};\n"
+                           for j, (_, off, size) in enumerate(states))
+    return (f"static const char *const RF_CHECKS[{_dim(len(descriptions))}] = {{"
+            + ", ".join(map(json.dumps, descriptions)) + "};\n"
+            f"static const char *const RF_STATE_NAMES[{_dim(len(names))}] = {{" + ", ".join(map(json.dumps, names)) + "};\n"
+            "__attribute__((cold, optimize(\"O1\")))\n"
+            "static int rf_diagnose_stage(double t, const double *x, const double *y, const double *par, const rf_inv *inv,"
+            " double *k)\n{\n    (void)t; (void)x; (void)y; (void)par; (void)inv;\n"
+            f"    int bad[{_dim(n)}] = {{0}};\n" + body
+            + f"\n    for (int i = 0; i < {n}; ++i) if (bad[i]) return i;\n    return -1;\n}}\n\n"
+            "/* which of RF_CHECKS fails first in the RK4 step of h from t, stage by stage (as Simulator._diagnose); -1 if none */\n"
+            "static int rf_diagnose(double t, double h, const double *x, const double *y, const double *par, const rf_inv *inv)\n"
+            "{\n    double k[4][RF_NX + 1], xs[RF_NX + 1], xn[RF_NX + 1];\n"
+            "    static const double c[4] = {0.0, 0.5, 0.5, 1.0};\n"
+            "    for (int s = 0; s < 4; ++s) {\n"
+            "        for (int i = 0; i < RF_NX; ++i) xs[i] = s ? x[i] + (c[s] * h) * k[s - 1][i] : x[i];\n"
+            "        const int bad = rf_diagnose_stage(s ? t + c[s] * h : t, xs, y, par, inv, k[s]);\n"
+            "        if (bad >= 0) return bad;\n    }\n"
+            "    for (int i = 0; i < RF_NX; ++i) xn[i] = x[i] + (h / 6.0) * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);\n"
+            + state_checks + "    return -1;\n}\n")
 
 
 def _block_key(name: str) -> int:
@@ -355,6 +415,8 @@ typedef struct rf_model {{
 void rf_init(rf_model *m);
 void rf_refresh(rf_model *m);
 int rf_advance_to(rf_model *m, double t_end);
+/* after a failure: the first non-finite block of the failing step, as the simulator names it */
+void rf_failure_cause(const rf_model *m, char *buf, int n);
 #endif
 """
 
@@ -419,6 +481,23 @@ static int rf_sample(rf_model *m)
         }
     }
     return updated;
+}
+
+void rf_failure_cause(const rf_model *m, char *buf, int n)
+{
+    if (n <= 0) return;
+    buf[0] = 0;
+    if (!m->failed) return;
+    rf_inv inv;
+    rf_invariants(m->par, &inv);
+    const int i = rf_diagnose(m->fail_time, m->dt, m->x, m->y, m->par, &inv);
+    int j = 0;
+    for (int k = 1; k < RF_NX; ++k) if (fabs(m->x[k]) > fabs(m->x[j])) j = k;
+    const char *what = i >= 0 ? RF_CHECKS[i] : "the integrator (state overflow)";
+    if (RF_NX && fabs(m->x[j]) > 1e6)  /* a blow-up shows as a huge but finite value before the step */
+        snprintf(buf, (size_t)n, "%s; before it %s = %.3g", what, RF_STATE_NAMES[j], m->x[j]);
+    else
+        snprintf(buf, (size_t)n, "%s", what);
 }
 
 int rf_advance_to(rf_model *m, double t_end)
@@ -520,7 +599,7 @@ def model_sources(layout, trace=None, batch: bool = False, vector: bool = False,
     trace = trace_layout(layout) if trace is None else trace
     body = ["/* generated by robofish.codegen.c: the evaluation order, kernels, RK4 loop and sample hits of "
             f"diagram {layout.diagram.name!r}; do not edit */",
-            "#include <math.h>", "#include <string.h>", "#include <stdint.h>", '#include "rf_model.h"',
+            "#include <math.h>", "#include <stdio.h>", "#include <string.h>", "#include <stdint.h>", '#include "rf_model.h"',
             "#ifndef RF_EXPORT\n#define RF_EXPORT\n#endif",
             _tables(layout, trace), _functions(layout, trace, vector), _dispatch(trace), _RUNTIME]
     if batch:
@@ -638,7 +717,7 @@ class ModelLibrary:
         self.State = State
         self.path = compile_shared(model_sources(layout), tag="model")
         self.lib = ctypes.CDLL(str(self.path))
-        for fn in ("rf_init", "rf_refresh"):
+        for fn in ("rf_init", "rf_refresh", "rf_failure_cause"):
             getattr(self.lib, fn).restype = None
         self.lib.rf_advance_to.restype = ctypes.c_int
 
@@ -655,6 +734,12 @@ class ModelLibrary:
 
     def advance_to(self, s, t_end: float) -> int:
         return self.lib.rf_advance_to(ctypes.byref(s), _D(t_end))
+
+    def failure_cause(self, s) -> str:
+        """After a failure: the first non-finite block of the failing step ('' if none failed)."""
+        buf = ctypes.create_string_buffer(512)
+        self.lib.rf_failure_cause(ctypes.byref(s), buf, ctypes.c_int(len(buf)))
+        return buf.value.decode()
 
     def set_input(self, s, name: str, value: float):
         s.u[list(self.layout.diagram.inputs).index(name)] = value

@@ -19,9 +19,11 @@ class StepGraph:
     new_state: list                                   # x index -> node, after renormalisation
     stages: list = field(default_factory=list)        # per stage: old node id -> node at that stage
     stage_states: list = field(default_factory=list)  # the states of stages 2-4 and the new state
+    stage_inputs: list = field(default_factory=list)  # per stage: (state nodes, time node)
+    slopes: list = field(default_factory=list)        # per stage: x index -> derivative node (k1..k4)
 
 
-def _at(roots: dict, state, t, memo: dict) -> dict:
+def at_state(roots: dict, state, t, memo: dict) -> dict:
     """``roots`` with the leaves x[i] replaced by ``state[i]`` and t by ``t`` (``memo``: old id -> new)."""
     def sub(a):
         if not isinstance(a, Expr):
@@ -48,13 +50,14 @@ def rk4_step(layout, trace) -> StepGraph:
         half = node("mul", 0.5, h)
         g = StepGraph(new_state=[])
         memo = [{} for _ in range(4)]
-        k1 = _at(trace.derivs, x, t, memo[0])
+        t_half, t_end = node("add", t, half), node("add", t, h)
+        k1 = at_state(trace.derivs, x, t, memo[0])
         x2 = [node("add", x[i], node("mul", half, k1[i])) for i in range(nx)]
-        k2 = _at(trace.derivs, x2, node("add", t, half), memo[1])
+        k2 = at_state(trace.derivs, x2, t_half, memo[1])
         x3 = [node("add", x[i], node("mul", half, k2[i])) for i in range(nx)]
-        k3 = _at(trace.derivs, x3, node("add", t, half), memo[2])
+        k3 = at_state(trace.derivs, x3, t_half, memo[2])
         x4 = [node("add", x[i], node("mul", h, k3[i])) for i in range(nx)]
-        k4 = _at(trace.derivs, x4, node("add", t, h), memo[3])
+        k4 = at_state(trace.derivs, x4, t_end, memo[3])
         sixth = node("div", h, 6.0)
         xn = [node("add", x[i], node("mul", sixth, node("add", node("add", node("add", k1[i], node("mul", 2.0, k2[i])),
                                                                            node("mul", 2.0, k3[i])), k4[i])))
@@ -67,4 +70,6 @@ def rk4_step(layout, trace) -> StepGraph:
             for i in range(off, off + size):
                 xn[i] = node("div", xn[i], nrm)
     g.new_state, g.stages, g.stage_states = xn, memo, [x2, x3, x4, xn]
+    g.stage_inputs = [(x, t), (x2, t_half), (x3, t_half), (x4, t_end)]
+    g.slopes = [k1, k2, k3, k4]
     return g
