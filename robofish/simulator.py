@@ -137,7 +137,7 @@ class Simulator:
         if backend == "compiled":
             self._c_outputs, self._c_rhs, self._c_advance, self._c_all_outputs = layout.glue(compiled=True)
         elif backend == "c":  # the diagram generated as C (robofish.codegen.c), same batch contract
-            from robofish.codegen.c import batch_library
+            from robofish.codegen.c_library import batch_library
             lib = batch_library(layout)
             self._c_advance, self._c_all_outputs = lib.advance, lib.all_outputs
         elif backend == "simd":  # the same C, several members per vector instruction (robofish.codegen.c_simd)

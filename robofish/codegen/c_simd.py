@@ -10,7 +10,7 @@ L1; threads (OpenMP) take whole chunks.  The trip count is always W: a member co
 instructions whatever its lane and however many members the batch has (padding fills the last
 chunk), so a batch member gets bit for bit what it gets alone.
 
-Nothing here knows the model: the statements come from ``robofish.codegen.c.emit_statements`` over
+Nothing here knows the model: the statements come from ``robofish.codegen.c_emit.emit_statements`` over
 ``trace_layout(layout)``; this module adds the lane loop, the RK4 step and the driver.
 """
 from __future__ import annotations
@@ -205,7 +205,7 @@ _SAME_BITS_AT_EVERY_WIDTH = """\
 
 def graph_ops(trace) -> set:
     """The operations of the derivatives' and outputs' graphs."""
-    from robofish.codegen.c import ordered_nodes
+    from robofish.codegen.c_emit import ordered_nodes
     from robofish.codegen.trace import LEAVES
 
     nodes = ordered_nodes(list(trace.derivs.values()) + list(trace.outputs.values()))
@@ -220,7 +220,7 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     """C source of the vector batch of ``layout`` with W = ``width`` lanes; ``trace`` is
     ``robofish.codegen.trace.trace_layout(layout)``.  ``mixed_widths``: the batch also runs chunks of
     another width, whose members must get the same bits (asin then goes through atan2)."""
-    from robofish.codegen.c import PRELUDE, emit_statements
+    from robofish.codegen.c_emit import PRELUDE, emit_statements
     from robofish.codegen.step import rk4_step
 
     outputs = emit_statements({f"y[{i} * W + l]": node for i, node in sorted(trace.outputs.items())

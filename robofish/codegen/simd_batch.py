@@ -4,7 +4,7 @@
 (robofish.integrators.advance, all_outputs): arrays (N, size) with the batch axis leading.  They pack
 the members into structure-of-arrays chunks of W (the last chunk padded with copies of the last
 member), call the C driver and unpack.  The shared object is compiled once per diagram and
-flags into the C backend's cache (robofish.codegen.c.compile_shared: ``$ROBOFISH_CACHE/c``,
+flags into the C backend's cache (robofish.codegen.c_library.compile_shared: ``$ROBOFISH_CACHE/c``,
 default ``~/.cache/robofish/c``).
 """
 from __future__ import annotations
@@ -55,7 +55,7 @@ def vector_isa(width: int | None = None) -> tuple[int, list]:
 
 def build(source: str, flags: list, tag: str) -> Path:
     """The shared object of ``source`` (compiled once into the C backend's cache)."""
-    from robofish.codegen.c import compile_shared
+    from robofish.codegen.c_library import compile_shared
 
     return compile_shared({f"{tag}.c": source}, flags=flags, libs=_LIBS, tag=tag)
 

@@ -68,7 +68,7 @@ _OPS_PER_ELEMENT = {"simple": 64}
 
 def op_counts(layout) -> dict:
     """{"derivs": Counter(class -> count), "outputs": Counter(...)} of the diagram's expression graph."""
-    from robofish.codegen.c import ordered_nodes
+    from robofish.codegen.c_emit import ordered_nodes
     from robofish.codegen.trace import trace_layout
 
     tr = trace_layout(layout)

@@ -16,7 +16,7 @@ oscillators into a pair and a single) and instances before elements.
 
 Nothing changes the arithmetic: a lane of ``a + b`` on vectors is the IEEE sum of its two doubles, so
 a packed node has the bits of the scalar one (only the libm calls go through libmvec, as the grouped
-calls of :func:`robofish.codegen.c.emit_statements` do)."""
+calls of :func:`robofish.codegen.c_emit.emit_statements` do)."""
 from __future__ import annotations
 
 from robofish.codegen.trace import LEAVES, Expr
@@ -269,7 +269,7 @@ def _prune(nodes, packs, home, fixed=None):
 def plan(nodes, seeds, vector_calls, fixed=None):
     """(home, items): the packs of ``nodes`` and an order to compute them in.  Items are scalar
     nodes, :class:`Pack` s, and lists of up to 4 independent scalar calls of one libm function
-    (made together, as :func:`robofish.codegen.c.emit_statements` does without packs)."""
+    (made together, as :func:`robofish.codegen.c_emit.emit_statements` does without packs)."""
     home = find_packs(nodes, seeds, vector_calls, fixed)
     while True:
         items = _order(nodes, home, vector_calls)
@@ -436,7 +436,7 @@ def emit_pack(p, home, scalar_ref, c_const, prefix, hoist=None, sizes=None) -> s
 class Invariants:
     """Values that depend on the parameters alone (scalars, and gathers of them into vectors):
     computed once per advance into a ``rf_inv`` by ``rf_invariants(par, inv)``, read by the
-    functions :func:`robofish.codegen.c.emit_statements` writes.  Shared by the calls that write one
+    functions :func:`robofish.codegen.c_emit.emit_statements` writes.  Shared by the calls that write one
     model, so a value both the outputs and the derivatives use is computed once."""
 
     def __init__(self, vector: bool):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from robofish.codegen.c import ordered_nodes
+from robofish.codegen.c_emit import ordered_nodes
 from robofish.codegen.trace import LEAVES, Expr, extending, leaf, node
 
 

@@ -1,0 +1,221 @@
+"""The expression graph as C statements (the C backend's writer, shared by the one-member model,
+the batch libraries and the vector batch).
+
+:func:`emit_statements` writes the nodes that compute a set of roots as ``const`` temporaries in an
+order where each is defined before use, optionally with libm calls grouped into libmvec calls and
+isomorphic nodes packed into vector lanes (:mod:`robofish.codegen.slp`), and with the values of the
+parameters alone moved out to ``rf_invariants`` (:class:`robofish.codegen.slp.Invariants`)."""
+from __future__ import annotations
+
+import math
+
+from robofish.codegen import CodegenError, slp
+from robofish.codegen.trace import LEAVES, Expr
+
+_BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "gt": ">", "ge": ">=", "lt": "<", "le": "<=",
+           "eq": "==", "ne": "!=", "and": "&", "or": "|"}
+_CALL = {"sqrt": "sqrt", "exp": "exp", "log": "log", "log10": "log10", "expm1": "expm1", "log1p": "log1p",
+         "sin": "sin", "cos": "cos", "tan": "tan", "asin": "asin", "acos": "acos", "atan": "atan",
+         "atan2": "atan2", "sinh": "sinh", "cosh": "cosh", "tanh": "tanh", "hypot": "hypot", "floor": "floor",
+         "ceil": "ceil", "rint": "nearbyint", "abs": "fabs", "pow": "pow", "min": "rf_min", "max": "rf_max",
+         "fmin": "fmin", "fmax": "fmax", "copysign": "copysign", "sign": "rf_sign", "mod": "rf_mod",
+         "isfinite": "isfinite", "isnan": "isnan"}
+
+#: helpers with numpy's semantics (NaN-propagating minimum/maximum, floor-style remainder)
+PRELUDE = r"""
+static inline double rf_min(double a, double b) { return (a < b || a != a) ? a : b; }
+static inline double rf_max(double a, double b) { return (a > b || a != a) ? a : b; }
+static inline double rf_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
+static inline double rf_mod(double a, double b)
+{   /* numpy's remainder: the result has the sign of b */
+    double m = fmod(a, b);
+    if (b == 0.0) return m;
+    if (m != 0.0) { if ((b < 0.0) != (m < 0.0)) m += b; }
+    else m = copysign(0.0, b);
+    return m;
+}
+"""
+
+
+def c_const(v) -> str:
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    v = float(v)
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "(-INFINITY)"
+    r = repr(v)
+    if "e" not in r and "." not in r and "n" not in r:
+        r += ".0"
+    return f"({r})" if v < 0 else r
+
+
+def ordered_nodes(roots):
+    """Non-leaf nodes reachable from ``roots``, children before parents (iterative post-order)."""
+    seen, out = set(), []
+    for r in roots:
+        if not isinstance(r, Expr) or r.id in seen:
+            continue
+        stack = [(r, False)]
+        while stack:
+            n, done = stack.pop()
+            if done:
+                out.append(n)
+                continue
+            if n.id in seen:
+                continue
+            seen.add(n.id)
+            if n.op in LEAVES:
+                continue
+            stack.append((n, True))
+            for a in reversed(n.args):
+                if isinstance(a, Expr) and a.id not in seen:
+                    stack.append((a, False))
+    return [n for n in out if n.op not in LEAVES]
+
+
+#: libm calls that libmvec has in 4-lane form (glibc >= 2.35): grouped by :func:`emit_statements`
+#: (grouping sqrt, one instruction, measured slower: the packing costs more than it saves)
+_LIBMVEC = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh", "tanh"}
+VECTOR_CALLS = _LIBMVEC
+
+#: the 4-lane helpers the grouped calls use (libmvec through ``omp declare simd``; see vector_flags)
+VECTOR_PRELUDE = "".join(
+    f"#pragma omp declare simd notinbranch\ndouble {f}(double{', double' if f == 'atan2' else ''});\n"
+    for f in sorted(_LIBMVEC)) + "".join(
+    f"static inline void rf_v4_{f}(double *restrict o, const double *restrict a"
+    f"{', const double *restrict b' if f == 'atan2' else ''})\n"
+    f"{{\n#pragma omp simd simdlen(4)\n    for (int i = 0; i < 4; ++i) o[i] = {f}(a[i]{', b[i]' if f == 'atan2' else ''});\n}}\n"
+    for f in sorted(VECTOR_CALLS))
+
+
+def _expression(n, ref) -> str:
+    args = [ref(a) for a in n.args]
+    op = n.op
+    if op in _BINARY:
+        return f"{args[0]} {_BINARY[op]} {args[1]}"
+    if op == "neg":
+        return f"-{args[0]}"
+    if op == "not":
+        return f"!{args[0]}"
+    if op == "square":
+        return f"{args[0]} * {args[0]}"
+    if op == "where":
+        return f"{args[0]} ? {args[1]} : {args[2]}"
+    if op in _CALL:
+        return f"{_CALL[op]}({', '.join(args)})"
+    raise CodegenError(f"no C for operation '{op}'")  # pragma: no cover - trace.py lists the same
+
+
+def _grouped_order(nodes):
+    """``nodes`` rescheduled so that independent calls of one libm function become ready together:
+    everything cheap is computed as early as it can be, the calls only when nothing cheap is left.
+    Returns a list of nodes and of lists (a group of up to 4 calls of one function)."""
+    ids = {n.id for n in nodes}
+    waiting = {n.id: sum(1 for a in n.args if isinstance(a, Expr) and a.id in ids) for n in nodes}
+    users: dict = {}
+    for n in nodes:
+        for a in n.args:
+            if isinstance(a, Expr) and a.id in ids:
+                users.setdefault(a.id, []).append(n)
+    cheap = [n for n in nodes if waiting[n.id] == 0 and n.op not in VECTOR_CALLS]
+    calls = [n for n in nodes if waiting[n.id] == 0 and n.op in VECTOR_CALLS]
+    out = []
+
+    def done(n):
+        for u in users.get(n.id, ()):
+            waiting[u.id] -= 1
+            if waiting[u.id] == 0:
+                (calls if u.op in VECTOR_CALLS else cheap).append(u)
+
+    while cheap or calls:
+        while cheap:
+            n = cheap.pop(0)
+            out.append(n)
+            done(n)
+        by_op: dict = {}
+        for n in calls:
+            by_op.setdefault(n.op, []).append(n)
+        calls = []
+        for op, group in by_op.items():
+            for i in range(0, len(group), 4):
+                out.append(group[i:i + 4] if len(group[i:i + 4]) > 1 else group[i])
+            for n in group:
+                done(n)
+    return out
+
+
+def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", vector_calls: bool = False,
+                    seeds=(), invariants=None, sizes=None, cluster_calls: bool = False) -> str:
+    """C statements that compute every root into the C lvalue named by its key.
+
+    ``load(kind, index)`` returns the C expression of a leaf: kind is ``x``, ``par``, ``y``, ``t`` or
+    ``normal`` (index: the draw number).  Every inner node becomes one ``const`` temporary; the stores
+    come last, so a root may overwrite an array its expression reads.  ``vector_calls``: independent
+    calls of one libm function are made together, four per 4-lane libmvec call (the code then needs
+    :data:`VECTOR_PRELUDE` and :data:`VECTOR_FLAGS`); each result is the function's value at its own
+    argument, so only the last-ulp accuracy of libmvec differs from scalar libm.  ``seeds`` (with
+    ``vector_calls``): groups of nodes to compute side by side in vector lanes, extended down their
+    isomorphic operands (:mod:`robofish.codegen.slp`; the code then needs its PRELUDE too).
+    ``invariants`` (a :class:`robofish.codegen.slp.Invariants`): what depends on the parameters
+    alone goes there, computed once per advance instead of at every evaluation."""
+    home: dict = {}
+    hoisted: set = set()
+
+    def ref(a):
+        if not isinstance(a, Expr):
+            return c_const(a)
+        if a.op in LEAVES:
+            return load(a.op, a.args[0] if a.args else 0)
+        if a.id in hoisted:
+            return invariants.ref(a.id)
+        h = home.get(a.id)
+        if h is not None:  # a lane of a pack
+            return f"({prefix}p{h[0].id}[{h[1]}] != 0)" if h[0].is_bool else f"{prefix}p{h[0].id}[{h[1]}]"
+        return f"{prefix}{a.id}"
+
+    nodes = ordered_nodes(list(roots.values()))
+    hoist = fixed = None
+    if invariants is not None:
+        def fixed(a):
+            return not isinstance(a, Expr) or a.op == "par" or a.id in hoisted
+        for n in nodes:  # children first, so an invariant's operands are hoisted before it
+            if not n.is_bool and all(fixed(a) for a in n.args):
+                invariants.scalar(n.id, _expression(n, ref))
+                hoisted.add(n.id)
+        nodes = [n for n in nodes if n.id not in hoisted]
+
+        def hoist(lanes, text):
+            return invariants.gather(text, text) if all(fixed(a) for a in lanes) else None
+    if vector_calls and seeds:
+        home, items = slp.plan(nodes, seeds, VECTOR_CALLS, fixed)
+    elif vector_calls:
+        items = _grouped_order(nodes)
+    elif cluster_calls:  # the same order, each call on its own (a lane loop vectorises each one)
+        items = [n for item in _grouped_order(nodes) for n in (item if isinstance(item, list) else [item])]
+    else:
+        items = nodes
+    lines = []
+    for item in items:
+        if isinstance(item, slp.Pack):
+            lines.append(indent + slp.emit_pack(item, home, ref, c_const, prefix, hoist, sizes))
+            continue
+        if isinstance(item, list):
+            op, k = item[0].op, item[0].id
+            lanes = item + [item[0]] * (4 - len(item))  # a full vector: spare lanes repeat the first
+            ins = [[ref(n.args[j]) for n in lanes] for j in range(len(item[0].args))]
+            names = [f"{prefix}a{k}_{j}" for j in range(len(ins))]
+            for name, vals in zip(names, ins):
+                lines.append(f"{indent}const double {name}[4] = {{{', '.join(vals)}}};")
+            lines.append(f"{indent}double {prefix}o{k}[4];")
+            lines.append(f"{indent}rf_v4_{op}({prefix}o{k}, {', '.join(names)});")
+            for i, n in enumerate(item):
+                lines.append(f"{indent}const double {prefix}{n.id} = {prefix}o{k}[{i}];")
+            continue
+        n = item
+        ctype = "int" if n.is_bool else "double"
+        lines.append(f"{indent}const {ctype} {prefix}{n.id} = {_expression(n, ref)};")
+    for lvalue, v in roots.items():
+        lines.append(f"{indent}{lvalue} = {ref(v)};")
+    return "\n".join(lines)
