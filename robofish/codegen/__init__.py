@@ -1,10 +1,12 @@
 """Code generators: the scheduler's backends beyond numpy and numba.
 
 ``trace`` runs a diagram's block kernels on symbolic scalars and records one expression graph per
-diagram (CSE'd, straight-line); ``c`` writes that graph as C (a one-member model for native FMUs and a
-scalar batch entry point, ``Simulator(backend="c")``); ``c_simd`` writes it as vector C over
-structure-of-arrays chunks of members, and ``simd_batch`` builds and drives that
-(``Simulator(backend="simd")``).  Nothing here knows about fish.
+diagram (CSE'd, straight-line); ``step`` extends it to one whole RK4 step.  ``c_emit`` writes a graph
+as C statements, packing one member's isomorphic parts into vector lanes with ``slp``; ``c`` writes
+the one-member model (native FMUs, and the batch entry point of ``Simulator(backend="c")``) and
+``c_library`` compiles and loads it; ``c_simd`` writes the graph as vector C over structure-of-arrays
+chunks of members, and ``simd_batch`` builds and drives that (``Simulator(backend="simd")``).
+Nothing here knows about fish.
 """
 from robofish.errors import RobofishError
 
