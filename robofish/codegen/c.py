@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from robofish.codegen import CodegenError, slp
 # the statement writer, re-exported here for the code that reads them from robofish.codegen.c
-from robofish.codegen.c_emit import (PRELUDE, VECTOR_CALLS, VECTOR_PRELUDE, c_const, emit_statements,  # noqa: F401
+from robofish.codegen.c_emit import (PRELUDE, VECTOR_CALLS, c_const, emit_statements,  # noqa: F401
                                      ordered_nodes)
 # the build and load of this code, re-exported likewise
 from robofish.codegen.c_library import (CFLAGS, BatchLibrary, ModelLibrary, _dim, batch_library,  # noqa: F401
@@ -61,7 +61,7 @@ def _noise_source(trace) -> str:
 def _functions(layout, trace, vector: bool = False) -> str:
     """The diagram's static C functions: outputs, derivatives, one update per sampled block
     (``vector``: libm calls grouped into 4-lane libmvec calls, see :func:`emit_statements`)."""
-    parts = [PRELUDE, VECTOR_PRELUDE + slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector else "",
+    parts = [PRELUDE, slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector else "",
              _noise_source(trace)]
     load = _scalar_load({"x": "x", "par": "par", "y": "y"})
     seeds = slp.seed_groups(layout, trace) if vector else ()

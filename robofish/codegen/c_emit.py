@@ -80,16 +80,6 @@ def ordered_nodes(roots):
 _LIBMVEC = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh", "tanh"}
 VECTOR_CALLS = _LIBMVEC
 
-#: the 4-lane helpers the grouped calls use (libmvec through ``omp declare simd``; see vector_flags)
-VECTOR_PRELUDE = "".join(
-    f"#pragma omp declare simd notinbranch\ndouble {f}(double{', double' if f == 'atan2' else ''});\n"
-    for f in sorted(_LIBMVEC)) + "".join(
-    f"static inline void rf_v4_{f}(double *restrict o, const double *restrict a"
-    f"{', const double *restrict b' if f == 'atan2' else ''})\n"
-    f"{{\n#pragma omp simd simdlen(4)\n    for (int i = 0; i < 4; ++i) o[i] = {f}(a[i]{', b[i]' if f == 'atan2' else ''});\n}}\n"
-    for f in sorted(VECTOR_CALLS))
-
-
 def _expression(n, ref) -> str:
     args = [ref(a) for a in n.args]
     op = n.op
@@ -108,44 +98,6 @@ def _expression(n, ref) -> str:
     raise CodegenError(f"no C for operation '{op}'")  # pragma: no cover - trace.py lists the same
 
 
-def _grouped_order(nodes):
-    """``nodes`` rescheduled so that independent calls of one libm function become ready together:
-    everything cheap is computed as early as it can be, the calls only when nothing cheap is left.
-    Returns a list of nodes and of lists (a group of up to 4 calls of one function)."""
-    ids = {n.id for n in nodes}
-    waiting = {n.id: sum(1 for a in n.args if isinstance(a, Expr) and a.id in ids) for n in nodes}
-    users: dict = {}
-    for n in nodes:
-        for a in n.args:
-            if isinstance(a, Expr) and a.id in ids:
-                users.setdefault(a.id, []).append(n)
-    cheap = [n for n in nodes if waiting[n.id] == 0 and n.op not in VECTOR_CALLS]
-    calls = [n for n in nodes if waiting[n.id] == 0 and n.op in VECTOR_CALLS]
-    out = []
-
-    def done(n):
-        for u in users.get(n.id, ()):
-            waiting[u.id] -= 1
-            if waiting[u.id] == 0:
-                (calls if u.op in VECTOR_CALLS else cheap).append(u)
-
-    while cheap or calls:
-        while cheap:
-            n = cheap.pop(0)
-            out.append(n)
-            done(n)
-        by_op: dict = {}
-        for n in calls:
-            by_op.setdefault(n.op, []).append(n)
-        calls = []
-        for op, group in by_op.items():
-            for i in range(0, len(group), 4):
-                out.append(group[i:i + 4] if len(group[i:i + 4]) > 1 else group[i])
-            for n in group:
-                done(n)
-    return out
-
-
 def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", vector_calls: bool = False,
                     seeds=(), invariants=None, sizes=None, cluster_calls: bool = False) -> str:
     """C statements that compute every root into the C lvalue named by its key.
@@ -154,10 +106,11 @@ def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", 
     ``normal`` (index: the draw number).  Every inner node becomes one ``const`` temporary; the stores
     come last, so a root may overwrite an array its expression reads.  ``vector_calls``: independent
     calls of one libm function are made together, four per 4-lane libmvec call (the code then needs
-    :data:`VECTOR_PRELUDE` and :data:`VECTOR_FLAGS`); each result is the function's value at its own
-    argument, so only the last-ulp accuracy of libmvec differs from scalar libm.  ``seeds`` (with
-    ``vector_calls``): groups of nodes to compute side by side in vector lanes, extended down their
-    isomorphic operands (:mod:`robofish.codegen.slp`; the code then needs its PRELUDE too).
+    :data:`robofish.codegen.slp.PRELUDE` and an AVX2 build); each result is the function's value at
+    its own argument, so only the last-ulp accuracy of libmvec differs from scalar libm.  ``seeds``
+    (with ``vector_calls``): groups of nodes to compute side by side in vector lanes, extended down
+    their isomorphic operands (:mod:`robofish.codegen.slp`).  ``cluster_calls``: the same order as
+    ``vector_calls``, each call on its own (a lane loop vectorises each one).
     ``invariants`` (a :class:`robofish.codegen.slp.Invariants`): what depends on the parameters
     alone goes there, computed once per advance instead of at every evaluation."""
     home: dict = {}
@@ -191,9 +144,9 @@ def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", 
     if vector_calls and seeds:
         home, items = slp.plan(nodes, seeds, VECTOR_CALLS, fixed)
     elif vector_calls:
-        items = _grouped_order(nodes)
-    elif cluster_calls:  # the same order, each call on its own (a lane loop vectorises each one)
-        items = [n for item in _grouped_order(nodes) for n in (item if isinstance(item, list) else [item])]
+        items = slp.schedule(nodes, home, VECTOR_CALLS)
+    elif cluster_calls:
+        items = [n for item in slp.schedule(nodes, home, VECTOR_CALLS) for n in (item if isinstance(item, list) else [item])]
     else:
         items = nodes
     lines = []
@@ -201,17 +154,12 @@ def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", 
         if isinstance(item, slp.Pack):
             lines.append(indent + slp.emit_pack(item, home, ref, c_const, prefix, hoist, sizes))
             continue
-        if isinstance(item, list):
-            op, k = item[0].op, item[0].id
-            lanes = item + [item[0]] * (4 - len(item))  # a full vector: spare lanes repeat the first
-            ins = [[ref(n.args[j]) for n in lanes] for j in range(len(item[0].args))]
-            names = [f"{prefix}a{k}_{j}" for j in range(len(ins))]
-            for name, vals in zip(names, ins):
-                lines.append(f"{indent}const double {name}[4] = {{{', '.join(vals)}}};")
-            lines.append(f"{indent}double {prefix}o{k}[4];")
-            lines.append(f"{indent}rf_v4_{op}({prefix}o{k}, {', '.join(names)});")
-            for i, n in enumerate(item):
-                lines.append(f"{indent}const double {prefix}{n.id} = {prefix}o{k}[{i}];")
+        if isinstance(item, list):  # independent scalar calls of one function: one libmvec call
+            k = item[0].id
+            lanes = item + [item[0]] * (slp.LANES - len(item))  # spare lanes repeat the first
+            args = [f"(rf_v4d){{{', '.join(ref(n.args[j]) for n in lanes)}}}" for j in range(len(item[0].args))]
+            lines.append(f"{indent}const rf_v4d {prefix}g{k} = {slp.vector_call(item[0].op, args)};")
+            lines += [f"{indent}const double {prefix}{n.id} = {prefix}g{k}[{i}];" for i, n in enumerate(item)]
             continue
         n = item
         ctype = "int" if n.is_bool else "double"

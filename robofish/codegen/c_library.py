@@ -98,7 +98,7 @@ def vector_flags():
     from robofish.codegen.simd_batch import cpu_flags
     if not {"avx2", "fma"} <= cpu_flags():
         return None
-    return CFLAGS + ["-fopenmp-simd", "-mavx2", "-mfma", "-ffp-contract=off"], ["-lmvec", "-lm"]
+    return CFLAGS + ["-mavx2", "-mfma", "-ffp-contract=off"], ["-lmvec", "-lm"]
 
 
 def batch_library(layout) -> BatchLibrary:

@@ -30,6 +30,8 @@ _CALL_COST = 20.0
 #: leaves that are arrays whose 4 neighbours can be loaded as one vector.  Not the state x: the
 #: step's last scalar stores wrote it, and a wide load of narrow stores stalls (measured slower)
 WINDOW_LEAVES = {"y", "par"}
+#: lanes of every pack: pairs too, since AVX2 does 4 at the price of 2 and libmvec's 2-lane forms are slower
+LANES = 4
 #: cost of the vector form against one scalar operation
 _VCOST = {"div": 8.0, "sqrt": 12.0}
 
@@ -38,12 +40,11 @@ class Pack:
     """2-4 nodes of one operation computed as one 4-lane vector (lanes in order, spare lanes
     repeat the first)."""
 
-    __slots__ = ("lanes", "op", "width", "id")
+    __slots__ = ("lanes", "op", "id")
 
     def __init__(self, lanes, id_):
         self.lanes = tuple(lanes)
         self.op = lanes[0].op
-        self.width = 4  # pairs too: AVX2 does 4 lanes at the price of 2, and libmvec's 2-lane forms are slower
         self.id = id_
 
     @property
@@ -272,7 +273,7 @@ def plan(nodes, seeds, vector_calls, fixed=None):
     (made together, as :func:`robofish.codegen.c_emit.emit_statements` does without packs)."""
     home = find_packs(nodes, seeds, vector_calls, fixed)
     while True:
-        items = _order(nodes, home, vector_calls)
+        items = schedule(nodes, home, vector_calls)
         if items is not None:
             return home, items
         # two packs wait for each other (a lane of one reads a lane of the other): drop the newest
@@ -281,9 +282,10 @@ def plan(nodes, seeds, vector_calls, fixed=None):
             del home[n.id]
 
 
-def _order(nodes, home, vector_calls):
-    """Every cheap unit as early as it can be, scalar calls only when nothing cheap is left (so
-    that independent calls of one function become ready together); None on a cycle of packs."""
+def schedule(nodes, home, vector_calls):
+    """The order to compute ``nodes`` in, with the packs of ``home`` as units: every cheap unit as
+    early as it can be, scalar calls only when nothing cheap is left (so that independent calls of
+    one function become ready together, returned as lists of up to 4); None on a cycle of packs."""
     def unit(n):
         h = home.get(n.id)
         return ("p", h[0].id) if h else ("n", n.id)
@@ -362,6 +364,11 @@ _VBINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "gt": ">", "ge": ">=
             "eq": "==", "ne": "!=", "and": "&", "or": "|"}
 
 
+def vector_call(op: str, args) -> str:
+    """The libmvec call of ``op`` on 4-lane vector arguments (x86_64 vector ABI name, AVX2 form)."""
+    return f"_ZGVdN4{'v' * len(args)}_{op}({', '.join(args)})"
+
+
 def call_prelude(functions) -> str:
     """Declarations of libmvec's 4-lane AVX2 forms of ``functions`` (x86_64 vector ABI names)."""
     return "".join(f"rf_v4d _ZGVdN4{'vv' if f == 'atan2' else 'v'}_{f}(rf_v4d{', rf_v4d' if f == 'atan2' else ''});\n"
@@ -377,7 +384,7 @@ def emit_pack(p, home, scalar_ref, c_const, prefix, hoist=None, sizes=None) -> s
     """One C statement computing pack ``p`` into ``{prefix}p{id}``.  ``hoist(lanes, text)``, if
     given, may return the name of a precomputed vector for a gather of invariant lanes; ``sizes``
     (leaf kind -> array length) allows loading neighbouring leaves as one vector."""
-    W = p.width
+    W = LANES
     D, L = (f"rf_v{W}d", f"rf_v{W}l")
 
     def operand(j):
@@ -429,7 +436,7 @@ def emit_pack(p, home, scalar_ref, c_const, prefix, hoist=None, sizes=None) -> s
     elif op in ("abs", "min", "max", "sqrt"):
         e = f"rf_v{W}_{op}({', '.join(args)})"
     else:  # a libmvec call
-        e = f"_ZGVdN4{'v' * len(args)}_{op}({', '.join(args)})"
+        e = vector_call(op, args)
     return f"const {L if p.is_bool else D} {prefix}p{p.id} = {e};"
 
 

@@ -19,8 +19,6 @@ class StepGraph:
     new_state: list                                   # x index -> node, after renormalisation
     stages: list = field(default_factory=list)        # per stage: old node id -> node at that stage
     stage_states: list = field(default_factory=list)  # the states of stages 2-4 and the new state
-    stage_inputs: list = field(default_factory=list)  # per stage: (state nodes, time node)
-    slopes: list = field(default_factory=list)        # per stage: x index -> derivative node (k1..k4)
 
 
 def at_state(roots: dict, state, t, memo: dict) -> dict:
@@ -70,6 +68,4 @@ def rk4_step(layout, trace) -> StepGraph:
             for i in range(off, off + size):
                 xn[i] = node("div", xn[i], nrm)
     g.new_state, g.stages, g.stage_states = xn, memo, [x2, x3, x4, xn]
-    g.stage_inputs = [(x, t), (x2, t_half), (x3, t_half), (x4, t_end)]
-    g.slopes = [k1, k2, k3, k4]
     return g
