@@ -2,12 +2,15 @@
 
 Per communication step (doStep + reading every output): the Python-backed and the native FMU through
 fmpy (what a Python master pays: ctypes calls included), the native FMU through a minimal C host
-(what a C/C++ master pays), and ``Simulator.advance_to`` + ``channels()``.  Times are medians over
-chunks of the run; ratios are against the native simulator measured in the same run.
+(what a C/C++ master pays; with the model it picks on this CPU and forced portable), and
+``Simulator.advance_to`` + ``channels()``; and what the C simulator's compiled step itself spends on
+the same span (one call for the whole run: no Python in it).  Times are medians over chunks of the
+run; ratios are against the native simulator and the C simulator measured in the same run.
 """
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -103,8 +106,42 @@ def bench_native(assembly, duration: float = 10.0, comm_step: float = 0.01, dt: 
             "wall_s": per * n * 1e-6, "fish_sim_s_per_s": comm_step / (per * 1e-6)}
 
 
-def bench_c_host(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inputs=None) -> dict:
-    """The native FMU (FMI 2) driven by a minimal C host (bench_host.c, compiled here)."""
+def bench_c_simulator(assembly, duration: float = 10.0, comm_step: float = 0.01, dt: float = 1e-3,
+                      inputs=None) -> dict:
+    """What the C simulator (``backend="c"``) spends per ``comm_step``: its compiled batch step driven
+    for a whole chunk of the run in one call, so no Python time is in it (median of CHUNKS chunks)."""
+    import numpy as np
+
+    from robofish.assembly import load_layout
+    from robofish.codegen.c_library import batch_library
+    from robofish.simulator import Simulator
+
+    layout = load_layout(assembly)
+    sim = Simulator(layout, batch=1, dt=dt, backend="c")
+    cmds = {k: v for k, v in (DEFAULT_INPUTS if inputs is None else inputs).items() if k in layout.diagram.inputs}
+    sim.set_inputs(**cmds)
+    lib = batch_library(layout)
+    X, Y, PAR = sim.X.copy(), sim.Y.copy(), sim.PAR.copy()
+    failed, fail_time = np.zeros(1, dtype=bool), np.zeros(1)
+    rec, probe = np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64)
+    n = int(round(duration / dt))
+    bounds = [round(i * n / CHUNKS) for i in range(CHUNKS + 1)]
+    per = []
+    for a, b in zip(bounds, bounds[1:]):
+        t0 = time.perf_counter()
+        lib.advance(a * dt, dt, b - a, X, Y, PAR, None, failed, fail_time, rec, probe, a, 0, 0)
+        per.append((time.perf_counter() - t0) / ((b - a) * dt / comm_step) * 1e6)
+    if failed[0]:
+        raise RobofishError(f"the C simulator's run of {assembly} diverged at t = {fail_time[0]:g} s")
+    per_step = statistics.median(per)
+    return {"duration_s": duration, "comm_step_s": comm_step, "steps": int(round(duration / comm_step)),
+            "per_step_us": per_step, "fish_sim_s_per_s": comm_step / (per_step * 1e-6)}
+
+
+def bench_c_host(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inputs=None,
+                 portable: bool = False) -> dict:
+    """The native FMU (FMI 2) driven by a minimal C host (bench_host.c, compiled here); ``portable``:
+    its portable model forced (ROBOFISH_FMU_PORTABLE=1) instead of the one it picks on this CPU."""
     from fmpy import read_model_description
 
     from robofish.fmu_export.native.builder import HERE, fmi_headers
@@ -129,8 +166,9 @@ def bench_c_host(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inpu
         with zipfile.ZipFile(fmu_path) as z:
             lib.write_bytes(z.read(f"binaries/linux64/{md.coSimulation.modelIdentifier}.so"))
         n = int(round(duration / comm_step))
+        env = {**os.environ, "ROBOFISH_FMU_PORTABLE": "1" if portable else "0"}
         proc = subprocess.run([str(host), str(lib), md.guid, str(n // CHUNKS), repr(comm_step), str(CHUNKS),
-                               *cmds, "--", *outputs], capture_output=True, text=True, timeout=600)
+                               *cmds, "--", *outputs], capture_output=True, text=True, timeout=600, env=env)
         if proc.returncode:
             raise RobofishError(f"bench_host failed ({proc.returncode}): {proc.stderr.strip()[:300]}")
     r = json.loads(proc.stdout)
@@ -154,9 +192,14 @@ def bench_kinds(workdir, duration: float = 10.0, comm_step: float = 0.01, assemb
     build["native"] = time.perf_counter() - t0
     rows["native simulator"] = bench_native(assembly, duration, comm_step)
     try:
-        rows["native FMU, C host"] = bench_c_host(native_fmu, duration, comm_step)
-    except RobofishError as e:
-        rows["native FMU, C host"] = {"skipped": str(e)}
+        rows["C simulator's step"] = bench_c_simulator(assembly, duration, comm_step)
+    except Exception as e:  # no C compiler, or a broken one: report, do not lose the other rows
+        rows["C simulator's step"] = {"skipped": f"{type(e).__name__}: {e}"}
+    for name, portable in (("native FMU, C host", False), ("  forced portable", True)):
+        try:
+            rows[name] = bench_c_host(native_fmu, duration, comm_step, portable=portable)
+        except RobofishError as e:
+            rows[name] = {"skipped": str(e)}
     rows["native FMU, fmpy"] = bench_fmu(native_fmu, duration, comm_step)
     try:
         if python_fmu is None:
@@ -167,9 +210,12 @@ def bench_kinds(workdir, duration: float = 10.0, comm_step: float = 0.01, assemb
     except Exception as e:  # pythonfmu missing or broken: report, do not lose the other rows
         rows["Python FMU, fmpy"] = {"skipped": f"{type(e).__name__}: {e}"}
     base = rows["native simulator"]["per_step_us"]
+    c_base = rows["C simulator's step"].get("per_step_us")
     for r in rows.values():
         if "per_step_us" in r:
             r["vs_native_simulator"] = r["per_step_us"] / base
+            if c_base:
+                r["vs_c_simulator"] = r["per_step_us"] / c_base
     return {"rows": rows, "build_s": build, "duration_s": duration, "comm_step_s": comm_step}
 
 
@@ -181,10 +227,21 @@ def format_rows(report: dict) -> list[str]:
         if "skipped" in r:
             lines.append(f"    {name:<20} skipped: {r['skipped']}")
             continue
-        first = f"; first doStep {r['first_step_ms']:.2f} ms after instantiation" if "first_step_ms" in r else ""
+        first = f"; first doStep {r['first_step_ms']:.3f} ms after instantiation" if "first_step_ms" in r else ""
+        vs_c = f", {r['vs_c_simulator']:.2f}x the C simulator's step" if "vs_c_simulator" in r else ""
         lines.append(f"    {name:<20} {r['per_step_us']:8.1f} µs per step = {r['fish_sim_s_per_s']:6.0f} fish·s/s "
-                     f"({r['vs_native_simulator']:.2f}x the native simulator){first}")
+                     f"({r['vs_native_simulator']:.2f}x the native simulator{vs_c}){first}")
     return lines
+
+
+def targets(report: dict) -> dict:
+    """Issue 21's FMU targets, from :func:`bench_kinds`' report: a 10 ms doStep in a C host costs at
+    most 1.2x what the C simulator spends on the same 10 ms, and the first doStep takes < 1 ms."""
+    r = report.get("rows", {}).get("native FMU, C host", {})
+    if "vs_c_simulator" not in r:
+        return {}
+    return {"native FMU doStep <= 1.2x the C simulator (C host)": r["vs_c_simulator"] <= 1.2,
+            "native FMU first doStep < 1 ms": r["first_step_ms"] < 1.0}
 
 
 def overhead(fmu_path, assembly, duration: float = 10.0, comm_steps=(0.001, 0.01, 0.1)) -> list[dict]:

@@ -108,7 +108,7 @@ def test_binary_needs_only_libc_and_libm_exports_only_fmi_and_carries_its_source
         assert "sources/buildDescription.xml" in names
     else:
         files = read_model_description(str(fmus[2])).buildConfigurations[0].sourceFileSets[0].sourceFiles
-        assert {"rf_model.c", "rf_fmu_vars.c", "rf_fmu.c", "fmi2.c"} == set(files)
+        assert {"rf_model.c", "rf_model_lanes.c", "rf_models.c", "rf_fmu_vars.c", "rf_fmu.c", "fmi2.c"} == set(files)
 
 
 # ------------------------------------------------------------------- the model description
@@ -243,7 +243,7 @@ def test_noisy_closed_loop_depth_hold_equals_the_native_simulator_and_the_python
 
 @pytest.mark.slow
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_fmpy_compile_rebuilds_the_binary_from_the_fmus_sources(fmus, fmi, tmp_path):
+def test_fmpy_compile_rebuilds_the_binary_from_the_fmus_sources(fmus, fmi, tmp_path, monkeypatch):
     if not shutil.which("cmake"):
         pytest.skip("fmpy compile needs cmake")
     rebuilt = tmp_path / f"Rebuilt{fmi}.fmu"
@@ -256,6 +256,7 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_fmus_sources(fmus, fmi, tmp_p
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert any(n.endswith("Robofish.so") for n in zipfile.ZipFile(rebuilt).namelist())
     kw = dict(stop_time=1.0, output_interval=H, output=NAMES, start_values={"O3": 20.0})
+    monkeypatch.setenv("ROBOFISH_FMU_PORTABLE", "1")  # a build from the sources carries the portable model only
     a, b = fmpy.simulate_fmu(str(fmus[fmi]), **kw), fmpy.simulate_fmu(str(rebuilt), **kw)
     assert all(np.array_equal(a[n], b[n]) for n in NAMES)
 

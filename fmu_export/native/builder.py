@@ -7,6 +7,11 @@ FMU, all generic: the variable table (``rf_fmu_vars.c``, written from the same
 (``fmi2.c`` / ``fmi3.c`` over ``rf_fmu.c``), modelDescription.xml, the sources (FMI 2
 ``<SourceFiles>``; FMI 3 ``sources/buildDescription.xml``) and a binary compiled here with the
 system C compiler (needs only libc and libm; only the FMI functions are exported).
+
+On x86-64 the binary carries the model twice (``rf_models.h``): portable, and lane-packed as the C
+simulator runs it (``rf_model_lanes.c``: AVX2 + FMA, libmvec's AVX2 kernels linked in from glibc's
+``libmvec.a``, so no libmvec.so is needed); each instance picks by the CPU's features at run time.
+A build from the sources alone (``fmpy compile``) has the portable model only.
 """
 from __future__ import annotations
 
@@ -30,13 +35,17 @@ from robofish.fmu_export.native import xml as mdxml
 from robofish.io import atomic_path, check_writable
 
 HERE = Path(__file__).resolve().parent
-CORE = ("rf_fmu.h", "rf_fmu.c")
+CORE = ("rf_fmu.h", "rf_fmu.c", "rf_models.h", "rf_models.c")
 FACE = {2: "fmi2.c", 3: "fmi3.c"}
 HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
            3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
 #: the C backend's flags (its arithmetic as traced: no fast-math, no FMA contraction), exporting only fmi*
 CFLAGS = (*C_BACKEND_FLAGS, "-shared", "-fvisibility=hidden", "-D_POSIX_C_SOURCE=200809L")
+#: the lane-packed model's extra flags: those of the C simulator's AVX2 build (c_library.vector_flags)
+LANE_FLAGS = ("-mavx2", "-mfma", "-ffp-contract=off", "-DRF_FMU_LANES")
+#: what the lane-packed model's functions are called beside the portable ones
+LANE_NAMES = ("rf_init", "rf_refresh", "rf_advance_to", "rf_failure_cause")
 
 
 def fmi_headers(fmi: int) -> dict[str, str]:
@@ -100,16 +109,64 @@ def var_table(variables: list[interface.Spec], layout, token: str, u_start: dict
     return "\n".join(lines)
 
 
+def lanes_model(layout, events_at_end: bool = True) -> str:
+    """rf_model_lanes.c: the diagram's model as the C simulator's AVX2 build writes it, its functions
+    renamed rf_lanes_* and its libmvec calls bound to libmvec's AVX2 kernels (the ones glibc's
+    dispatcher picks for the C simulator on an AVX2 CPU); empty unless compiled with RF_FMU_LANES, so
+    that a build from the sources alone still compiles."""
+    from robofish.codegen.c import VECTOR_CALLS, model_sources
+
+    text = model_sources(layout, vector=True, events_at_end=events_at_end)["rf_model.c"]
+    renames = [f"#define {f} {f.replace('rf_', 'rf_lanes_', 1)}" for f in LANE_NAMES]
+    renames += [f"#define {k} {k}_avx2" for k in (f"_ZGVdN4{'vv' if f == 'atan2' else 'v'}_{f}" for f in sorted(VECTOR_CALLS))]
+    return ("/* the lane-packed build of rf_model.c (see rf_models.h): compiled with -mavx2 -mfma -DRF_FMU_LANES */\n"
+            "#ifdef RF_FMU_LANES\n" + "\n".join(renames) + "\n" + text + "\n#endif\n")
+
+
 # ------------------------------------------------------------------------------------ build
-def compile_binary(src: Path, sources: list[str], dest: Path) -> None:
+def _fail(proc) -> str:
+    return next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip()[:300])
+
+
+def libmvec_archive(cc: str) -> str | None:
+    """glibc's static libmvec (its AVX2 kernels go into the binary), or None (no lane-packed build)."""
+    import platform
+
+    if platform.machine() not in ("x86_64", "AMD64"):
+        return None
+    proc = subprocess.run([cc, "-print-file-name=libmvec.a"], capture_output=True, text=True)
+    path = proc.stdout.strip()
+    return path if proc.returncode == 0 and Path(path).is_absolute() and Path(path).is_file() else None
+
+
+def compile_binary(src: Path, sources: list[str], dest: Path, lanes: bool = True) -> bool:
+    """Compile the FMU's binary; ``lanes``: with the lane-packed model where this compiler and C
+    library can build it (returns whether it did).  Only libc and libm are linked dynamically."""
     cc = shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise FmuBuildError("--native needs a C compiler (cc or gcc) on PATH")
+    mvec = libmvec_archive(cc) if lanes and "rf_model_lanes.c" in sources else None
+    if mvec:
+        objs, lane_units = [], {"rf_model_lanes.c", "rf_models.c"}
+        for s in sources:
+            obj = src / f"{Path(s).stem}.o"
+            flags = [*CFLAGS, *LANE_FLAGS] if s in lane_units else list(CFLAGS)
+            proc = subprocess.run([cc, *flags, "-c", "-I", str(src), str(src / s), "-o", str(obj)],
+                                  capture_output=True, text=True)
+            if proc.returncode:
+                break
+            objs.append(str(obj))
+        else:
+            proc = subprocess.run([cc, *CFLAGS, *objs, "-o", str(dest), "-Wl,--exclude-libs,ALL", mvec, "-lm"],
+                                  capture_output=True, text=True)
+            if proc.returncode == 0:
+                return True
+        # this C library's libmvec cannot be linked in: the portable model alone
     cmd = [cc, *CFLAGS, "-I", str(src), *[str(src / s) for s in sources], "-o", str(dest), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode:
-        first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip()[:300])
-        raise FmuBuildError(f"compiling the FMU's C sources failed: {first}")
+        raise FmuBuildError(f"compiling the FMU's C sources failed: {_fail(proc)}")
+    return False
 
 
 def build_native_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=(), dt: float = 1e-3,
@@ -142,6 +199,8 @@ def build_native_fmu(assembly, out, fmi: int = 2, name: str | None = None, overr
         variables.insert(0, interface.Spec("time", "independent", "continuous", None, "s",
                                            "simulation time", "time"))
     sources = {**files, **{f: (HERE / f).read_text() for f in CORE}, FACE[fmi]: (HERE / FACE[fmi]).read_text()}
+    if model is None:
+        sources["rf_model_lanes.c"] = lanes_model(layout, events_at_step_end)
     c_files = sorted(f for f in sources if f.endswith(".c")) + ["rf_fmu_vars.c"]
     digest = hashlib.sha256(repr((fmi, ident, [(v.name, v.start) for v in variables], sorted(sources.items()))).encode())
     token = "{" + str(uuid.UUID(digest.hexdigest()[:32])) + "}"

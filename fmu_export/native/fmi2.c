@@ -59,6 +59,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     *in = tmp;
     in->logging = logging;
     rf_fmu_start(&in->s);
+    say(in, fmi2OK, "logModel", rf_fmu_model_name(&in->s));
     return in;
 }
 

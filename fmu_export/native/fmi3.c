@@ -46,6 +46,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     in->logging = logging;
     snprintf(in->name, sizeof in->name, "%s", name ? name : "robofish");
     rf_fmu_start(&in->s);
+    if (in->logger && in->logging) in->logger(env, fmi3OK, "logModel", rf_fmu_model_name(&in->s));
     return in;
 }
 

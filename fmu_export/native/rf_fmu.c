@@ -16,8 +16,12 @@ static uint64_t token_hash(void) {  /* FNV-1a of the token: a state of another F
 
 double rf_fmu_time(const rf_fmu_state *s) { return s->t_start + s->m.t; }
 
+const char *rf_fmu_model_name(const rf_fmu_state *s) { return RF_MODELS[s->model].name; }
+
+#define MODEL(s) (&RF_MODELS[(s)->model])
+
 static void fresh(rf_fmu_state *s) {
-    if (s->dirty) { rf_refresh(&s->m); s->dirty = 0; }
+    if (s->dirty) { MODEL(s)->refresh(&s->m); s->dirty = 0; }
 }
 
 void rf_fmu_start(rf_fmu_state *s) {
@@ -25,11 +29,12 @@ void rf_fmu_start(rf_fmu_state *s) {
     s->magic = RF_STATE_MAGIC;
     s->size = sizeof *s;
     s->token = token_hash();
-    rf_init(&s->m);
+    s->model = rf_model_pick();
+    MODEL(s)->init(&s->m);
     for (int k = 0; k < 12; k++) s->pose[k] = RF_POSE_START[k];
     for (int i = 0; i < RF_NU; i++)  /* the FMU's start values: the default experiment's commands */
         s->m.u[i] = RF_INPUT_START[i];
-    rf_refresh(&s->m);
+    MODEL(s)->refresh(&s->m);
     s->refused_vr = -1;
 }
 
@@ -183,13 +188,13 @@ static void apply_pose(rf_fmu_state *s) {
 
 int rf_fmu_exit_init(rf_fmu_state *s, char *msg) {
     apply_pose(s);
-    rf_refresh(&s->m);
+    MODEL(s)->refresh(&s->m);
     s->dirty = 0;
     s->initialised = 1;
     /* the sample hits due at the start time, as Simulator.advance_to does first: the held outputs a
      * master reads after initialisation already reflect them (the framework's sampling convention);
      * a block's own FMU (RF_EVENTS_AT_END 0) takes them in the first doStep, on the inputs set for it */
-    if (RF_EVENTS_AT_END && rf_advance_to(&s->m, s->m.t)) {
+    if (RF_EVENTS_AT_END && MODEL(s)->advance_to(&s->m, s->m.t)) {
         s->failed = 1;
         snprintf(s->failure, RF_MSG, "member 0 diverged at t = %.4f s (at the first sample hits)", s->m.fail_time);
         snprintf(msg, RF_MSG, "initialisation: %s", s->failure);
@@ -222,10 +227,10 @@ int rf_fmu_do_step(rf_fmu_state *s, double t, double h, char *msg) {
         return 1;
     }
     fresh(s);
-    if (rf_advance_to(&s->m, t_sim + h)) {
+    if (MODEL(s)->advance_to(&s->m, t_sim + h)) {
         char cause[RF_MSG];
         s->failed = 1;
-        rf_failure_cause(&s->m, cause, RF_MSG);
+        MODEL(s)->failure_cause(&s->m, cause, RF_MSG);
         snprintf(s->failure, RF_MSG, "member 0 diverged at t = %.4f s (first non-finite value in %s)",
                  s->m.fail_time, cause);
         snprintf(msg, RF_MSG, "doStep from t = %g s by %g s: %s", t, h, s->failure);
@@ -242,6 +247,7 @@ int rf_fmu_save(const rf_fmu_state *s, void **state) {
 
 int rf_fmu_deserialize(const void *bytes, size_t size, void **state, char *msg) {
     rf_fmu_state probe;
+    probe.model = RF_PORTABLE;
     if (rf_fmu_restore(&probe, bytes, size, msg)) return 1;
     if (rf_fmu_save(&probe, state)) {
         snprintf(msg, RF_MSG, "deserialising an FMU state: out of memory");
@@ -261,6 +267,7 @@ int rf_fmu_restore(rf_fmu_state *s, const void *data, size_t size, char *msg) {
         snprintf(msg, RF_MSG, "setFMUstate: not a state of this FMU");
         return 1;
     }
+    tmp.model = s->model;  /* a state runs on either build: the instance keeps its own */
     *s = tmp;
     return 0;
 }

@@ -6,7 +6,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
-#include "rf_model.h"
+#include "rf_models.h"
 
 enum rf_kind { RF_K_INPUT, RF_K_OUTPUT, RF_K_PARAM, RF_K_POSE, RF_K_DT, RF_K_SEED, RF_K_LOCAL, RF_K_TIME };
 
@@ -35,6 +35,7 @@ extern const double RF_INPUT_START[];       /* start of every system input (RF_N
 typedef struct {
     uint64_t magic, size, token;
     rf_model m;
+    int model;                      /* RF_PORTABLE | RF_LANES: the build this instance runs (rf_models.h) */
     double t_start;
     double pose[12];
     int initialised, failed, dirty;
@@ -53,5 +54,6 @@ int rf_fmu_restore(rf_fmu_state *s, const void *data, size_t size, char *msg);
 int rf_fmu_save(const rf_fmu_state *s, void **state);   /* into *state (allocated if NULL); 1: no memory */
 int rf_fmu_deserialize(const void *bytes, size_t size, void **state, char *msg);
 double rf_fmu_time(const rf_fmu_state *s);
+const char *rf_fmu_model_name(const rf_fmu_state *s);
 
 #endif

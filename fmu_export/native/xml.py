@@ -70,6 +70,7 @@ def model_description(fmi: int, variables, deps: dict, meta: dict) -> str:
     _units(root, variables)
     cats = SubElement(root, "LogCategories")
     SubElement(cats, "Category", {"name": "logStatusError", "description": "refused calls, naming variable and time"})
+    SubElement(cats, "Category", {"name": "logModel", "description": "the build of the model an instance runs"})
     SubElement(root, "DefaultExperiment", {"startTime": "0", "stopTime": _num(meta["stop_time"]),
                                            "stepSize": _num(meta["step_size"])})
     mv = SubElement(root, "ModelVariables")
