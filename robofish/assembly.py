@@ -376,14 +376,17 @@ def _binding_ref(raw: str, where: str) -> Ref:
 def apply_bindings(d: Diagram) -> None:
     """Give every bound parameter its source's current value, sources first (a chain a = b = c
     works; a cycle is an error naming it)."""
-    import networkx as nx
+    from graphlib import CycleError, TopologicalSorter  # (stdlib: networkx costs ~0.2 s to import)
 
-    g = nx.DiGraph()
+    sources: dict = {}
     for (bname, pname), (ref, _) in d.bindings.items():
-        g.add_edge(f"{ref.block}.{ref.port}", f"{bname}.{pname}")
+        sources.setdefault(f"{bname}.{pname}", set()).add(f"{ref.block}.{ref.port}")
     try:
-        order = list(nx.topological_sort(g))
-    except nx.NetworkXUnfeasible:
+        order = list(TopologicalSorter(sources).static_order())
+    except CycleError:
+        import networkx as nx  # to name the cycle as before
+
+        g = nx.DiGraph((src, dst) for dst, srcs in sources.items() for src in srcs)
         cycle = [u for u, _ in nx.find_cycle(g)]
         where = d.bindings[tuple(cycle[0].split(".", 1))][1]
         raise AssemblyError(f"{where}parameter bindings form a cycle: {' = '.join(cycle + cycle[:1])}") from None

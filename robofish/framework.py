@@ -44,12 +44,10 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-try:  # numba is optional at import time; without it only the numpy path exists.
-    import numba
-    from numba.extending import overload
-    from numba.core import types as _nbtypes
-except ImportError:  # pragma: no cover
-    numba = None
+#: numba once :func:`numba_module` imported it (importing it costs ~0.4 s, so a command that does not
+#: compile kernels never does); None before that, or when it is not installed
+numba = None
+_HELPERS: list = []  # kernel helpers made before numba was imported: registered when it is
 
 
 # ---------------------------------------------------------------------------------------- kernels
@@ -63,25 +61,46 @@ def clip(x, lo, hi):
     return np.minimum(np.maximum(x, lo), hi)
 
 
-if numba is not None:
-    from numba.extending import register_jitable as kernel_helper
-
-    @overload(where)
-    def _where_nb(cond, a, b):
-        if isinstance(cond, _nbtypes.Boolean):
-            return lambda cond, a, b: a if cond else b
-        return lambda cond, a, b: np.where(cond, a, b)
-
-    @overload(clip)
-    def _clip_nb(x, lo, hi):
-        if isinstance(x, (_nbtypes.Float, _nbtypes.Integer)):
-            return lambda x, lo, hi: min(max(x, lo), hi)
-        return lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)
+def kernel_helper(fn):
+    """Mark ``fn`` as callable from kernels: numba compiles it with them (numba's register_jitable,
+    applied when numba is first imported)."""
+    if numba is not None:
+        from numba.extending import register_jitable
+        register_jitable(fn)
+    else:
+        _HELPERS.append(fn)
+    return fn
 
 
-else:  # pragma: no cover
-    def kernel_helper(fn):
-        return fn
+def numba_module():
+    """numba, imported on first use with the kernels' helpers registered (:func:`where`, :func:`clip`,
+    every :func:`kernel_helper`); None if it is not installed."""
+    global numba
+    if numba is None:
+        try:
+            import numba as nb
+            from numba.core import types as nbtypes
+            from numba.extending import overload, register_jitable
+        except ImportError:
+            return None
+
+        @overload(where)
+        def _where_nb(cond, a, b):
+            if isinstance(cond, nbtypes.Boolean):
+                return lambda cond, a, b: a if cond else b
+            return lambda cond, a, b: np.where(cond, a, b)
+
+        @overload(clip)
+        def _clip_nb(x, lo, hi):
+            if isinstance(x, (nbtypes.Float, nbtypes.Integer)):
+                return lambda x, lo, hi: min(max(x, lo), hi)
+            return lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)
+
+        for fn in _HELPERS:
+            register_jitable(fn)
+        _HELPERS.clear()
+        numba = nb
+    return numba
 
 
 # ---------------------------------------------------------------------------------- declarations
@@ -285,6 +304,7 @@ _JIT_CACHE: dict[Callable, Callable] = {}
 def jit_kernel(fn: Callable) -> Callable:
     """The numba-compiled version of a kernel function (compiled lazily, cached on disk)."""
     if fn not in _JIT_CACHE:
+        numba_module()
         # inlined into the generated glue: the kernels' port views become local to one function,
         # so numba can drop their reference counting (the largest cost per step otherwise)
         _JIT_CACHE[fn] = numba.njit(cache=True, fastmath=False, inline="always", error_model="numpy")(fn)

@@ -19,7 +19,6 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import networkx as nx
 import numpy as np
 
 from robofish import units
@@ -169,8 +168,10 @@ class Diagram:
             raise AssemblyError(f"{where}{ref}: element range is outside the port's size {port.size}")
         return block, port, start, stop
 
-    def graph(self) -> nx.DiGraph:
+    def graph(self) -> "nx.DiGraph":
         """Port-level dependency graph: output -> connected input -> outputs it feeds through to."""
+        import networkx as nx
+
         g = nx.DiGraph()
         for name, b in self.blocks.items():
             for p in b.outputs:
@@ -186,6 +187,31 @@ class Diagram:
 
     def compile(self) -> "Layout":
         return Layout(self)
+
+
+def _block_order(blocks: list[str], edges) -> list[str] | None:
+    """Block-level order: A before B if an output of A feeds (through B) an output of B; among the
+    blocks ready at once, the first declared first (networkx's lexicographical_topological_sort with
+    the declaration index as key, without importing networkx).  None if the blocks form a loop."""
+    import heapq
+
+    index = {b: i for i, b in enumerate(blocks)}
+    succ: dict = {b: [] for b in blocks}
+    indeg = dict.fromkeys(blocks, 0)
+    for u, v in edges:
+        succ[u].append(v)
+        indeg[v] += 1
+    ready = [(index[b], b) for b in blocks if indeg[b] == 0]
+    heapq.heapify(ready)
+    order = []
+    while ready:
+        _, b = heapq.heappop(ready)
+        order.append(b)
+        for v in succ[b]:
+            indeg[v] -= 1
+            if indeg[v] == 0:
+                heapq.heappush(ready, (index[v], v))
+    return order if len(order) == len(blocks) else None
 
 
 class Layout:
@@ -307,7 +333,30 @@ class Layout:
                                     f"{so.source} [{port.unit}]: unit mismatch")
             self.channels[name] = (self.out_offset[(so.source.block, so.source.port)] + s0, sc)
 
+    @property
+    def feedthrough_graph(self) -> "nx.DiGraph":
+        """Block-level direct-feedthrough graph: A -> B where an output of A feeds an output of B."""
+        import networkx as nx
+
+        bg = nx.DiGraph()
+        bg.add_nodes_from(self.blocks)
+        bg.add_edges_from(self._feedthrough_edges())
+        return bg
+
+    def _feedthrough_edges(self) -> list[tuple[str, str]]:
+        edges = []
+        for c in self.diagram.connections:
+            dst = self.blocks[c.dest.block]
+            if any(dst.feeds_through(o.name, c.dest.port) for o in dst.outputs):
+                edges.append((c.source.block, c.dest.block))
+        return edges
+
     def _order(self) -> list[str]:
+        order = _block_order(list(self.blocks), self._feedthrough_edges())
+        if order is not None:  # no loop between blocks, so none between ports either
+            return order
+        import networkx as nx  # only to find and name the loop
+
         g = self.diagram.graph()
         try:
             cycle = nx.find_cycle(g)
@@ -319,14 +368,7 @@ class Layout:
                       if f"{c.source.block}.{c.source.port}" in path and f"{c.dest.block}.{c.dest.port}" in path]
             at = f"{wheres[0]}" if wheres else ""
             raise AlgebraicLoopError(f"{at}algebraic loop: {' -> '.join(path)}")
-        # block-level order: A before B if an output of A feeds (through B) an output of B
-        bg = nx.DiGraph()
-        bg.add_nodes_from(self.blocks)
-        for c in self.diagram.connections:
-            dst = self.blocks[c.dest.block]
-            if any(dst.feeds_through(o.name, c.dest.port) for o in dst.outputs):
-                bg.add_edge(c.source.block, c.dest.block)
-        self.feedthrough_graph = bg
+        bg = self.feedthrough_graph
         try:
             return list(nx.lexicographical_topological_sort(bg, key=list(self.blocks).index))
         except nx.NetworkXUnfeasible:

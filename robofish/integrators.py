@@ -12,15 +12,20 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    import numba
+
+
+def _compiled_parts():
+    """raw_view, made with numba on first use: importing numba costs ~0.4 s, which the numpy and C
+    paths need not pay (the compiled glue imports it from here: see module __getattr__)."""
+    from robofish.framework import numba_module
+
+    numba = numba_module()
+    if numba is None:
+        raise ImportError("the compiled backend needs numba (pip install numba)")
     from numba import types as _nbtypes
     from numba.core import cgutils as _cgutils
     from numba.extending import intrinsic as _intrinsic, register_jitable as _register_jitable
-except ImportError:  # pragma: no cover - the numpy path needs none of this
-    numba = None
 
-if numba is not None:
     @_intrinsic
     def _voidptr(typingctx, address):
         def codegen(context, builder, sig, args):
@@ -37,6 +42,15 @@ if numba is not None:
         the time in two lock instructions).  Views of an uncounted array skip them.  The caller keeps
         ``a`` alive for as long as the view is used."""
         return numba.carray(_voidptr(a.ctypes.data), a.shape, np.float64)
+
+    globals().update(raw_view=raw_view, _voidptr=_voidptr)
+
+
+def __getattr__(name):
+    if name in ("raw_view", "_voidptr"):
+        _compiled_parts()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _renormalise(x, unit_norm):

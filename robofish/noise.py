@@ -26,14 +26,7 @@ import math
 
 import numpy as np
 
-try:
-    import numba
-    from numba.extending import register_jitable
-except ImportError:  # pragma: no cover
-    numba = None
-
-    def register_jitable(fn):
-        return fn
+from robofish.framework import kernel_helper as register_jitable  # numba's, once numba is imported
 
 GAMMA = 0x9E3779B97F4A7C15  # 2^64 / golden ratio, SplitMix64's increment
 MIX1, MIX2 = 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
@@ -114,8 +107,16 @@ def normal(seed, block_key, sample, k):
         return _normal_kernel(*words).reshape(shape)
 
 
-#: scalar form for compiled code: ``normal_nb(seed, block, sample, k)``, all four np.uint64
-normal_nb = numba.njit(cache=True, inline="always")(_normal_kernel) if numba is not None else None
+def __getattr__(name):
+    """``normal_nb``: the scalar form for compiled code, ``normal_nb(seed, block, sample, k)`` (all four
+    np.uint64), compiled on first use (None without numba)."""
+    if name == "normal_nb":
+        from robofish.framework import numba_module
+
+        numba = numba_module()
+        globals()["normal_nb"] = numba.njit(cache=True, inline="always")(_normal_kernel) if numba else None
+        return globals()["normal_nb"]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ------------------------------------------------------------------------------------ C source

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from robofish.errors import RobofishError
 
@@ -19,6 +18,8 @@ def rigid_body_name(layout) -> str:
 
 def euler_to_quaternion(roll_deg, pitch_deg, yaw_deg) -> np.ndarray:
     """Z-Y-X Euler angles (pitch nose-up positive) -> scalar-first quaternion, body to inertial."""
+    from scipy.spatial.transform import Rotation  # here: importing scipy.spatial costs ~0.4 s
+
     r = Rotation.from_euler("ZYX", [yaw_deg, pitch_deg, roll_deg], degrees=True)
     x, y, z, w = r.as_quat()
     return np.array([w, x, y, z])
