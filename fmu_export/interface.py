@@ -96,7 +96,8 @@ def specs(layout, u_start: dict, y0: np.ndarray, pose: dict, dt: float, seed: in
     d = layout.diagram
     par = layout.default_params()
     out: list[Spec] = []
-    for k, (name, si) in enumerate(d.inputs.items()):
+    for name in layout.input_names:  # the input number is the layout's input column
+        si, k = d.inputs[name], layout.input_column[name]
         desc = si.description or f"system input {name}"
         out.append(Spec(name, "input", "continuous", u_start[name], si.unit,
                         f"{desc} [{si.min:g}, {si.max:g}] {si.unit}", "input", k, 1.0, _num(si.min), _num(si.max)))

@@ -218,6 +218,12 @@ class Layout:
                 self.y_size += port.size
             self.input_index[name] = self._input_ports[key] + start
             self.input_scale[name] = s
+        # the one column-to-offset map: column j of a simulator's inputs U is system input
+        # input_names[j] (declaration order), and it feeds signal y[input_offset[j]] * input_gain[j]
+        self.input_names: list[str] = list(d.inputs)
+        self.input_column: dict[str, int] = {n: j for j, n in enumerate(self.input_names)}
+        self.input_offset = np.array([self.input_index[n] for n in self.input_names], dtype=np.int64)
+        self.input_gain = np.array([self.input_scale[n] for n in self.input_names], dtype=float)
         self.out_offset: dict[tuple[str, str], int] = {}
         for bname, b in d.blocks.items():
             for p in b.outputs:
@@ -417,7 +423,12 @@ class Layout:
         return x
 
     def default_inputs(self) -> np.ndarray:
-        return np.array([si.start for si in self.diagram.inputs.values()], dtype=float)
+        """The declared start of every system input, by column (:attr:`input_names`)."""
+        return np.array([self.diagram.inputs[n].start for n in self.input_names], dtype=float)
+
+    def inputs_to_signals(self, U: np.ndarray, Y: np.ndarray) -> None:
+        """Write the system inputs U (N, columns) into their signals of Y (N, y_size), in port units."""
+        Y[:, self.input_offset] = U * self.input_gain
 
     def param_decl(self, key: str):
         """'block.param' -> (offset, Param), raising a message that names the key."""

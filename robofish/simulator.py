@@ -215,11 +215,11 @@ class Simulator:
             bad = v[(v < si.min) | (v > si.max)][0]
             raise CommandError(f"input {name} = {bad:g} {si.unit} at t = {self.t:g} s is outside "
                                f"[{si.min:g}, {si.max:g}] {si.unit}")
-        self.U[:, self.layout.input_index[name]] = v
+        self.U[:, self.layout.input_column[name]] = v
         self._refresh()
 
     def inputs(self) -> dict:
-        return {n: self.U[:, i].copy() for i, n in enumerate(self.layout.diagram.inputs)}
+        return {n: self.U[:, j].copy() for j, n in enumerate(self.layout.input_names)}
 
     # -------------------------------------------------------------------------- params
     def set_param(self, key: str, value):
@@ -284,8 +284,7 @@ class Simulator:
         if self._deferred:
             return
         L = self.layout
-        for name, i in L.input_index.items():
-            self.Y[:, i] = self.U[:, i] * L.input_scale[name]
+        L.inputs_to_signals(self.U, self.Y)
         if self.backend != "numpy":
             self._c_all_outputs(self.t, self.X, self.Y, self.PAR)
         else:

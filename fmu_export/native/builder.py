@@ -94,7 +94,7 @@ def var_table(variables: list[interface.Spec], layout, token: str, u_start: dict
     pose = interface.pose_of_state(layout, layout.initial_state())
     lines.append(f"const int RF_POSE_OFFSET[4] = {{{', '.join(map(str, offs))}}};")
     lines.append(f"const double RF_POSE_START[12] = {{{', '.join(repr(pose.get(k, 0.0)) for k in interface.POSE_KEYS)}}};")
-    starts = [u_start[n] for n in layout.diagram.inputs] or [0.0]
+    starts = [u_start[n] for n in layout.input_names] or [0.0]  # by input column, as rf_model's u
     lines.append(f"const double RF_INPUT_START[] = {{{', '.join(repr(float(s)) for s in starts)}}};")
     lines.append("")
     return "\n".join(lines)

@@ -344,14 +344,12 @@ RF_EXPORT void rf_batch_outputs(double t, int64_t N, const double *X, double *Y,
 
 
 def _tables(layout, trace) -> str:
-    d = layout.diagram
-    names = list(d.inputs)
-    lines = [
+    lines = [  # u[j] is the layout's input column j (Layout.input_names)
         _array("RF_X0", "double", layout.initial_state()),
         _array("RF_PAR0", "double", layout.default_params()),
-        _array("RF_U0", "double", [d.inputs[n].start for n in names]),
-        _array("RF_USCALE", "double", [layout.input_scale[n] for n in names]),
-        _array("RF_UINDEX", "int", [layout.input_index[n] for n in names]),
+        _array("RF_U0", "double", layout.default_inputs()),
+        _array("RF_USCALE", "double", layout.input_gain),
+        _array("RF_UINDEX", "int", layout.input_offset),
         _array("RF_PERIOD", "double", [u.period for u in trace.updates]),
         _array("RF_OFFSET", "double", [u.offset for u in trace.updates]),
     ]

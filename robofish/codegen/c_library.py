@@ -159,7 +159,7 @@ class ModelLibrary:
         return buf.value.decode()
 
     def set_input(self, s, name: str, value: float):
-        s.u[list(self.layout.diagram.inputs).index(name)] = value
+        s.u[self.layout.input_column[name]] = value
         self.refresh(s)
 
     def channel(self, s, name: str) -> float:
