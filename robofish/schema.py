@@ -39,6 +39,11 @@ class _Loader(yaml.SafeLoader):
     error = RobofishError
 
 
+#: libyaml's parser where PyYAML has it (~10x faster); a file it refuses is parsed again by
+#: _Loader, so the message is the same either way
+_FastLoader = type("_FastLoader", (yaml.CSafeLoader,), {"error": RobofishError}) if yaml.__with_libyaml__ else None
+
+
 def _mapping(loader, node, deep=False):
     loader.flatten_mapping(node)
     out = LinedDict()
@@ -65,8 +70,19 @@ def _sequence(loader, node, deep=False):
     return out
 
 
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
+for _cls in (_Loader, _FastLoader):
+    if _cls is not None:
+        _cls.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+        _cls.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
+
+
+def _parse(text: str, path: Path, error, base):
+    loader = type("Loader", (base,), {"error": error})(text)
+    loader.name = str(path)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def load(path, error=RobofishError, what: str = "file"):
@@ -77,18 +93,19 @@ def load(path, error=RobofishError, what: str = "file"):
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise error(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
-    loader = type("Loader", (_Loader,), {"error": error})(text)
-    loader.name = str(path)
     try:
-        data = loader.get_single_data()
+        try:
+            data = _parse(text, path, error, _FastLoader) if _FastLoader else _parse(text, path, error, _Loader)
+        except yaml.YAMLError:
+            if not _FastLoader:
+                raise
+            data = _parse(text, path, error, _Loader)  # the pure-Python parser's message and line
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         line = f":{mark.line + 1}" if mark else ""
         raise error(f"{path}{line}: malformed YAML: {e.problem or e.context}") from None
     except yaml.YAMLError as e:
         raise error(f"{path}: malformed YAML: {str(e).splitlines()[0]}") from None
-    finally:
-        loader.dispose()
     if data is None:
         raise error(f"{path}: the {what} is empty")
     return data

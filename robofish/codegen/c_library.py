@@ -107,11 +107,18 @@ def batch_library(layout) -> BatchLibrary:
     (robofish.codegen.slp) and its remaining independent libm calls four at a time."""
     from robofish.codegen.c import model_sources
 
+    from robofish.codegen.source_key import remember, remembered, source_key
+
     lib = _LIBS.get(id(layout))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
-        files = model_sources(layout, batch=True, vector=vec is not None)
-        path = compile_shared(files, flags=vec[0], libs=vec[1], tag="batch") if vec else compile_shared(files, tag="batch")
+        flags, libs = vec if vec else (CFLAGS, ["-lm"])
+        key = source_key(layout, "batch", flags, libs)
+        path = remembered("batch", key)  # a warm start: no tracing, packing or writing the C again
+        if path is None:
+            files = model_sources(layout, batch=True, vector=vec is not None)
+            path = compile_shared(files, flags=flags, libs=libs, tag="batch")
+            remember("batch", key, path)
         lib = _LIBS[id(layout)] = (layout, BatchLibrary(path, layout))
     return lib[1]
 

@@ -1,0 +1,121 @@
+"""A key for generated code, computed without generating it: a warm start finds its compiled library
+by this key instead of tracing, packing and writing the C again (a few tenths of a second).
+
+The key hashes everything the generators read: the layout's glue source (its blocks, wiring,
+order and sizes), the start state, parameters and inputs that the C tables embed, the source files
+of the blocks' modules and of the robofish package (the generators, the framework, the noise), the
+compiler's flags and identity, and the generator's own options.  Any change to one of them is a new
+key, so a stale library is never found; the cost of a key is reading those files (~5 ms)."""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+_PACKAGE: dict = {}  # package folder -> digest of its .py files (read once per process)
+
+
+def _tree_digest(folder: Path) -> bytes:
+    if folder not in _PACKAGE:
+        h = hashlib.sha256()
+        for f in sorted(folder.rglob("*.py")):
+            h.update(str(f.relative_to(folder)).encode() + b"\0" + f.read_bytes() + b"\0")
+        _PACKAGE[folder] = h.digest()
+    return _PACKAGE[folder]
+
+
+def compiler_identity() -> str:
+    """$CC (or cc) resolved on PATH, with its size and modification time: a new compiler is a new key."""
+    cc = os.environ.get("CC", "cc")
+    path = shutil.which(cc)
+    if not path:
+        return cc
+    st = Path(path).resolve().stat()
+    return f"{cc}={Path(path).resolve()}:{st.st_size}:{int(st.st_mtime)}"
+
+
+def source_key(layout, *options) -> str:
+    """The key of the code generated from ``layout`` with ``options`` (flags, widths, kinds...)."""
+    import robofish
+
+    h = hashlib.sha256(repr(options).encode())
+    h.update(compiler_identity().encode())
+    h.update(layout.source.encode())
+    d = layout.diagram
+    arrays = [layout.initial_state(), layout.default_params(),
+              [d.inputs[n].start for n in d.inputs], [layout.input_scale[n] for n in d.inputs]]
+    for a in arrays:
+        h.update(np.asarray(a, dtype=float).tobytes() + b"|")
+    h.update(repr((list(d.inputs), [layout.input_index[n] for n in d.inputs], layout.unit_norm,
+                   [(b, type(layout.blocks[b]).__qualname__) for b in layout.order])).encode())
+    for root in {Path(robofish.__file__).parent} | {Path(sys.modules[type(b).__module__].__file__).parent
+                                                    for b in layout.blocks.values()}:
+        h.update(_tree_digest(root))
+    for f in sorted({sys.modules[type(b).__module__].__file__ for b in layout.blocks.values()}):
+        h.update(Path(f).read_bytes())  # a user block's own file, wherever it lives
+    for cls in sorted({type(b) for b in layout.blocks.values()}, key=lambda c: (c.__module__, c.__qualname__)):
+        h.update(_kernels(cls).encode())
+    return h.hexdigest()[:24]
+
+
+def _kernels(cls) -> str:
+    """What a block class's kernels are made of beyond its file: a class made by a factory has the
+    same file for every product, but its kernels' constants, defaults and closures differ."""
+    out = [cls.__module__, cls.__qualname__]
+    for name in sorted(vars(cls)):
+        fn = vars(cls)[name]
+        fn = getattr(fn, "__func__", fn)
+        code = getattr(fn, "__code__", None)
+        if code is None:
+            continue
+        cells = [_stable(c.cell_contents) for c in (fn.__closure__ or ()) if _filled(c)]
+        out.append(repr((name, _stable(code), _stable(fn.__defaults__), cells)))
+    return "\n".join(out)
+
+
+def _stable(v):
+    """A repr-able form of ``v`` without memory addresses (code objects and functions by their code)."""
+    if hasattr(v, "co_code"):
+        return ("code", v.co_name, v.co_code, tuple(_stable(c) for c in v.co_consts), v.co_names)
+    if hasattr(v, "__code__"):
+        return ("function", getattr(v, "__qualname__", ""), _stable(v.__code__))
+    if isinstance(v, (tuple, list)):
+        return tuple(_stable(x) for x in v)
+    if isinstance(v, np.ndarray):
+        return ("array", v.dtype.str, v.shape, v.tobytes())
+    if isinstance(v, (int, float, complex, str, bytes, bool, type(None))):
+        return v
+    return (type(v).__module__, type(v).__qualname__, repr(v) if type(v).__repr__ is not object.__repr__ else "")
+
+
+def _filled(cell) -> bool:
+    try:
+        cell.cell_contents
+    except ValueError:
+        return False
+    return True
+
+
+def remembered(kind: str, key: str) -> Path | None:
+    """The library stored under ``key`` by :func:`remember`, if it is still in the cache."""
+    from robofish.io import cache_dir
+
+    try:
+        name = (cache_dir("c") / f"{kind}_{key}.key").read_text().strip()
+    except OSError:
+        return None
+    path = cache_dir("c") / name
+    return path if name and path.is_file() else None
+
+
+def remember(kind: str, key: str, library: Path) -> None:
+    from robofish.io import cache_dir
+
+    ptr = cache_dir("c") / f"{kind}_{key}.key"
+    tmp = ptr.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(Path(library).name)
+    os.replace(tmp, ptr)

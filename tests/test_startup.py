@@ -1,0 +1,111 @@
+"""Start-up: what a command does not need is not imported, and what does not change is not redone
+(the C library found by a key of its inputs, libyaml's parser, the block order without networkx)."""
+import json
+import random
+import shutil
+import subprocess
+import sys
+
+import networkx as nx
+import pytest
+
+from robofish import schema
+from robofish.assembly import load_layout
+from robofish.codegen import source_key as sk
+from robofish.graph import _block_order
+
+HEAVY = ("numba", "scipy", "networkx", "matplotlib", "pandas")
+
+
+def _imported_after(code: str) -> list:
+    out = subprocess.run([sys.executable, "-c", code + f"\nimport json, sys; print(json.dumps([m for m in {HEAVY!r} "
+                          "if m in sys.modules]))"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_the_cli_and_a_simulate_run_import_none_of_the_heavy_libraries(tmp_path):
+    backend = "c" if shutil.which("cc") or shutil.which("gcc") else "numpy"
+    code = ("import robofish.cli\n"
+            f"assert robofish.cli.main(['simulate', 'robofish', '--duration', '0.05', '--out', {str(tmp_path / 'o.csv')!r},"
+            f" '--backend', {backend!r}, '--cmd', 'f=1', 'P3=15']) == 0\n")
+    assert _imported_after(code) == []
+    assert (tmp_path / "o.csv").stat().st_size > 0
+    assert _imported_after("import robofish.cli\nrobofish.cli.build_parser([]).format_help()") == []
+
+
+def test_the_numba_path_still_compiles_kernel_helpers_made_before_numba_was_imported():
+    pytest.importorskip("numba")
+    code = ("from robofish.assembly import load_layout\nfrom robofish.simulator import Simulator\n"
+            "import sys; assert 'numba' not in sys.modules\n"
+            "s = Simulator(load_layout('robofish'), backend='compiled'); s.set_inputs(f=1.0, P3=15.0)\n"
+            "s.advance_to(0.05); assert s.channels()['Vx'][0] != 0.0\n")
+    assert "numba" in _imported_after(code)
+
+
+def test_block_order_is_networkx_lexicographic_topological_order_and_none_on_a_loop():
+    rng = random.Random(3)
+    for _ in range(200):
+        n = rng.randint(1, 12)
+        names = [f"b{i}" for i in rng.sample(range(50), n)]
+        rank = {b: i for i, b in enumerate(rng.sample(names, n))}  # a hidden order that makes a DAG
+        edges = [(u, v) for u in names for v in names if rank[u] < rank[v] and rng.random() < 0.3]
+        edges += edges[:2]  # repeated wires
+        g = nx.DiGraph()
+        g.add_nodes_from(names)
+        g.add_edges_from(edges)
+        assert _block_order(names, edges) == list(nx.lexicographical_topological_sort(g, key=names.index))
+    assert _block_order(["a", "b", "c"], [("a", "b"), ("b", "c"), ("c", "b")]) is None
+
+
+def test_the_source_key_is_stable_across_processes_and_changes_with_what_the_c_embeds():
+    code = "from robofish.assembly import load_layout\nfrom robofish.codegen.source_key import source_key\n" \
+           "print(source_key(load_layout('robofish'), 'batch'))"
+    keys = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip()
+            for _ in range(2)}
+    here = sk.source_key(load_layout("robofish"), "batch")
+    assert keys == {here}
+    assert sk.source_key(load_layout("robofish"), "batch", ["-O3"]) != here
+    assert sk.source_key(load_layout("robofish", ["hull.C_D=0.5"]), "batch") != here
+    assert sk.source_key(load_layout("robofish-dorsal"), "batch") != here
+
+
+def test_a_warm_c_backend_finds_its_library_without_generating_the_c_again(monkeypatch, tmp_path):
+    pytest.importorskip("ctypes")
+    from robofish.codegen import c as c_backend, c_library
+    from robofish.simulator import Simulator
+
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
+    cold = Simulator(load_layout("robofish"), backend="c")
+    cold.set_inputs(f=1.0, P3=15.0)
+    cold.advance_to(0.1)
+
+    def no(*a, **k):
+        raise AssertionError("the C was generated again")
+    monkeypatch.setattr(c_backend, "model_sources", no)
+    c_library._LIBS.clear()
+    warm = Simulator(load_layout("robofish"), backend="c")
+    warm.set_inputs(f=1.0, P3=15.0)
+    warm.advance_to(0.1)
+    assert warm.channels() == cold.channels() and cold.channels()["Vx"][0] != 0.0
+
+
+def test_libyaml_parses_as_the_python_parser_and_a_bad_file_gets_the_python_parsers_message(tmp_path):
+    if schema._FastLoader is None:
+        pytest.skip("PyYAML without libyaml")
+    good = tmp_path / "a.yaml"
+    good.write_text("blocks:\n  a: {type: X}\n  b:\n    - 1\n    - [2, 3]\nc: &x {k: 1}\nd: *x\n")
+    for base in (schema._FastLoader, schema._Loader):
+        data = schema._parse(good.read_text(), good, schema.RobofishError, base)
+        assert data == {"blocks": {"a": {"type": "X"}, "b": [1, [2, 3]]}, "c": {"k": 1}, "d": {"k": 1}}
+        assert data.lines == {"blocks": 1, "c": 6, "d": 7} and data["blocks"]["b"].lines == {0: 4, 1: 5}
+    bad = tmp_path / "b.yaml"
+    bad.write_text("a: 1\nb: [1, 2\nc: 3\n")
+    with pytest.raises(schema.RobofishError) as fast:
+        schema.load(bad)
+    monkeypatch = pytest.MonkeyPatch()
+    monkeypatch.setattr(schema, "_FastLoader", None)
+    with pytest.raises(schema.RobofishError) as slow:
+        schema.load(bad)
+    monkeypatch.undo()
+    assert str(fast.value) == str(slow.value) and str(fast.value).startswith(f"{bad}:")
