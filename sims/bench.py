@@ -4,8 +4,9 @@
     robofish bench --quick          # shorter spans (about a minute)
     python -m robofish.sims.bench   # the same without the CLI (also: python sims/bench.py)
 
-Prints, for the same command (f = 1 Hz, P3 = 15°) and dt = 1 ms RK4:
-(a) one fish 60 s through robofish; (b) the same with the plain numpy baseline (sims/baseline.py),
+Prints, for the same command (f = 1 Hz, P3 = 15°) and dt = 1 ms RK4, first the default path (no
+``--backend``: which backend the default chose, one fish and N = 10 000, medians of 5), then
+(a) one fish 60 s through robofish on the numba path; (b) the same with the plain numpy baseline (sims/baseline.py),
 and how far apart the trajectories are; accuracy against dt = 0.5 ms and of larger steps;
 (c) batches N = 1, 100, 10 000 of different members (through run_batch, recording every channel at
 100 Hz, N = 10 000 streamed to a memmap) and the baseline on the same batches; (d) the exported FMU
@@ -33,7 +34,9 @@ COMMAND = {"f": 1.0, "P3": 15.0}
 MANEUVER = {"f": 1.2, "P1": 20.0, "P2": 10.0, "P3": 25.0, "O1": -30.0, "O2": 20.0, "O3": 10.0}
 TARGETS = {"realtime": 100.0, "vs_baseline": 50.0, "n10000": 1000.0, "memory_gib": 4.0,
            # issue 13: the vector C batch (backend "simd")
-           "simd_n10000": 5000.0, "simd_vs_baseline_batch": 20.0, "simd_realtime": 1500.0, "simd_rel_diff": 1e-9}
+           "simd_n10000": 5000.0, "simd_vs_baseline_batch": 20.0, "simd_realtime": 1500.0, "simd_rel_diff": 1e-9,
+           # issue 21: what the default path gives (medians of 5)
+           "default_realtime": 2000.0, "default_n10000": 8000.0}
 SCALING_N = (1, 10, 100, 1000, 10000, 100000)
 
 
@@ -170,7 +173,8 @@ def grid_members(n: int) -> list[dict]:
              "P1": float(rng.uniform(0, 20)), "P2": float(rng.uniform(0, 20))} for _ in range(n)]
 
 
-def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str = "compiled") -> dict:
+def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str | None = "compiled") -> dict:
+    """``backend=None``: run_batch's default."""
     from robofish.sims.runner import run_batch
 
     members = grid_members(n)
@@ -178,14 +182,56 @@ def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, 
     if stream_dir is not None:
         shape = (int(round(duration / 0.01)) + 1, n, 19)
         out = np.lib.format.open_memmap(Path(stream_dir) / f"bench_{n}.npy", mode="w+", shape=shape)
+    how = {} if backend is None else {"backend": backend}
     with AnonMemory() as mem:
         cpu0 = time.process_time()
-        wall, res = _best(lambda: run_batch("robofish", members, duration, record_dt=0.01, out=out,
-                                            progress=False, backend=backend), repeats)
+        walls, res = _walls(lambda: run_batch("robofish", members, duration, record_dt=0.01, out=out,
+                                              progress=False, **how), repeats)
         cpu = (time.process_time() - cpu0) / repeats
+    wall, median = min(walls), float(np.median(walls))
     return {"n": n, "duration_s": duration, "wall_s": wall, "fish_s_per_s": n * duration / wall,
+            "median_wall_s": median, "median_fish_s_per_s": n * duration / median, "repeats": repeats,
             "cpu_s": cpu, "failures": len(res.failures), "anon_peak_mib": (mem.peak - mem.base) / 2 ** 20,
-            "streamed": out is not None, "backend": backend}
+            "streamed": out is not None, "backend": backend or default_backends()["batch"]}
+
+
+def default_backends(layout=None) -> dict:
+    """What the default (no ``backend`` given) runs on, as the simulator and run_batch resolve it:
+    {"one": backend of one member, "batch": of a batch, "asked": the default's name}."""
+    import inspect
+
+    from robofish.assembly import load_layout
+    from robofish.simulator import Simulator
+    from robofish.sims.runner import run_batch
+
+    layout = load_layout("robofish") if layout is None else layout
+    asked = inspect.signature(Simulator).parameters["backend"].default
+    batch_asked = inspect.signature(run_batch).parameters["backend"].default
+    resolve = getattr(__import__("robofish.simulator", fromlist=["x"]), "resolve_backend", None)
+    if resolve is not None:  # the backend chooser, where there is one
+        one, many = resolve(asked, members=1), resolve(batch_asked, members=2)
+    else:
+        one = Simulator(layout, batch=1).backend
+        many = Simulator(layout, batch=2, backend=batch_asked).backend if batch_asked != asked else \
+            Simulator(layout, batch=2).backend
+    return {"one": one, "batch": many, "asked": asked, "batch_asked": batch_asked}
+
+
+def default_path(layout, quick: bool, n_large: int) -> dict:
+    """The default path first (what a user gets without --backend): one fish and the large batch,
+    medians of 5, and the backend the default chose."""
+    chosen = default_backends(layout)
+    span_one, span_big = (10.0, 0.5) if quick else (60.0, 2.0)
+    one = one_fish(layout, span_one, repeats=5, backend=chosen["asked"])
+    one.pop("result")
+    big = batch(n_large, span_big, repeats=5, backend=None)
+    _say(f"default path (no --backend: '{chosen['asked']}' chose {chosen['one']} for one member, "
+         f"{chosen['batch']} for batches):")
+    _say(f"    one fish {span_one:g} s: {one['median_fish_s_per_s']:.0f}x real time (median of 5; best "
+         f"{one['fish_s_per_s']:.0f}x; building or loading the code took {one['prepare_s']:.2f} s)")
+    _say(f"    batch N = {n_large} x {span_big:g} s, every channel at 100 Hz: {big['median_fish_s_per_s']:.0f} fish·s/s "
+         f"(median of 5; best {big['fish_s_per_s']:.0f}; {big['cpu_s']:.2f} s CPU per run)")
+    return {"backends": chosen, "one_fish": one, "large": big}
 
 
 def parallel_efficiency(n: int, duration: float) -> dict:
@@ -244,6 +290,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
     _say(f"machine: {m['cpu']}, {m['cores']} cores, load average {m['load_avg']} "
          f"(python {m['python']}, numpy {m['numpy']}, numba {m.get('numba')})")
     layout = load_layout("robofish")
+    default = report["default"] = default_path(layout, quick, n_large)
 
     a = one_fish(layout, span_one, repeats=3)
     _say(f"(a) robofish, one fish, {span_one:g} s at dt = 1 ms RK4: {a['wall_s']:.3f} s wall "
@@ -313,7 +360,11 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
         for line in format_rows(d):
             _say(line)
 
-    ok = {"one fish >= 100x real time": a["fish_s_per_s"] >= TARGETS["realtime"],
+    ok = {f"default path, one fish >= {TARGETS['default_realtime']:.0f}x real time (median of 5)":
+          default["one_fish"]["median_fish_s_per_s"] >= TARGETS["default_realtime"],
+          f"default path, N = {n_large} >= {TARGETS['default_n10000']:.0f} fish·s/s (median of 5)":
+          default["large"]["median_fish_s_per_s"] >= TARGETS["default_n10000"],
+          "one fish >= 100x real time": a["fish_s_per_s"] >= TARGETS["realtime"],
           "one fish >= 50x the baseline": b["ratio"] >= TARGETS["vs_baseline"],
           f"N = {n_large}: >= 1000 fish·s/s": big["fish_s_per_s"] >= TARGETS["n10000"],
           "N = 10 000 x 60 s recording < 4 GiB (streamed)": big["anon_peak_mib"] < TARGETS["memory_gib"] * 1024}
