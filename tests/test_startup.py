@@ -1,6 +1,7 @@
 """Start-up: what a command does not need is not imported, and what does not change is not redone
 (the C library found by a key of its inputs, libyaml's parser, the block order without networkx)."""
 import json
+import os
 import random
 import shutil
 import subprocess
@@ -34,6 +35,16 @@ def test_the_cli_and_a_simulate_run_import_none_of_the_heavy_libraries(tmp_path)
     assert _imported_after("import robofish.cli\nrobofish.cli.build_parser([]).format_help()") == []
 
 
+def test_a_batch_on_the_c_backends_imports_none_of_the_heavy_libraries():
+    if not (shutil.which("cc") or shutil.which("gcc")):
+        pytest.skip("the C backends need a C compiler")
+    code = ("from robofish.sims.runner import run_batch\n"
+            "for b in ('simd', 'c'):\n"
+            "    r = run_batch('robofish', [{'f': 1.0, 'P3': 15.0}, {'f': 1.5}], 0.05, backend=b, progress=False)\n"
+            "    assert r.data.shape[1] == 2\n")
+    assert _imported_after(code) == []
+
+
 def test_the_numba_path_still_compiles_kernel_helpers_made_before_numba_was_imported():
     pytest.importorskip("numba")
     code = ("from robofish.assembly import load_layout\nfrom robofish.simulator import Simulator\n"
@@ -61,8 +72,8 @@ def test_block_order_is_networkx_lexicographic_topological_order_and_none_on_a_l
 def test_the_source_key_is_stable_across_processes_and_changes_with_what_the_c_embeds():
     code = "from robofish.assembly import load_layout\nfrom robofish.codegen.source_key import source_key\n" \
            "print(source_key(load_layout('robofish'), 'batch'))"
-    keys = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip()
-            for _ in range(2)}
+    keys = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env={**os.environ, "PYTHONHASHSEED": str(seed)}).stdout.strip() for seed in range(4)}
     here = sk.source_key(load_layout("robofish"), "batch")
     assert keys == {here}
     assert sk.source_key(load_layout("robofish"), "batch", ["-O3"]) != here

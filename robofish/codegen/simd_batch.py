@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -61,11 +62,10 @@ def build(source: str, flags: list, tag: str) -> Path:
 
 
 def _threads() -> int:
-    try:
-        import numba
+    numba = sys.modules.get("numba")  # not imported just to ask: that costs ~0.4 s
+    if numba is not None:
         return int(numba.get_num_threads())    # the runner's per-job setting (1 on dask workers)
-    except ImportError:  # pragma: no cover
-        return os.cpu_count() or 1
+    return int(os.environ.get("NUMBA_NUM_THREADS") or os.cpu_count() or 1)
 
 
 _DP = ctypes.POINTER(ctypes.c_double)

@@ -52,8 +52,8 @@ def source_key(layout, *options) -> str:
         h.update(np.asarray(a, dtype=float).tobytes() + b"|")
     h.update(repr((list(d.inputs), [layout.input_index[n] for n in d.inputs], layout.unit_norm,
                    [(b, type(layout.blocks[b]).__qualname__) for b in layout.order])).encode())
-    for root in {Path(robofish.__file__).parent} | {Path(sys.modules[type(b).__module__].__file__).parent
-                                                    for b in layout.blocks.values()}:
+    for root in sorted({Path(robofish.__file__).parent} | {Path(sys.modules[type(b).__module__].__file__).parent
+                                                           for b in layout.blocks.values()}):
         h.update(_tree_digest(root))
     for f in sorted({sys.modules[type(b).__module__].__file__ for b in layout.blocks.values()}):
         h.update(Path(f).read_bytes())  # a user block's own file, wherever it lives
