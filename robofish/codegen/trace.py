@@ -50,7 +50,9 @@ _UFUNCS = {
     "logical_not": ("not", 1), "isfinite": ("isfinite", 1), "isnan": ("isnan", 1),
 }
 BOOL_OPS = {"gt", "ge", "lt", "le", "eq", "ne", "and", "or", "not", "isfinite", "isnan"}
-LEAVES = {"x", "par", "y", "t", "normal", "h"}  # h: the integration step (in a traced RK4 step)
+#: h: the integration step (in a traced RK4 step); dir: a component of the direction (tangent) or
+#: weight (adjoint) vector of a derivative graph (robofish.codegen.ad)
+LEAVES = {"x", "par", "y", "t", "normal", "h", "dir"}
 
 
 def _numpy_eval(op: str, vals):
