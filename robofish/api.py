@@ -81,6 +81,21 @@ class Model:
     def __repr__(self):
         return f"robofish.Model({self.name!r}, {len(self.layout.blocks)} blocks, inputs {list(self.inputs)})"
 
+    def linearize(self, t: float, x=None, u=None, **kw):
+        """A, B, C, D about the run at time ``t`` [s] (``x=None``: simulated from the initial state
+        with the commands ``u`` held, {"f": 1.0, "P3": 15}), from the exact derivatives of the traced
+        graph; sampled states held fixed.  See :func:`robofish.linearize.linearize`."""
+        from robofish.linearize import linearize
+
+        return linearize(self.layout, t, x, u, **kw)
+
+    def jacobian_sparsity(self) -> dict:
+        """Which derivative and output depends on which state and input (boolean A, B, C, D), read
+        from the graph.  See :func:`robofish.linearize.jacobian_sparsity`."""
+        from robofish.linearize import jacobian_sparsity
+
+        return jacobian_sparsity(self.layout)
+
     def simulate(self, duration: float, cmd: dict | None = None, init: dict | None = None,
                  schedule: list | None = None, members: list | None = None, *, dt: float = 1e-3,
                  record_dt: float = 0.01, channels=None, integrator: str = "rk4", backend: str = "compiled",

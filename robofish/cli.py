@@ -17,6 +17,7 @@ SUBCOMMANDS = {
     "sweep": ("robofish.sims.sweep", "sweep commands or parameters over a grid, as one batch"),
     "identify": ("robofish.sims.identify", "fit model parameters to motion data (CSV)"),
     "report": ("robofish.sims.report", "rerun the paper's experiments and write report/index.html"),
+    "linearize": ("robofish.cli_linearize", "linearise about a run at time T: A, B, C, D from exact derivatives"),
     "bench": ("robofish.sims.bench", "benchmark robofish against a plain numpy implementation"),
     "export-fmu": ("robofish.fmu_export.cli", "export an assembly as an FMI co-simulation FMU"),
     "export-ssp": ("robofish.fmu_export.ssp", "export an assembly as an SSP system of FMUs (ecos, fmpy)"),
