@@ -313,6 +313,8 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
         for line in format_rows(d):
             _say(line)
 
+    from robofish.codegen.derivatives_bench import say_jvp_cost  # (f): what J·v costs beside f
+    report["derivatives"] = say_jvp_cost(layout, _say)
     ok = {"one fish >= 100x real time": a["fish_s_per_s"] >= TARGETS["realtime"],
           "one fish >= 50x the baseline": b["ratio"] >= TARGETS["vs_baseline"],
           f"N = {n_large}: >= 1000 fish·s/s": big["fish_s_per_s"] >= TARGETS["n10000"],

@@ -249,3 +249,14 @@ def test_at_rest_the_derivatives_are_finite(model):
     wj = der.vjp(0.0, x, u, p, w)
     assert np.all(np.isfinite(J)) and np.all(np.isfinite(wj))
     np.testing.assert_allclose(wj, w @ J, rtol=1e-12, atol=1e-12 * np.abs(w) @ np.abs(J).max(axis=1))
+
+
+@needs_cc
+def test_cost_measurement_runs_the_generated_functions():
+    """The bench's measurement (robofish bench, part f) times the four generated functions; only
+    that it measures is checked here (speed is the benchmark's business, not a test's)."""
+    from robofish.codegen.derivatives_bench import KINDS, jvp_cost
+
+    r = jvp_cost(load_layout("robofish"), repeats=1, budget_s=1e-3)
+    assert all(r[f"{k}_s"] > 0 and np.isfinite(r[f"{k}_s"]) for k in KINDS)
+    assert 0 < r["nnz"] < r["rows"] * r["columns"]
