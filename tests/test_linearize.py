@@ -173,3 +173,49 @@ def test_cli_errors_are_one_line(tmp_path, capsys, monkeypatch, argv, message):
     err = capsys.readouterr().err.strip()
     assert err.startswith("robofish: error:") and message in err and "\n" not in err
     assert keep.read_text() == "old"
+
+
+@pytest.mark.slow
+def test_sampled_loop_map_matches_finite_differences_of_the_simulator():
+    """M of robofish.linearize_sampled against central differences of the simulator's own hybrid run
+    over one hyperperiod (RK4 between hits, the sampled updates at them, in their order), about a
+    resting fish whose loop has settled (f = 0, noise-free sensors: an equilibrium, where the
+    frozen-time map is the exact derivative).  Quaternion components (renormalised after each step)
+    and the camera (quantised to pixels: no derivative) are left out; the tolerance leaves room for
+    the central differences' own O(h) where a reading is quadratic in the state (the IMU's force)."""
+    import dataclasses
+
+    from robofish.linearize_sampled import sampled_loop
+    from robofish.simulator import Simulator
+
+    quiet = ["imu.attitude_std=[0, 0, 0]", "imu.rate_std=[0, 0, 0]", "imu.accel_std=[0, 0, 0]", "pressure.std=0",
+             "camera.std=0"]
+    L = load_layout("robofish-depth-hold", quiet)
+    cmd, t0 = {"f": 0.0}, 10.0
+    loop = sampled_loop(L, t0, u=cmd)
+    assert loop.period == pytest.approx(0.2) and {b for _, b in loop.events} == set(L.discrete_blocks)
+    one = Simulator(L)
+    one.set_inputs(**cmd)
+    one.advance_to(t0)
+    s = one.get_state()
+    nx = L.x_size
+    x0 = s.X[0]
+    h = 1e-6 * np.where(x0 != 0, np.abs(x0), 1.0)
+    X = np.tile(x0, (2 * nx, 1))
+    X[2 * np.arange(nx), np.arange(nx)] += h
+    X[2 * np.arange(nx) + 1, np.arange(nx)] -= h
+    rows = lambda a: np.repeat(a[:1], 2 * nx, axis=0)  # noqa: E731 - every member the same (seeds too)
+    batch = Simulator(L, batch=2 * nx)
+    batch.set_state(dataclasses.replace(s, X=X, U=rows(s.U), PAR=rows(s.PAR), failed=rows(s.failed),
+                                        fail_time=rows(s.fail_time), seeds=rows(s.seeds),
+                                        external={k: v * 2 * nx for k, v in s.external.items()}))
+    batch.advance_to(t0 + loop.period)
+    M_fd = ((batch.X[0::2] - batch.X[1::2]) / (2 * h[:, None])).T
+    skip = {L.state_offset[("body", "q")] + i for i in range(4)} | {L.state_offset[("camera", "xy")] + i for i in range(2)}
+    keep = [i for i in range(nx) if i not in skip]
+    M, F = loop.M[np.ix_(keep, keep)], M_fd[np.ix_(keep, keep)]
+    err = np.abs(M - F) / np.maximum(np.abs(M).max(axis=1, keepdims=True), 1.0)
+    i, j = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() <= 1e-4, f"M[{loop.states[keep[i]]}, {loop.states[keep[j]]}] = {M[i, j]!r}, simulated {F[i, j]!r}"
+    # the autopilot acts in the map: the depth reading reaches the pectoral offset command
+    assert loop.M[L.state_offset[("depth", "out")], L.state_offset[("body", "position")] + 2] != 0
