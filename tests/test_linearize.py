@@ -219,3 +219,29 @@ def test_sampled_loop_map_matches_finite_differences_of_the_simulator():
     assert err.max() <= 1e-4, f"M[{loop.states[keep[i]]}, {loop.states[keep[j]]}] = {M[i, j]!r}, simulated {F[i, j]!r}"
     # the autopilot acts in the map: the depth reading reaches the pectoral offset command
     assert loop.M[L.state_offset[("depth", "out")], L.state_offset[("body", "position")] + 2] != 0
+
+
+@pytest.mark.slow
+def test_the_depth_autopilot_closes_the_loop():
+    """Held, the autopilot leaves depth neutral (Z takes part only in eigenvalue 0 of A, multiplier
+    1); acting, it pulls every mode Z takes part in inside the unit circle; with its gains at 0 the
+    depth multiplier is back at 1.  (docs/derivatives.md's worked example, at a shorter swim.)"""
+    import importlib.util
+    from pathlib import Path
+
+    from robofish.linearize_sampled import sampled_loop
+
+    spec = importlib.util.spec_from_file_location("example", Path(__file__).parents[1] / "docs" / "derivatives-example.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    model = robofish.load("robofish-depth-hold")
+    t = 3.0
+    lin = model.linearize(t, u=example.SWIM)
+    lam, share = example.depth_modes(lin.A, lin.states, 1)[0]
+    assert abs(lam) < 1e-9 and share > 0.99
+    loop = sampled_loop(model.layout, t, u=example.SWIM)
+    modes = example.depth_modes(loop.M, loop.states)
+    assert sum(s for _, s in modes) > 0.9 and all(abs(lam) < 0.95 for lam, _ in modes)
+    off = sampled_loop(model.with_params({"depth.kp": 0, "depth.ki": 0, "depth.kd": 0}).layout, t, u=example.SWIM)
+    lam, share = example.depth_modes(off.M, off.states, 1)[0]
+    assert abs(lam - 1) < 1e-9 and share > 0.99
