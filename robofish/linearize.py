@@ -15,6 +15,7 @@ with the inputs held (x=None), as ``robofish linearize ASSEMBLY --cmd ... --at T
 from __future__ import annotations
 
 import json
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,11 +87,15 @@ class Linearization:
                      note=self.NOTE)
 
 
+_BUILT: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # layout -> {backend: Derivatives}
+
+
 def derivatives(layout, backend: str = "c"):
-    """The layout's :class:`~robofish.codegen.derivatives.Derivatives` (built once per layout)."""
+    """The layout's :class:`~robofish.codegen.derivatives.Derivatives` (built once per layout; kept
+    beside it, not on it, so a layout still pickles for a batch)."""
     from robofish.codegen.derivatives import Derivatives
 
-    cache = layout.__dict__.setdefault("_derivatives", {})
+    cache = _BUILT.setdefault(layout, {})
     if backend not in cache:
         cache[backend] = Derivatives(layout, backend)
     return cache[backend]
@@ -121,8 +126,6 @@ def operating_point(layout, t: float, x=None, u=None, dt: float = 1e-3, seed: in
     if isinstance(x, dict):
         for k, v in x.items():
             sim.set_initial(k, v)
-        x = None
-        sim.t = float(t)
         xx = sim.X[0].copy()
     elif x is None:
         if t > 0:
