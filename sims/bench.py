@@ -360,6 +360,8 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
         for line in format_rows(d):
             _say(line)
 
+    from robofish.codegen.derivatives_bench import say_jvp_cost  # (f): what J·v costs beside f
+    report["derivatives"] = say_jvp_cost(layout, _say)
     ok = {f"default path, one fish >= {TARGETS['default_realtime']:.0f}x real time (median of 5)":
           default["one_fish"]["median_fish_s_per_s"] >= TARGETS["default_realtime"],
           f"default path, N = {n_large} >= {TARGETS['default_n10000']:.0f} fish·s/s (median of 5)":
