@@ -79,3 +79,20 @@ def test_the_binary_carries_libmvecs_kernels_and_needs_no_libmvec_so(fmus, tmp_p
     assert "_ZGV" not in undefined
     versions = subprocess.run(["objdump", "-T", str(lib)], capture_output=True, text=True).stdout
     assert "GLIBC_2.3" not in versions  # no symbol of glibc 2.30 or later (docs/fmu.md)
+
+
+@pytest.mark.skipif(not LANES or not shutil.which("objdump"), reason="needs the lane-packed build and objdump")
+def test_only_the_lane_packed_model_has_avx_instructions_so_the_pick_runs_on_any_x86_64(fmus, tmp_path):
+    lib = tmp_path / "Robofish.so"
+    lib.write_bytes(zipfile.ZipFile(fmus[2]).read("binaries/linux64/Robofish.so"))
+
+    def body(fn):
+        text = subprocess.run(["objdump", "-d", "--no-show-raw-insn", f"--disassemble={fn}", str(lib)],
+                              capture_output=True, text=True).stdout
+        return [ln.split("\t")[-1] for ln in text.splitlines() if ln.startswith(" ") and "\t" in ln]
+
+    for fn in ("rf_model_pick", "rf_fmu_start", "rf_fmu_do_step", "fmi2Instantiate"):
+        ins = body(fn)
+        assert ins and not [i for i in ins if "ymm" in i or i.split()[0] in ("vzeroupper", "vmovsd", "vmovapd")], fn
+    whole = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(lib)], capture_output=True, text=True).stdout
+    assert "ymm" in whole and "_ZGVdN4v_sin_avx2>:" in whole  # the lane-packed model and its kernels are in

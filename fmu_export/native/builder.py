@@ -42,7 +42,8 @@ HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
 #: the C backend's flags (its arithmetic as traced: no fast-math, no FMA contraction), exporting only fmi*
 CFLAGS = (*C_BACKEND_FLAGS, "-shared", "-fvisibility=hidden", "-D_POSIX_C_SOURCE=200809L")
-#: the lane-packed model's extra flags: those of the C simulator's AVX2 build (c_library.vector_flags)
+#: the lane-packed model's extra flags: those of the C simulator's AVX2 build (c_library.vector_flags).
+#: Only rf_model_lanes.c gets them: the pick (rf_models.c) runs on every CPU, so it stays plain x86-64
 LANE_FLAGS = ("-mavx2", "-mfma", "-ffp-contract=off", "-DRF_FMU_LANES")
 #: what the lane-packed model's functions are called beside the portable ones
 LANE_NAMES = ("rf_init", "rf_refresh", "rf_advance_to", "rf_failure_cause")
@@ -147,10 +148,10 @@ def compile_binary(src: Path, sources: list[str], dest: Path, lanes: bool = True
         raise FmuBuildError("--native needs a C compiler (cc or gcc) on PATH")
     mvec = libmvec_archive(cc) if lanes and "rf_model_lanes.c" in sources else None
     if mvec:
-        objs, lane_units = [], {"rf_model_lanes.c", "rf_models.c"}
+        objs = []
         for s in sources:
             obj = src / f"{Path(s).stem}.o"
-            flags = [*CFLAGS, *LANE_FLAGS] if s in lane_units else list(CFLAGS)
+            flags = {"rf_model_lanes.c": [*CFLAGS, *LANE_FLAGS], "rf_models.c": [*CFLAGS, "-DRF_FMU_LANES"]}.get(s, list(CFLAGS))
             proc = subprocess.run([cc, *flags, "-c", "-I", str(src), str(src / s), "-o", str(obj)],
                                   capture_output=True, text=True)
             if proc.returncode:
