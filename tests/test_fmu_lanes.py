@@ -1,5 +1,6 @@
 """The native FMU's two builds of the model: lane-packed (AVX2 + FMA, the C simulator's code) where
 the CPU has the features at run time, portable otherwise or when ROBOFISH_FMU_PORTABLE forces it."""
+import re
 import shutil
 import subprocess
 import zipfile
@@ -77,8 +78,9 @@ def test_the_binary_carries_libmvecs_kernels_and_needs_no_libmvec_so(fmus, tmp_p
     assert "libmvec" not in needed
     undefined = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True).stdout
     assert "_ZGV" not in undefined
-    versions = subprocess.run(["objdump", "-T", str(lib)], capture_output=True, text=True).stdout
-    assert "GLIBC_2.3" not in versions  # no symbol of glibc 2.30 or later (docs/fmu.md)
+    table = subprocess.run(["objdump", "-T", str(lib)], capture_output=True, text=True).stdout
+    versions = {tuple(map(int, v.split("."))) for v in re.findall(r"GLIBC_([0-9.]+)", table)}
+    assert versions and max(versions) < (2, 30), versions  # no libmvec.so (2.35) nor libc-2.34 symbols
 
 
 @pytest.mark.skipif(not LANES or not shutil.which("objdump"), reason="needs the lane-packed build and objdump")
