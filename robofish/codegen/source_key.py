@@ -52,12 +52,14 @@ def source_key(layout, *options) -> str:
         h.update(np.asarray(a, dtype=float).tobytes() + b"|")
     h.update(repr((list(d.inputs), [layout.input_index[n] for n in d.inputs], layout.unit_norm,
                    [(b, type(layout.blocks[b]).__qualname__) for b in layout.order])).encode())
-    for root in sorted({Path(robofish.__file__).parent} | {Path(sys.modules[type(b).__module__].__file__).parent
-                                                           for b in layout.blocks.values()}):
+    # the block classes and the classes they inherit kernels from, wherever their files live
+    classes = {c for b in layout.blocks.values() for c in type(b).__mro__ if c is not object}
+    files = sorted({f for c in classes if (f := getattr(sys.modules.get(c.__module__), "__file__", None))})
+    for root in sorted({Path(robofish.__file__).parent} | {Path(f).parent for f in files}):
         h.update(_tree_digest(root))
-    for f in sorted({sys.modules[type(b).__module__].__file__ for b in layout.blocks.values()}):
-        h.update(Path(f).read_bytes())  # a user block's own file, wherever it lives
-    for cls in sorted({type(b) for b in layout.blocks.values()}, key=lambda c: (c.__module__, c.__qualname__)):
+    for f in files:
+        h.update(Path(f).read_bytes())
+    for cls in sorted(classes, key=lambda c: (c.__module__, c.__qualname__)):
         h.update(_kernels(cls).encode())
     return h.hexdigest()[:24]
 
