@@ -120,3 +120,22 @@ def test_libyaml_parses_as_the_python_parser_and_a_bad_file_gets_the_python_pars
         schema.load(bad)
     monkeypatch.undo()
     assert str(fast.value) == str(slow.value) and str(fast.value).startswith(f"{bad}:")
+
+
+def test_the_key_sees_a_kernels_closure_constants_and_its_inherited_kernels():
+    def make(gain):
+        class Amp:
+            def output(t, x, u, p, y):
+                y.v[0] = gain * u.v
+        return Amp
+
+    assert sk._kernels(make(2.0)) != sk._kernels(make(3.0))
+    assert sk._kernels(make(2.0)) == sk._kernels(make(2.0))  # and no memory address in it
+
+    class Base:
+        def output(t, x, u, p, y):
+            y.v[0] = u.v
+
+    class Child(Base):
+        pass
+    assert Base in Child.__mro__ and "output" in sk._kernels(Base) and "output" not in sk._kernels(Child)
