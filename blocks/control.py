@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.blocks.sensors import Sampled, _wrap
+from robofish.blocks.sensors import Sampled, wrap_angle
 from robofish.framework import Block, Param, Port, State, clip, register, where
 
 DEG = np.pi / 180.0
@@ -100,7 +100,7 @@ class PIDController(Sampled):
 
     def update(self, t, x, u, p, xn, rng):
         dt = self.sample[0]
-        wrap = _wrap if self.angle else _unwrapped
+        wrap = wrap_angle if self.angle else _unwrapped
         primed = x.primed[0] > 0.5
         # first-order low-passes (backward Euler): y += dt / (tau + dt) * (input - y)
         raw = self.measure(u)

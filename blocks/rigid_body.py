@@ -7,6 +7,7 @@ from robofish.framework import Block, Param, Port, State, register
 @register
 class RigidBody(Block):
     summary = "Newton-Euler rigid body with added mass, eqs. 17-24 (quaternion attitude, z down)"
+    roles = ("body",)
     inputs = (
         Port("F", 3, "N", "total external force at the C.M. (body frame)"),
         Port("M", 3, "N*m", "total external moment about the C.M. (body frame)"),

@@ -30,7 +30,7 @@ def _reading(true, bias, std, quantum, z):
     return where(quantum > 0, np.round(v / q) * q, v)
 
 
-def _wrap(angle):
+def wrap_angle(angle):
     """Angle into [-π, π)."""
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -115,9 +115,9 @@ class IMU(Sampled):
     def update(self, t, x, u, p, xn, rng):
         q, w, V, F, m = u.q, u.omega, u.V, u.F, p.mass
         roll, pitch, yaw = euler_from_q(q)
-        xn.attitude[0] = _wrap(_reading(roll, p.attitude_bias[0], p.attitude_std[0], p.attitude_quantum, rng.normal(0)))
+        xn.attitude[0] = wrap_angle(_reading(roll, p.attitude_bias[0], p.attitude_std[0], p.attitude_quantum, rng.normal(0)))
         xn.attitude[1] = _reading(pitch, p.attitude_bias[1], p.attitude_std[1], p.attitude_quantum, rng.normal(1))
-        xn.attitude[2] = _wrap(_reading(yaw, p.attitude_bias[2], p.attitude_std[2], p.attitude_quantum, rng.normal(2)))
+        xn.attitude[2] = wrap_angle(_reading(yaw, p.attitude_bias[2], p.attitude_std[2], p.attitude_quantum, rng.normal(2)))
         # eq. 18 solved for V̇, plus the transport term: the kinematic acceleration in body axes
         w_mV = _cross(w, (m[0] * V[0], m[1] * V[1], m[2] * V[2]))
         w_V = _cross(w, V)

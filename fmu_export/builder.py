@@ -50,7 +50,8 @@ def _rewrite(text: str, pkg: str) -> str:
 def _package_files() -> dict[str, str]:
     """Relative path -> source text of everything the FMU needs from robofish (not yet rewritten)."""
     here = Path(__file__).resolve().parent
-    trees = {"": Path(robofish.__file__).parent, "blocks": Path(robofish.blocks.__file__).parent}
+    trees = {"": Path(robofish.__file__).parent, "blocks": Path(robofish.blocks.__file__).parent,
+             "backends": Path(robofish.__file__).parent / "backends"}
     files = {}
     for sub, root in trees.items():
         for f in sorted(root.glob("*.py")):

@@ -70,7 +70,7 @@ class Model:
 
     def params(self) -> list[dict]:
         """Every parameter as ``robofish params`` lists it (value, unit, bounds, description, source)."""
-        from robofish.cli_params import parameter_table
+        from robofish.layout import parameter_table
 
         return parameter_table(self.layout)
 
@@ -83,7 +83,7 @@ class Model:
 
     def simulate(self, duration: float, cmd: dict | None = None, init: dict | None = None,
                  schedule: list | None = None, members: list | None = None, *, dt: float = 1e-3,
-                 record_dt: float = 0.01, channels=None, integrator: str = "rk4", backend: str = "compiled",
+                 record_dt: float = 0.01, channels=None, integrator: str = "rk4", backend: str = "auto",
                  seed: int = 0, progress: bool = False) -> "Run":
         """Simulate ``duration`` seconds from the assembly's initial state.
 

@@ -35,10 +35,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-import robofish.blocks  # noqa: F401  (registers the block types)
 from robofish import schema, units
 from robofish.errors import AssemblyError
-from robofish.graph import Diagram, Ref, SystemInput, SystemOutput
+from robofish.diagram import Diagram, Ref, SystemInput, SystemOutput
 
 ASSEMBLY_DIR = Path(__file__).resolve().parent.parent / "assemblies"
 _SECTIONS = {"name", "description", "extends", "imports", "blocks", "connections", "inputs", "outputs", "initial"}

@@ -1,7 +1,7 @@
 """``robofish graph ASSEMBLY``: blocks, connections and evaluation order (optionally drawn)."""
 from robofish.assembly import load_layout
 from robofish.cli_params import format_table, parameter_table
-from robofish.graph import describe
+from robofish.layout import describe
 
 
 def add_arguments(p):

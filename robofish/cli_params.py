@@ -7,6 +7,7 @@ import json
 import numpy as np
 
 from robofish.assembly import load_layout
+from robofish.layout import parameter_table  # noqa: F401  (the table lives with the layout)
 
 
 def add_arguments(p):
@@ -14,26 +15,6 @@ def add_arguments(p):
     p.add_argument("--set", nargs="*", action="extend", default=[], metavar="block.param=V",
                    help='parameter values in the YAML syntax, e.g. "hydro3.S=60 cm^2" (repeatable)')
     p.add_argument("--json", action="store_true", help="one JSON list of records instead of a table")
-
-
-def parameter_table(layout) -> list[dict]:
-    """One record per parameter, in block order: name, block type, value (list), unit, bounds,
-    description, source ("file:line", "file:line (= body.mass)", "--set ...", or "default")."""
-    d = layout.diagram
-    par = layout.default_params()
-    rows = []
-    for bname, b in d.blocks.items():
-        for decl in b.params:
-            off = layout.par_offset[(bname, decl.name)]
-            value = par[off:off + decl.size]
-            rows.append({
-                "name": f"{bname}.{decl.name}", "block_type": type(b).__name__,
-                "value": value.tolist() if not decl.scalar else float(value[0]),
-                "unit": decl.unit, "min": decl.bounds[0], "max": decl.bounds[1],
-                "description": decl.description,
-                "source": d.where.get(f"{bname}.{decl.name}", "default").rstrip(": ") or "default",
-            })
-    return rows
 
 
 def format_table(rows) -> str:

@@ -5,9 +5,11 @@ from pathlib import Path
 
 from robofish.assembly import load_layout
 from robofish.commands import check_commands, load_schedule, parse_assignments
-from robofish.io import plot_run, write_csv
+from robofish.io import write_csv
+from robofish.plots import plot_run
 from robofish.pose import apply_pose
-from robofish.simulator import BACKENDS, INTEGRATORS, Simulator
+from robofish import backends
+from robofish.simulator import INTEGRATORS, Simulator
 from robofish import validate as V
 
 CSV_COLUMNS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz",
@@ -24,8 +26,7 @@ def add_arguments(p):
     p.add_argument("--dt", type=V.positive, default=1e-3, help="integration step [s] (default 0.001)")
     p.add_argument("--record-dt", type=V.positive, default=0.01, help="CSV row interval [s] (default 0.01)")
     p.add_argument("--integrator", choices=INTEGRATORS, default="rk4")
-    p.add_argument("--backend", choices=BACKENDS, default="compiled",
-                   help="compiled (numba, default) or numpy (pure-numpy, for debugging)")
+    p.add_argument("--backend", choices=backends.NAMES, type=backends.canonical, default="auto", help=backends.HELP)
     p.add_argument("--set", nargs="*", action="extend", default=[], metavar="block.param=V",
                    help='parameter values in the YAML syntax, e.g. "hydro3.S=60 cm^2" "body.mass[0]=3" (repeatable)')
     p.add_argument("--init", nargs="*", action="extend", default=[], metavar="K=V",

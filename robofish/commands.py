@@ -1,7 +1,6 @@
 """CPG commands and schedules in the user's terms: ``f=1.0 P3=15`` and YAML schedule files."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from robofish.errors import CommandError
@@ -28,12 +27,7 @@ def check_commands(commands: dict, inputs: dict, t: float = 0.0, where: str = ""
     for k, v in commands.items():
         if k not in inputs:
             raise CommandError(f"{where}unknown command '{k}' (commands: {', '.join(inputs)})")
-        si = inputs[k]
-        if not math.isfinite(v):
-            raise CommandError(f"{where}command {k} = {v} at t = {t:g} s is not a finite number")
-        if not si.min <= v <= si.max:
-            raise CommandError(f"{where}command {k} = {v:g} {si.unit} at t = {t:g} s is outside "
-                               f"[{si.min:g}, {si.max:g}] {si.unit}")
+        inputs[k].check(v, t, where, "command")
 
 
 def load_schedule(path, inputs: dict, duration: float | None = None, dt: float | None = None) -> list:

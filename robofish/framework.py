@@ -174,6 +174,9 @@ class Block:
 
     #: one-line summary shown by ``robofish graph`` and in FMU descriptions
     summary: str = ""
+    #: what the tools may find this block by, instead of its type name: ``"body"`` is the rigid body
+    #: whose states ``position``, ``q``, ``V``, ``omega`` are the pose (robofish.pose, the viewer, FMUs)
+    roles: tuple[str, ...] = ()
     inputs: tuple[Port, ...] = ()
     outputs: tuple[Port, ...] = ()
     states: tuple[State, ...] = ()  # continuous
@@ -293,16 +296,29 @@ def jit_kernel(fn: Callable) -> Callable:
 
 @dataclass
 class BlockRegistry:
-    """Block types by the name used in assembly files."""
+    """Block types by the name used in assembly files.  Blocks register themselves when their module
+    is imported; the built-in ones (``providers``) are imported by name at the first look-up, as
+    plugins are (robofish.plugins), so that the layers below the blocks never import them."""
 
     types: dict[str, type] = field(default_factory=dict)
+    providers: tuple = ("robofish.blocks",)
+    _loaded: bool = False
 
     def register(self, cls: type) -> type:
         self.types[cls.__name__] = cls
         return cls
 
     def get(self, name: str) -> type | None:
+        self.load()
         return self.types.get(name)
+
+    def load(self) -> None:
+        """Import the built-in block modules (once)."""
+        if not self._loaded:
+            self._loaded = True
+            import importlib
+            for module in self.providers:
+                importlib.import_module(module)
 
 
 registry = BlockRegistry()

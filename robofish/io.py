@@ -182,10 +182,3 @@ def read_csv(path) -> dict:
             except ValueError:
                 raise RobofishError(f"{path}:{i}: column '{h}' has a non-numeric value '{v}'") from None
     return {h: np.asarray(v) for h, v in cols.items()}
-
-
-def plot_run(*args, **kwargs):
-    """Moved to :func:`robofish.plots.plot_run` (kept here for old imports)."""
-    from robofish.plots import plot_run as plot
-
-    return plot(*args, **kwargs)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robofish import units
-from robofish.graph import Ref
+from robofish.diagram import Ref
 
 #: units a plot or read-out shows instead of the internal ones
 DISPLAY_UNIT = {"rad": "deg", "rad/s": "deg/s"}

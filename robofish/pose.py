@@ -9,11 +9,17 @@ from robofish.errors import RobofishError
 POSE_KEYS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz")
 
 
+def with_role(layout, role: str) -> list[str]:
+    """The blocks that declare ``role`` (Block.roles), in diagram order."""
+    return [n for n, b in layout.blocks.items() if role in getattr(b, "roles", ())]
+
+
 def rigid_body_name(layout) -> str:
-    """The (single) block whose type is RigidBody."""
-    names = [n for n, b in layout.blocks.items() if type(b).__name__ == "RigidBody"]
+    """The (single) block with the role ``body``: the rigid body whose states are the pose."""
+    names = with_role(layout, "body")
     if len(names) != 1:
-        raise RobofishError(f"expected exactly one RigidBody block, found {len(names)}")
+        raise RobofishError(f"expected exactly one block with the role 'body' (a RigidBody), found {len(names)}"
+                            + (f": {', '.join(names)}" if names else ""))
     return names[0]
 
 

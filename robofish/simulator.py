@@ -1,5 +1,6 @@
-"""The simulator: a batch of N members of one diagram, stepped by fixed-step RK4 (numba or numpy) or
-scipy's adaptive ``solve_ivp`` between events (sample hits, input changes).
+"""The simulator: a batch of N members of one diagram, stepped by fixed-step RK4 (on a backend of
+robofish.backends: C, vector C, numba or numpy) or scipy's adaptive ``solve_ivp`` between events
+(sample hits, input changes).
 
 The stepping API serves the CLI, sweeps, the FMU's do_step and the viewer alike::
 
@@ -23,21 +24,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robofish import backends, integrators, noise
 from robofish.errors import CommandError, RobofishError, SimulationError
-from robofish.graph import Layout
-from robofish import integrators, noise
+from robofish.layout import Layout
 
 INTEGRATORS = ("rk4", "adaptive")
 VERSION = 2  # of SimState: 2 = counter-based noise (seeds + sample counters)
+#: what an exported Python FMU can carry inside (robofish.fmu_export); a simulator takes
+#: robofish.backends.NAMES
 BACKENDS = ("compiled", "numpy", "c", "simd")
-
-
-def _has_numba() -> bool:
-    try:
-        import numba  # noqa: F401
-        return True
-    except ImportError:  # pragma: no cover
-        return False
 
 
 @dataclass
@@ -114,36 +109,24 @@ class Simulator:
     _deferred = False  # inside changing(): signals are recomputed once, at its end
 
     def __init__(self, layout: Layout, batch: int = 1, dt: float = 1e-3, integrator: str = "rk4",
-                 backend: str = "compiled", seed: int = 0, rtol: float = 1e-9, atol: float = 1e-12):
+                 backend: str = "auto", seed: int = 0, rtol: float = 1e-9, atol: float = 1e-12):
         if integrator not in INTEGRATORS:
             raise RobofishError(f"unknown integrator '{integrator}' (choose from {', '.join(INTEGRATORS)})")
-        if backend not in BACKENDS:
-            raise RobofishError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
         if not (dt > 0 and math.isfinite(dt)):
             raise RobofishError(f"step size dt must be positive, got {dt}")
         if batch < 1:
             raise RobofishError(f"batch must be >= 1, got {batch}")
-        if backend == "compiled" and not _has_numba():  # pragma: no cover
-            backend = "numpy"
         self.layout = layout
         self.N = int(batch)
         self.dt = float(dt)
         self.integrator = integrator
-        self.backend = backend
         self.seed = int(seed)
         self.rtol, self.atol = rtol, atol
         self._unit_norm = np.array(layout.unit_norm, dtype=np.int64).reshape(-1, 2)
-        self._np_outputs, self._np_rhs = layout.glue(compiled=False)
-        if backend == "compiled":
-            self._c_outputs, self._c_rhs, self._c_advance, self._c_all_outputs = layout.glue(compiled=True)
-        elif backend == "c":  # the diagram generated as C (robofish.codegen.c), same batch contract
-            from robofish.codegen.c_library import batch_library
-            lib = batch_library(layout)
-            self._c_advance, self._c_all_outputs = lib.advance, lib.all_outputs
-        elif backend == "simd":  # the same C, several members per vector instruction (robofish.codegen.c_simd)
-            from robofish.codegen.simd_batch import simd_batch
-            lib = simd_batch(layout)
-            self._c_advance, self._c_all_outputs = lib.advance, lib.all_outputs
+        # the numpy glue serves the adaptive integrator and the divergence diagnosis on every backend
+        self._np_outputs, self._np_rhs = layout.glue()
+        self._backend = backends.prepare(layout, backend, self.N)
+        self.backend = self._backend.name
         self._samplers = [(name, layout.blocks[name]) for name in layout.discrete_blocks]
         self._block_keys = {name: noise.block_key(name) for name, _ in self._samplers}
         self._externals = [(name, b) for name, b in layout.blocks.items() if b.external]
@@ -207,14 +190,7 @@ class Simulator:
         d = self.layout.diagram
         if name not in d.inputs:
             raise CommandError(f"unknown input '{name}' (inputs: {', '.join(d.inputs)})")
-        si = d.inputs[name]
-        v = np.broadcast_to(np.asarray(value, dtype=float), (self.N,))
-        if not np.all(np.isfinite(v)):
-            raise CommandError(f"input {name} = {value!r} at t = {self.t:g} s is not a finite number")
-        if np.any(v < si.min) or np.any(v > si.max):
-            bad = v[(v < si.min) | (v > si.max)][0]
-            raise CommandError(f"input {name} = {bad:g} {si.unit} at t = {self.t:g} s is outside "
-                               f"[{si.min:g}, {si.max:g}] {si.unit}")
+        v = np.broadcast_to(d.inputs[name].check(value, self.t), (self.N,))
         self.U[:, self.layout.input_column[name]] = v
         self._refresh()
 
@@ -232,9 +208,8 @@ class Simulator:
             arr = arr.reshape(self.N, -1)
             rows = np.stack([decl.check(r, f"{key.split('.')[0]}.") for r in arr])
         self.PAR[:, off:off + decl.size] = rows
-        for (bname, pname), (ref, _) in self.layout.diagram.bindings.items():
-            if f"{ref.block}.{ref.port}" == key:  # bound parameters follow (mass: = body.mass)
-                self.set_param(f"{bname}.{pname}", self.get_param(key)[:, ref.start:ref.stop])
+        for follower, start, stop in self.layout.followers.get(key, ()):  # bound: mass: = body.mass
+            self.set_param(follower, self.get_param(key)[:, start:stop])
         self._refresh()
 
     def get_param(self, key: str) -> np.ndarray:
@@ -285,11 +260,7 @@ class Simulator:
             return
         L = self.layout
         L.inputs_to_signals(self.U, self.Y)
-        if self.backend != "numpy":
-            self._c_all_outputs(self.t, self.X, self.Y, self.PAR)
-        else:
-            with np.errstate(all="ignore"):
-                self._np_outputs(self.t, self.X.T, self.Y.T, self.PAR.T)
+        self._backend.all_outputs(self.t, self.X, self.Y, self.PAR)
 
     # ------------------------------------------------------------------------- stepping
     def advance_to(self, t_end: float, events_at_end: bool = True):
@@ -386,7 +357,7 @@ class Simulator:
             period, offset = b.sample
             if offset + self._next_hit[name] * period <= self.t + 1e-9 * self.dt:
                 updated = True
-                x, u, p, _ = L.block_views(name, self.X.T, self.Y.T, self.PAR.T)
+                x, u, p = L.block_views(name, {"x": self.X.T, "y": self.Y.T, "par": self.PAR.T}, ("x", "u", "p"))
                 slices = [slice(L.state_offset[(name, s.name)], L.state_offset[(name, s.name)] + s.size)
                           for s in b.discrete_states]
                 xn = b.discrete_type()(*[self.X[:, sl].T.copy() for sl in slices])
@@ -442,15 +413,8 @@ class Simulator:
                 rec, probe, every, base = recorder["rec"], recorder["probe"], recorder["every"], 0
             else:
                 rec, probe, every, base = None, None, 0, 0
-            if self.backend != "numpy":
-                if rec is None:
-                    rec, probe = np.empty((1, 1, 1)), np.empty(0, dtype=np.int64)
-                self._c_advance(t0, dt, n, self.X, self.Y, self.PAR, self._unit_norm, self.failed,
-                                self.fail_time, rec, probe, k0, every, base)
-            else:
-                integrators.advance_numpy(self._np_outputs, self._np_rhs, t0, dt, n, self.X, self.Y, self.PAR,
-                                          self.layout.unit_norm, self.failed, self.fail_time,
-                                          rec, probe, k0, every, base)
+            self._backend.advance(t0, dt, n, self.X, self.Y, self.PAR, self._unit_norm, self.failed,
+                                  self.fail_time, rec, probe, k0, every, base)
         self.t = t0 + n * dt
         for b in np.flatnonzero(self.failed & ~before):
             self._failures.append(Failure(int(b), float(self.fail_time[b]),
@@ -512,7 +476,7 @@ class Simulator:
             with np.errstate(all="ignore"):
                 for bname in L.order:
                     b = L.blocks[bname]
-                    xv, u, p, yv = L.block_views(bname, xs, y, par)
+                    xv, u, p, yv = L.block_views(bname, {"x": xs, "y": y, "par": par})
                     if b.outputs:
                         type(b).output(tt, xv, u, p, yv)
                         for port in b.outputs:
@@ -522,10 +486,8 @@ class Simulator:
                 for bname in L.order:
                     b = L.blocks[bname]
                     if b.states:
-                        xv, u, p, _ = L.block_views(bname, xs, y, par)
-                        DX = b.tuple_types()[4]
-                        dxv = DX(*[k[L.state_offset[(bname, s.name)]:L.state_offset[(bname, s.name)] + s.size]
-                                   for s in b.states])
+                        xv, u, p, dxv = L.block_views(bname, {"x": xs, "y": y, "par": par, "dx": k},
+                                                      ("x", "u", "p", "dx"))
                         type(b).derivative(tt, xv, u, p, dxv)
                         if not np.all(np.isfinite(k)):
                             return f"derivative of {bname} ({type(b).__name__})"

@@ -112,7 +112,7 @@ def _say(*a):
 
 
 # ---------------------------------------------------------------------------------- parts
-def one_fish(layout, duration: float, repeats: int, backend: str = "compiled") -> dict:
+def one_fish(layout, duration: float, repeats: int, backend: str = "auto") -> dict:
     from robofish.simulator import Simulator
 
     t0 = time.perf_counter()
@@ -170,7 +170,7 @@ def grid_members(n: int) -> list[dict]:
              "P1": float(rng.uniform(0, 20)), "P2": float(rng.uniform(0, 20))} for _ in range(n)]
 
 
-def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str = "compiled") -> dict:
+def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str = "auto") -> dict:
     from robofish.sims.runner import run_batch
 
     members = grid_members(n)

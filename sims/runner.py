@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robofish.backends import resolve as resolve_backend
 from robofish.errors import CommandError, RobofishError
 from robofish.simulator import Failure, Result, Simulator
 
@@ -233,7 +234,7 @@ def _chunks(n: int, size: int):
 
 
 def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record_dt=0.05, channels=None,
-              schedule=None, init=None, overrides=(), backend="compiled", scheduler=None, chunk_size=None,
+              schedule=None, init=None, overrides=(), backend="auto", scheduler=None, chunk_size=None,
               progress=True, seed=0, integrator="rk4", out=None) -> Result:
     """Simulate every member for ``duration`` s; one :class:`Result` with N = len(members), in order.
 
@@ -250,6 +251,7 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
     if not (duration > 0 and math.isfinite(duration)):
         raise RobofishError(f"duration must be a positive number of seconds, got {duration}")
     n = len(members)
+    backend = resolve_backend(backend, n)  # once for the whole batch: every chunk runs the same code
     size = int(chunk_size) if chunk_size else default_chunk_size(n)
     if size < 1:
         raise RobofishError(f"chunk_size must be >= 1, got {chunk_size}")

@@ -22,7 +22,7 @@ import numpy as np
 
 from robofish.errors import RobofishError
 from robofish.sims.metrics import METRICS, summarize
-from robofish.simulator import BACKENDS
+from robofish import backends
 
 CHANNELS = ["X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wz"]
 DEFAULT_METRICS = ["Vx", "Vz", "turn_rate", "turn_radius", "climb_rate", "pitch_mean", "roll_mean"]
@@ -163,7 +163,7 @@ class PartResult:
 
 
 def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.0, record_dt=0.05,
-              progress=True, scheduler=None, backend="compiled") -> list[PartResult]:
+              progress=True, scheduler=None, backend="auto") -> list[PartResult]:
     """Every member of every part in ONE batch; metrics per member."""
     from robofish.sims.runner import run_batch
 
@@ -428,9 +428,7 @@ def add_arguments(p):
     p.add_argument("--duration", type=V.positive, help="simulated time per member [s] (default 40, quick 15)")
     p.add_argument("--scheduler", help="run on dask: 'local' (a LocalCluster here) or tcp://host:port "
                    "(default: in-process, both cores; identical results)")
-    p.add_argument("--backend", choices=BACKENDS, default="compiled",
-                   help="compiled (numba, default), simd (vector C, several fish per instruction, ~5x faster; "
-                        "needs gcc), c (one member at a time in C) or numpy")
+    p.add_argument("--backend", choices=backends.NAMES, type=backends.canonical, default="auto", help=backends.HELP)
     p.add_argument("--out", required=True, type=V.output_dir, help="output directory (tidy CSV and plots)")
     p.add_argument("--quiet", action="store_true")
 

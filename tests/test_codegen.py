@@ -4,7 +4,8 @@ import pytest
 
 from robofish.assembly import load_layout
 from robofish.codegen import CodegenError
-from robofish.codegen.c import ModelLibrary, model_sources
+from robofish.codegen.c import model_sources
+from robofish.codegen.c_library import ModelLibrary
 from robofish.codegen.trace import evaluate, trace_layout
 from robofish.framework import Block, Param, Port, State, register
 from robofish.graph import Diagram

@@ -66,12 +66,14 @@ def test_numpy_and_compiled_paths_agree(layout):
 def test_batch_members_equal_single_runs(layout):
     f = np.array([0.8, 1.2, 1.6])
     O3 = np.array([0.0, 20.0, -30.0])
-    batch = Simulator(layout, batch=3)
+    # on one backend, bit for bit (auto runs a batch on the vector C and one member on the C backend,
+    # which agree to rounding only: tests/test_backends.py)
+    batch = Simulator(layout, batch=3, backend="numba")
     batch.set_inputs(f=f, P3=15, O3=O3)
     batch.set_param("hydro3.S", np.array([0.008, 0.009, 0.01]))
     rb = batch.simulate(3.0)
     for b in range(3):
-        one = Simulator(layout)
+        one = Simulator(layout, backend="numba")
         one.set_inputs(f=f[b], P3=15, O3=O3[b])
         one.set_param("hydro3.S", [0.008, 0.009, 0.01][b])
         np.testing.assert_array_equal(one.simulate(3.0).data[:, 0], rb.data[:, b])

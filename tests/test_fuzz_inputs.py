@@ -193,7 +193,7 @@ def test_bad_numeric_options_are_refused_before_any_work(tmp_path, no_long_work,
             rc, _, err = run_guarded(argv)
             assert_clean(rc, err, argv)
             assert rc == 2, f"robofish {' '.join(map(str, argv))} was accepted"
-            assert opt in err or "argument" in err or "expected" in err, err
+            assert opt in err, f"robofish {' '.join(map(str, argv))}: the error does not name {opt}: {err}"
         argv = base + [opt, "1", opt, "2"]
         rc, _, err = run_guarded(argv)
         assert rc == 2 and "given twice" in err, (argv, err)

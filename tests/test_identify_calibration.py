@@ -46,16 +46,17 @@ def test_variant_reproduces_the_recorded_fig9a_speeds():
     changed = _changed_params()
     assert set(changed) == {s for r in RESULT["stages"] if r["stage"] == RESULT["shipped_stage"]
                             for p in r["params"] for s in p["slots"]}
-    res = run_batch("robofish", [{**calibrate.ASCEND, **changed}], calibrate.DURATION, record_dt=0.02,
-                    channels=["Vx", "Vz"], progress=False)
+    # member 0: the shipped variant's values; member 1: the printed set (one run, one compile)
+    res = run_batch("robofish", [{**calibrate.ASCEND, **changed}, dict(calibrate.ASCEND)], calibrate.DURATION,
+                    record_dt=0.02, channels=["Vx", "Vz"], progress=False)
     sel = (res.t >= calibrate.WINDOW[0] - 1e-9) & (res.t <= calibrate.WINDOW[1] + 1e-9)
+    hits = []
     for c in ("Vx", "Vz"):
-        model = float(res[c][sel, 0].mean())
-        recorded = RESULT["targets"][c]["model_calibrated"]
-        assert abs(model - recorded) < 2e-4, (c, model, recorded)   # YAML rounding to 6 digits only
-        # the record's claim "reached" matches the numbers themselves
-        hit = abs(model - RESULT["targets"][c]["paper_simulated"]) <= 2 * RESULT["targets"][c]["sigma"]
-        assert hit or not RESULT["reached"]
-    printed = RESULT["targets"]["Vx"]["model_printed"]
-    assert abs(printed) < 0.01  # the printed set is the slow model docs/model.md describes
-    assert np.isfinite(RESULT["checks"]["calibrated"]["fig9a_Vx"])
+        model, printed = (float(res[c][sel, m].mean()) for m in (0, 1))
+        target = RESULT["targets"][c]
+        assert abs(model - target["model_calibrated"]) < 2e-4, (c, model, target)   # YAML rounding to 6 digits only
+        assert abs(printed - target["model_printed"]) < 2e-4, (c, printed, target)
+        assert abs(printed) < 0.01  # the printed set is the slow model docs/model.md describes
+        hits.append(abs(model - target["paper_simulated"]) <= 2 * target["sigma"])
+    # the record's claim "reached" is what the recomputed speeds say, both ways
+    assert RESULT["reached"] == all(hits), (RESULT["reached"], hits)

@@ -302,7 +302,7 @@ def test_batch_member_b_is_the_single_run_with_seed_s_plus_b(depth_layout):
 def test_the_generated_c_model_draws_the_same_noise_per_member(depth_layout):
     """The one-member C model (codegen, what a native FMU runs) traces the same update kernels and
     draws from the same generator: member b of a batch seeded s equals the C model seeded s + b."""
-    codegen = pytest.importorskip("robofish.codegen.c")
+    codegen = pytest.importorskip("robofish.codegen.c_library")
     names = ["imu_yaw", "imu_wz", "imu_ax", "pressure", "cam_X", "kf_X", "O_pect", "Z"]
     model = codegen.ModelLibrary(depth_layout)
     sim = Simulator(depth_layout, batch=2, seed=8)

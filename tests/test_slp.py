@@ -4,7 +4,8 @@ import pytest
 
 from robofish.assembly import load_layout
 from robofish.codegen import slp
-from robofish.codegen.c import VECTOR_CALLS, batch_library, model_sources, ordered_nodes, vector_flags
+from robofish.codegen.c import VECTOR_CALLS, model_sources, ordered_nodes, vector_flags
+from robofish.codegen.c_library import batch_library
 from robofish.codegen.step import rk4_step
 from robofish.codegen.trace import Expr, evaluate, trace_layout
 from robofish.framework import Block, Port, State, clip, register, where

@@ -51,7 +51,7 @@ class ViewerApp:
     """``ViewerApp(layout).start()`` serves the scene; ``stop()`` ends the thread and the server."""
 
     def __init__(self, layout, *, host: str = "127.0.0.1", port: int = 8080, replay: str | None = None,
-                 fps: float = 30.0, dt: float = 1e-3, backend: str = "compiled", verbose: bool = False,
+                 fps: float = 30.0, dt: float = 1e-3, backend: str = "auto", verbose: bool = False,
                  forces: bool = False, axes: bool = False, commands: dict | None = None):
         import viser  # imported here so `robofish --help` stays fast
 

@@ -1,54 +1,14 @@
-"""Build and load the C backend's code: the compiler call and its cache, and ctypes wrappers of the
+"""Build and load the C backend's code (compiled by robofish.codegen.toolchain): ctypes wrappers of the
 batch library (``Simulator(backend="c")``) and of the one-member model (what a native FMU runs)."""
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from robofish.codegen import CodegenError
-from robofish.io import cache_dir
-
-#: the C backend's flags: no fast-math, no FMA contraction (-std=c99 implies -ffp-contract=off)
-CFLAGS = ["-O2", "-fno-math-errno", "-fPIC", "-std=c99"]
-
-
-def _dim(n: int) -> int:  # C arrays of the model struct have at least one element
-    return max(int(n), 1)
-
-def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -> Path:
-    """Compile ``files`` (name -> text; the .c ones are compiled) into a cached shared library."""
-    flags = list(CFLAGS if flags is None else flags)
-    h = hashlib.sha256(" ".join(flags + list(libs)).encode())
-    for name, text in sorted(files.items()):
-        h.update(name.encode() + b"\0" + text.encode() + b"\0")
-    out = cache_dir("c") / f"{tag}_{h.hexdigest()[:20]}.so"
-    if out.exists():
-        return out
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, text in files.items():
-            Path(tmp, name).write_text(text)
-        cc = os.environ.get("CC", "cc")
-        srcs = [str(Path(tmp, n)) for n in files if n.endswith(".c")]
-        lib = Path(tmp, "lib.so")
-        try:
-            res = subprocess.run([cc, *flags, "-shared", "-o", str(lib), *srcs, *libs],
-                                 capture_output=True, text=True)
-        except FileNotFoundError:
-            raise CodegenError(f"no C compiler ('{cc}') found: the C backend needs gcc or cc") from None
-        if res.returncode:
-            first = next((l for l in res.stderr.splitlines() if "error" in l), res.stderr.strip()[:300])
-            raise CodegenError(f"the generated C does not compile: {first}")
-        tmp_out = out.with_suffix(f".{os.getpid()}.tmp")
-        tmp_out.write_bytes(lib.read_bytes())  # the temporary folder may be on another file system
-        os.replace(tmp_out, out)
-    return out
-
+from robofish.codegen.c import model_fields, model_sources
+from robofish.codegen.toolchain import compile_shared, vector_flags
 
 _P = ctypes.POINTER
 _D, _I64 = ctypes.c_double, ctypes.c_int64
@@ -92,21 +52,10 @@ class BatchLibrary:
 _LIBS: dict = {}
 
 
-def vector_flags():
-    """(compiler flags, libraries) for grouped libmvec calls on this CPU, or None without AVX2 + FMA.
-    FMA contraction stays off: the arithmetic is the kernels' own, only libmvec's last ulp differs."""
-    from robofish.codegen.simd_batch import cpu_flags
-    if not {"avx2", "fma"} <= cpu_flags():
-        return None
-    return CFLAGS + ["-mavx2", "-mfma", "-ffp-contract=off"], ["-lmvec", "-lm"]
-
-
 def batch_library(layout) -> BatchLibrary:
     """The layout compiled as a batch library (cached on disk by source hash, and per layout): one
     member at a time; where the CPU has AVX2 + FMA its isomorphic parts run in 4-lane vectors
     (robofish.codegen.slp) and its remaining independent libm calls four at a time."""
-    from robofish.codegen.c import model_sources
-
     lib = _LIBS.get(id(layout))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
@@ -122,14 +71,10 @@ class ModelLibrary:
 
     def __init__(self, layout):
         self.layout = L = layout
-        nu, ns = len(L.diagram.inputs), len(L.discrete_blocks)
+        types = {"double": _D, "int64_t": _I64, "uint64_t": ctypes.c_uint64, "int": ctypes.c_int}
 
-        class State(ctypes.Structure):
-            _fields_ = [("t", _D), ("dt", _D), ("x", _D * _dim(L.x_size)), ("y", _D * _dim(L.y_size)),
-                        ("par", _D * _dim(L.par_size)), ("u", _D * _dim(nu)), ("next_hit", _I64 * _dim(ns)),
-                        ("seed", ctypes.c_uint64), ("failed", ctypes.c_int), ("fail_time", _D)]
-
-        from robofish.codegen.c import model_sources
+        class State(ctypes.Structure):  # rf_model, from the same description as rf_model.h
+            _fields_ = [(name, types[ctype] * n if n else types[ctype]) for name, ctype, n, _ in model_fields(L)]
 
         self.State = State
         self.path = compile_shared(model_sources(layout), tag="model")

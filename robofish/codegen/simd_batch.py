@@ -4,7 +4,7 @@
 (robofish.integrators.advance, all_outputs): arrays (N, size) with the batch axis leading.  They pack
 the members into structure-of-arrays chunks of W (the last chunk padded with copies of the last
 member), call the C driver and unpack.  The shared object is compiled once per diagram and
-flags into the C backend's cache (robofish.codegen.c_library.compile_shared: ``$ROBOFISH_CACHE/c``,
+flags into the C backend's cache (robofish.codegen.toolchain.compile_shared: ``$ROBOFISH_CACHE/c``,
 default ``~/.cache/robofish/c``).
 """
 from __future__ import annotations
@@ -15,21 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from robofish.codegen.toolchain import compile_shared, cpu_flags  # noqa: F401  (cpu_flags: read here)
 from robofish.errors import RobofishError
 
 _BASE_FLAGS = ["-O3", "-fopenmp", "-fno-math-errno", "-fno-trapping-math", "-fno-tree-pre", "-fPIC"]
 _LIBS = ("-lmvec", "-lm")
 _LOADED: dict = {}
-
-
-def cpu_flags() -> set:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
 
 
 def vector_isa(width: int | None = None) -> tuple[int, list]:
@@ -55,8 +46,6 @@ def vector_isa(width: int | None = None) -> tuple[int, list]:
 
 def build(source: str, flags: list, tag: str) -> Path:
     """The shared object of ``source`` (compiled once into the C backend's cache)."""
-    from robofish.codegen.c_library import compile_shared
-
     return compile_shared({f"{tag}.c": source}, flags=flags, libs=_LIBS, tag=tag)
 
 

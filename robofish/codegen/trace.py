@@ -7,7 +7,7 @@ constants unroll; ``where`` becomes a select.  What the kernel rules forbid show
 naming the block, the kernel and the line: a Python ``if`` on a value calls ``Expr.__bool__``, an
 unsupported numpy function reaches ``__array_function__``.
 
-:func:`trace_layout` traces a whole :class:`~robofish.graph.Layout` the way its glue evaluates it: block
+:func:`trace_layout` traces a whole :class:`~robofish.layout.Layout` the way its glue evaluates it: block
 outputs in evaluation order (an input reads the expression of the output it is wired to, so the
 diagram becomes one graph over the leaves ``x``, ``par``, ``t`` and the system-input signals), then the
 continuous-state derivatives, then each sampled block's update (whose inputs are the refreshed signals).
@@ -377,23 +377,13 @@ def _call(bname, block, kind, fn, *args):
                            f"{at}{why}") from None
 
 
-def _vec(kind, off, size, scalar, get):
-    if scalar:
-        return get(off)
-    return ExprVec([get(off + i) for i in range(size)], kind)
-
-
 def _views(layout, bname, yget):
-    b = layout.blocks[bname]
-    X, U, P, Y, DX = b.tuple_types()
-    states = tuple(b.states) + tuple(b.discrete_states)
-    x = X(*[_vec(s.name, layout.state_offset[(bname, s.name)], s.size, False, lambda i: leaf("x", i))
-            for s in states]) if states else X(0.0)
-    u = U(*[_vec(q.name, layout.in_source[(bname, q.name)], q.size, q.scalar, yget)
-            for q in b.inputs]) if b.inputs else U(0.0)
-    p = P(*[_vec(q.name, layout.par_offset[(bname, q.name)], q.size, q.scalar, lambda i: leaf("par", i))
-            for q in b.params]) if b.params else P(0.0)
-    return x, u, p
+    """The kernel arguments (x, u, p) of one block as symbolic vectors (the layout's one builder)."""
+    get = {"x": lambda i: leaf("x", i), "y": yget, "par": lambda i: leaf("par", i)}
+
+    def view(arr, off, size, scalar, name):
+        return get[arr](off) if scalar else ExprVec([get[arr](off + i) for i in range(size)], name)
+    return layout.kernel_args(bname, view, ("x", "u", "p"))
 
 
 def trace_layout(layout, updates: bool = True) -> DiagramTrace:

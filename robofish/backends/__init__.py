@@ -1,0 +1,181 @@
+"""Backends: how a layout's evaluation runs over a batch, behind one protocol, chosen here and only here.
+
+Every backend gives the simulator two calls on arrays (N, size) with the batch axis leading (the
+contract of :mod:`robofish.integrators`): ``advance`` (fixed-step RK4 with recording and divergence
+detection) and ``all_outputs`` (every signal from the states, inputs and parameters).  ``prepare()``
+builds what the backend needs (numba compile, C compile); it is idempotent and cached per layout, so
+a caller can run it first as its own step (a progress line) and the simulator's build is then free.
+
+=========  ==================================================================================
+``auto``   the default: ``c`` for one member, ``simd`` for a batch, when a working C compiler is
+           found (robofish.codegen.toolchain); else ``numba``; else ``numpy`` (one line says so)
+``c``      the diagram generated as C, one member at a time (robofish.codegen.c)
+``simd``   the same C, several members per vector instruction (robofish.codegen.c_simd)
+``numba``  the glue compiled by numba (``compiled`` is its older name)
+``numpy``  the glue as Python over the whole batch per array operation (no build)
+=========  ==================================================================================
+"""
+from __future__ import annotations
+
+import sys
+from typing import Protocol
+
+import numpy as np
+
+from robofish.errors import RobofishError
+
+#: the names a user can give (``compiled`` is accepted too: the numba backend's older name)
+NAMES = ("auto", "c", "simd", "numba", "numpy")
+ALIASES = {"compiled": "numba"}
+HELP = ("how the diagram runs: auto (default: C for one member, vector C for batches when a C compiler "
+        "is found, else numba, else numpy), c, simd, numba or numpy")
+
+
+class Backend(Protocol):
+    name: str
+
+    def prepare(self) -> "Backend": ...
+
+    def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
+                rec_base) -> None: ...
+
+    def all_outputs(self, t, X, Y, PAR) -> None: ...
+
+
+# ------------------------------------------------------------------------------ the backends
+class NumpyBackend:
+    """The glue as Python on transposed arrays (size, N): the whole batch per array operation."""
+
+    name = "numpy"
+
+    def __init__(self, layout):
+        self.layout = layout
+
+    def prepare(self):
+        self.outputs, self.rhs = self.layout.glue()
+        return self
+
+    def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
+                rec_base):
+        from robofish import integrators
+        integrators.advance_numpy(self.outputs, self.rhs, t0, dt, n_steps, X, Y, PAR, self.layout.unit_norm,
+                                  failed, fail_time, rec, probe, step0, rec_every, rec_base)
+
+    def all_outputs(self, t, X, Y, PAR):
+        with np.errstate(all="ignore"):
+            self.outputs(t, X.T, Y.T, PAR.T)
+
+
+class _Compiled:
+    """A backend whose build gives (advance, all_outputs) on (N, size) arrays."""
+
+    name = ""
+
+    def __init__(self, layout):
+        self.layout = layout
+        self._advance = None
+
+    def prepare(self):
+        if self._advance is None:
+            self._advance, self._all_outputs = self._build()
+        return self
+
+    def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
+                rec_base):
+        if rec is None:  # compiled code takes arrays: an empty record
+            rec, probe = np.empty((1, 1, 1)), np.empty(0, dtype=np.int64)
+        self._advance(t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
+                      rec_base)
+
+    def all_outputs(self, t, X, Y, PAR):
+        self._all_outputs(t, X, Y, PAR)
+
+
+class NumbaBackend(_Compiled):
+    name = "numba"
+
+    def _build(self):
+        from robofish.backends.numba_glue import compiled_glue
+        _, _, advance, all_outputs = compiled_glue(self.layout)
+        return advance, all_outputs
+
+
+class CBackend(_Compiled):
+    name = "c"
+
+    def _build(self):
+        from robofish.codegen.c_library import batch_library
+        lib = batch_library(self.layout)
+        return lib.advance, lib.all_outputs
+
+
+class SimdBackend(_Compiled):
+    name = "simd"
+
+    def _build(self):
+        from robofish.codegen.simd_batch import simd_batch
+        lib = simd_batch(self.layout)
+        return lib.advance, lib.all_outputs
+
+
+_KINDS = {"numpy": NumpyBackend, "numba": NumbaBackend, "c": CBackend, "simd": SimdBackend}
+
+
+# ------------------------------------------------------------------------------ the choice
+def canonical(name: str) -> str:
+    """A backend's name as robofish.backends.NAMES spells it (``compiled`` -> ``numba``): an argparse type."""
+    return ALIASES.get(name, name)
+
+
+def has_numba() -> bool:
+    """numba is installed and imports (an extra: ``pip install 'robofish[numba]'``).  Asked only when
+    the numba backend is wanted, which imports it anyway."""
+    try:
+        import numba  # noqa: F401
+        return True
+    except ImportError:
+        return False
+
+
+_SAID: set = set()
+
+
+def _say(line: str) -> None:
+    """A fallback's one line, once per process, on stderr."""
+    if line not in _SAID:
+        _SAID.add(line)
+        print(f"robofish: {line}", file=sys.stderr)
+
+
+def resolve(name: str = "auto", batch: int = 1) -> str:
+    """The backend ``name`` stands for: a forced one as given (``compiled`` -> ``numba``), ``auto`` by
+    what this machine has (saying so in one line when it falls back)."""
+    name = ALIASES.get(name, name)
+    if name not in NAMES:
+        raise RobofishError(f"unknown backend '{name}' (choose from {', '.join(NAMES)})")
+    if name == "numba" and not has_numba():
+        raise RobofishError("backend numba: numba is not installed (pip install 'robofish[numba]'), "
+                            "choose auto, c, simd or numpy")
+    if name != "auto":
+        return name
+    from robofish.codegen.toolchain import c_compiler, missing_reason
+    if c_compiler() is not None:
+        return "c" if batch == 1 else "simd"
+    if has_numba():
+        _say(f"{missing_reason()}: using numba")
+        return "numba"
+    _say(f"{missing_reason()} and numba is not installed: using numpy")
+    return "numpy"
+
+
+_PREPARED: dict = {}
+
+
+def prepare(layout, name: str = "auto", batch: int = 1) -> Backend:
+    """The backend ``name`` of ``layout``, built (once per layout and backend in this process)."""
+    kind = resolve(name, batch)
+    key = (id(layout), kind)
+    hit = _PREPARED.get(key)
+    if hit is None or hit[0] is not layout:
+        hit = _PREPARED[key] = (layout, _KINDS[kind](layout).prepare())
+    return hit[1]

@@ -1,0 +1,49 @@
+"""The numba backend's build: the layout's glue source and the RK4 entry points written to a file in
+the cache (so numba caches their machine code across processes) and njit-ed, the kernels inlined."""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+from robofish.framework import jit_kernel
+
+
+def _kernel_fingerprint(layout) -> str:
+    h = hashlib.sha256(layout.source.encode())
+    for mod in sorted({sys.modules[type(b).__module__].__file__ for b in layout.blocks.values()}
+                      | {sys.modules[m].__file__ for m in ("robofish.framework", "robofish.integrators", __name__)}):
+        h.update(Path(mod).read_bytes())
+    return h.hexdigest()[:20]
+
+
+def compiled_glue(layout):
+    """(outputs, rhs, advance, all_outputs), all compiled, for ``layout`` (once per process)."""
+    import numba
+    from robofish import integrators
+    from robofish.io import cache_dir
+
+    ns = layout.glue_namespace(jit_kernel)
+    key = _kernel_fingerprint(layout)
+    path = cache_dir("glue") / f"glue_{key}.py"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(layout.source + integrators.compiled_entry_points())
+        os.replace(tmp, path)
+    modname = f"robofish_glue_{key}"
+    if modname in sys.modules:
+        mod = sys.modules[modname]
+        return mod.outputs, mod.rhs, mod.advance, mod.all_outputs
+    spec = importlib.util.spec_from_file_location(modname, path)
+    mod = importlib.util.module_from_spec(spec)
+    mod.__dict__.update(ns)
+    sys.modules[modname] = mod  # numba's cache re-imports the module of a cached function
+    spec.loader.exec_module(mod)
+    # error_model="numpy": a division by zero gives inf/nan (caught as a divergence, as on the numpy
+    # path) instead of raising inside compiled code, and drops a check from every division
+    for name in ("outputs", "rhs", "all_outputs"):  # callees first: callers see them compiled
+        setattr(mod, name, numba.njit(cache=True, error_model="numpy")(getattr(mod, name)))
+    mod.advance = numba.njit(cache=True, parallel=True, error_model="numpy")(mod.advance)
+    return mod.outputs, mod.rhs, mod.advance, mod.all_outputs

@@ -1,0 +1,126 @@
+"""The C toolchain: which compiler there is (probed once, cached by its identity), the flags, and the
+compile of generated sources into a cached shared library.  Imports no other module of
+robofish.codegen (only its package's error class), so every C backend can use it without a circle."""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from robofish.codegen import CodegenError
+from robofish.io import cache_dir
+
+#: the C backend's flags: no fast-math, no FMA contraction (-std=c99 implies -ffp-contract=off)
+CFLAGS = ["-O2", "-fno-math-errno", "-fPIC", "-std=c99"]
+_PROBE_SOURCE = "int rf_probe(void) { return 42; }\n"
+
+
+class ToolchainError(CodegenError):
+    """No working C compiler, or generated C that does not compile."""
+
+
+@dataclass(frozen=True)
+class Compiler:
+    path: str
+    identity: str  # resolved path, size and mtime of the binary: a new compiler is probed again
+
+
+def candidates() -> list[str]:
+    """The compilers tried, in order: ``$CC`` alone when it is set, else cc, then gcc."""
+    cc = os.environ.get("CC", "").strip()
+    return [cc] if cc else ["cc", "gcc"]
+
+
+_FOUND: dict = {}
+
+
+def c_compiler() -> Compiler | None:
+    """The first candidate that compiles a shared library, or None.  Probed once per process (per
+    $CC and $PATH); the compile test is cached on disk under the compiler's identity."""
+    key = (os.environ.get("CC", ""), os.environ.get("PATH", ""))
+    if key not in _FOUND:
+        _FOUND[key] = next((c for c in map(_probe, candidates()) if c is not None), None)
+    return _FOUND[key]
+
+
+def missing_reason() -> str:
+    """Why there is no C compiler, in the words of the fallback line."""
+    return f"no C compiler found (tried {', '.join(candidates())})"
+
+
+def _probe(name: str) -> Compiler | None:
+    path = shutil.which(name)
+    if path is None:
+        return None
+    real = Path(path).resolve()
+    try:
+        st = real.stat()
+    except OSError:
+        return None
+    comp = Compiler(path, f"{real}:{st.st_size}:{int(st.st_mtime)}")
+    ok = cache_dir("c") / f"probe_{hashlib.sha256(comp.identity.encode()).hexdigest()[:16]}.ok"
+    if ok.exists():
+        return comp
+    with tempfile.TemporaryDirectory() as tmp:
+        src, lib = Path(tmp, "probe.c"), Path(tmp, "probe.so")
+        src.write_text(_PROBE_SOURCE)
+        try:
+            res = subprocess.run([path, *CFLAGS, "-shared", "-o", str(lib), str(src)], capture_output=True,
+                                 text=True, timeout=60)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        if res.returncode or not lib.exists():
+            return None
+    ok.write_text(comp.identity + "\n")
+    return comp
+
+
+def cpu_flags() -> set:
+    """The CPU's feature flags (Linux /proc/cpuinfo; empty elsewhere)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def vector_flags():
+    """(compiler flags, libraries) for grouped libmvec calls on this CPU, or None without AVX2 + FMA.
+    FMA contraction stays off: the arithmetic is the kernels' own, only libmvec's last ulp differs."""
+    if not {"avx2", "fma"} <= cpu_flags():
+        return None
+    return CFLAGS + ["-mavx2", "-mfma", "-ffp-contract=off"], ["-lmvec", "-lm"]
+
+
+def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -> Path:
+    """Compile ``files`` (name -> text; the .c ones are compiled) into a cached shared library, keyed
+    by the sources, the flags and the compiler's identity."""
+    cc = c_compiler()
+    if cc is None:
+        raise ToolchainError(f"{missing_reason()}: the C backends need gcc or cc")
+    flags = list(CFLAGS if flags is None else flags)
+    h = hashlib.sha256(" ".join(flags + list(libs) + [cc.identity]).encode())
+    for name, text in sorted(files.items()):
+        h.update(name.encode() + b"\0" + text.encode() + b"\0")
+    out = cache_dir("c") / f"{tag}_{h.hexdigest()[:20]}.so"
+    if out.exists():
+        return out
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, text in files.items():
+            Path(tmp, name).write_text(text)
+        srcs = [str(Path(tmp, n)) for n in files if n.endswith(".c")]
+        lib = Path(tmp, "lib.so")
+        res = subprocess.run([cc.path, *flags, "-shared", "-o", str(lib), *srcs, *libs], capture_output=True, text=True)
+        if res.returncode:
+            first = next((l for l in res.stderr.splitlines() if "error" in l), res.stderr.strip()[:300])
+            raise ToolchainError(f"the generated C does not compile: {first}")
+        tmp_out = out.with_suffix(f".{os.getpid()}.tmp")
+        tmp_out.write_bytes(lib.read_bytes())  # the temporary folder may be on another file system
+        os.replace(tmp_out, out)
+    return out
