@@ -191,5 +191,7 @@ class Diagram:
         return g
 
     def compile(self) -> "Layout":
-        from robofish.layout import Layout  # the diagram model does not depend on its layout
+        """Shorthand for ``robofish.layout.Layout(diagram)`` (imported when called: the model itself
+        does not depend on its layout)."""
+        from robofish.layout import Layout
         return Layout(self)
