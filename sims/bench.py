@@ -6,7 +6,7 @@
 
 Prints, for the same command (f = 1 Hz, P3 = 15°) and dt = 1 ms RK4, first the default path (no
 ``--backend``: which backend the default chose, one fish and N = 10 000, medians of 5), then
-(a) one fish 60 s through robofish on the numba path; (b) the same with the plain numpy baseline (sims/baseline.py),
+(a) one fish 60 s through robofish (the default backend); (b) the same with the plain numpy baseline (sims/baseline.py),
 and how far apart the trajectories are; accuracy against dt = 0.5 ms and of larger steps;
 (c) batches N = 1, 100, 10 000 of different members (through run_batch, recording every channel at
 100 Hz, N = 10 000 streamed to a memmap) and the baseline on the same batches; (d) the exported FMU
@@ -115,7 +115,7 @@ def _say(*a):
 
 
 # ---------------------------------------------------------------------------------- parts
-def one_fish(layout, duration: float, repeats: int, backend: str = "compiled") -> dict:
+def one_fish(layout, duration: float, repeats: int, backend: str = "auto") -> dict:
     from robofish.simulator import Simulator
 
     t0 = time.perf_counter()
@@ -173,7 +173,7 @@ def grid_members(n: int) -> list[dict]:
              "P1": float(rng.uniform(0, 20)), "P2": float(rng.uniform(0, 20))} for _ in range(n)]
 
 
-def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str | None = "compiled") -> dict:
+def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str | None = "auto") -> dict:
     """``backend=None``: run_batch's default."""
     from robofish.sims.runner import run_batch
 
@@ -196,25 +196,19 @@ def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, 
 
 
 def default_backends(layout=None) -> dict:
-    """What the default (no ``backend`` given) runs on, as the simulator and run_batch resolve it:
-    {"one": backend of one member, "batch": of a batch, "asked": the default's name}."""
+    """What the default (no ``backend`` given) runs on, as robofish.backends resolves it:
+    {"one": backend of one member, "batch": of a batch, "asked": the simulator's default's name,
+    "batch_asked": run_batch's}."""
     import inspect
 
-    from robofish.assembly import load_layout
+    from robofish.backends import resolve
     from robofish.simulator import Simulator
     from robofish.sims.runner import run_batch
 
-    layout = load_layout("robofish") if layout is None else layout
     asked = inspect.signature(Simulator).parameters["backend"].default
     batch_asked = inspect.signature(run_batch).parameters["backend"].default
-    resolve = getattr(__import__("robofish.simulator", fromlist=["x"]), "resolve_backend", None)
-    if resolve is not None:  # the backend chooser, where there is one
-        one, many = resolve(asked, members=1), resolve(batch_asked, members=2)
-    else:
-        one = Simulator(layout, batch=1).backend
-        many = Simulator(layout, batch=2, backend=batch_asked).backend if batch_asked != asked else \
-            Simulator(layout, batch=2).backend
-    return {"one": one, "batch": many, "asked": asked, "batch_asked": batch_asked}
+    return {"one": resolve(asked, batch=1), "batch": resolve(batch_asked, batch=2), "asked": asked,
+            "batch_asked": batch_asked}
 
 
 def default_path(layout, quick: bool, n_large: int) -> dict:

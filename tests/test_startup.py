@@ -13,7 +13,7 @@ import pytest
 from robofish import schema
 from robofish.assembly import load_layout
 from robofish.codegen import source_key as sk
-from robofish.graph import _block_order
+from robofish.layout import _block_order
 
 HEAVY = ("numba", "scipy", "networkx", "matplotlib", "pandas")
 

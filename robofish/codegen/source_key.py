@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -29,13 +28,11 @@ def _tree_digest(folder: Path) -> bytes:
 
 
 def compiler_identity() -> str:
-    """$CC (or cc) resolved on PATH, with its size and modification time: a new compiler is a new key."""
-    cc = os.environ.get("CC", "cc")
-    path = shutil.which(cc)
-    if not path:
-        return cc
-    st = Path(path).resolve().stat()
-    return f"{cc}={Path(path).resolve()}:{st.st_size}:{int(st.st_mtime)}"
+    """The C compiler's identity (resolved path, size, mtime): a new compiler is a new key."""
+    from robofish.codegen.toolchain import c_compiler
+
+    cc = c_compiler()
+    return cc.identity if cc is not None else "no compiler"
 
 
 def source_key(layout, *options) -> str:
