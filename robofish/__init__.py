@@ -6,7 +6,9 @@ The public API (stable; imported lazily, so ``import robofish`` stays cheap):
   :data:`ALL`, and for kernels :func:`where`, :func:`clip`, :func:`kernel_helper`
   (``docs/blocks.md``);
 * models: :func:`load` -> :class:`Model` with ``simulate`` -> :class:`Run` (``docs/api.md``);
-* errors: :class:`RobofishError` and its subclasses.
+* errors: :class:`RobofishError` and its subclasses;
+* reinforcement learning: :mod:`robofish.envs`, registered with Gymnasium as ``robofish/Cruise-v0``,
+  ``robofish/DepthHold-v0``, ``robofish/PathFollow-v0``, ``robofish/PoseControl-v0`` (``docs/rl.md``).
 """
 __version__ = "0.1.0"
 
@@ -33,3 +35,8 @@ def __getattr__(name):
 
 def __dir__():
     return sorted(set(globals()) | set(_EXPORTS))
+
+
+from robofish.envs.registration import install as _install_envs  # noqa: E402  (cheap: no gymnasium import)
+
+_install_envs()

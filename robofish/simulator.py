@@ -194,6 +194,21 @@ class Simulator:
         self._restore_external_states(s.external)
         self._refresh()
 
+    @property
+    def seeds(self) -> np.ndarray:
+        """The members' uint64 noise seeds, live: ``sim.seeds[b] = s`` re-seeds member b (e.g. a new
+        episode of one member of a batch)."""
+        return self._seeds
+
+    def revive(self, members) -> None:
+        """Clear the divergence marks of ``members`` (after their states were replaced), so they
+        step again and advance_to no longer reports them."""
+        idx = np.asarray(members, dtype=np.int64).reshape(-1)
+        self.failed[idx] = False
+        self.fail_time[idx] = np.nan
+        gone = set(idx.tolist())
+        self._failures = [f for f in self._failures if f.member not in gone]
+
     # ---------------------------------------------------------------------------- inputs
     @property
     def input_names(self) -> list:
@@ -268,24 +283,28 @@ class Simulator:
         return self.X[:, off:off + decl.size].copy()
 
     @contextmanager
-    def changing(self):
+    def changing(self, signals: bool = True):
         """Several set_input / set_param / set_initial calls with one recomputation of the signals
-        at the end instead of one per call (a batch's columns of inputs and parameters)."""
+        at the end instead of one per call (a batch's columns of inputs and parameters).
+        ``signals=False`` updates only the inputs' own signals at the end and leaves the others to
+        the next advance, which recomputes them (for a caller that steps right after)."""
         outer, self._deferred = self._deferred, True
         try:
             yield self
         finally:
             self._deferred = outer
             if not outer:
-                self._refresh()
+                self._refresh(inputs_only=not signals)
 
-    def _refresh(self):
+    def _refresh(self, inputs_only: bool = False):
         """Recompute every signal from the current state, inputs and parameters."""
         if self._deferred:
             return
         L = self.layout
         for name, i in L.input_index.items():
             self.Y[:, i] = self.U[:, i] * L.input_scale[name]
+        if inputs_only:
+            return
         if self.backend != "numpy":
             self._c_all_outputs(self.t, self.X, self.Y, self.PAR)
         else:

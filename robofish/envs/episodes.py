@@ -1,0 +1,173 @@
+"""Episodes of a task on N members of a plant: the one engine behind :class:`robofish.envs.env.FishEnv`
+(N = 1) and :class:`robofish.envs.vector.FishVectorEnv`.
+
+A call to :meth:`Episodes.step` steps every member one control period: members flagged ``restart``
+begin a new episode instead (placed, their action ignored, the assembly's input start values held
+for the period: Gymnasium's next-step autoreset), the others apply their action.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from robofish.envs.plant import Plant
+from robofish.envs.spaces import RATE_LIMIT, EnvError, check_options, commands_of
+from robofish.envs.tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
+
+OBS_KINDS = ("state", "sensors")
+CONTROL_PERIOD = 0.05   # s
+DT = 0.005              # s, RK4 step (docs/performance.md: 5 ms stays within micrometres of 0.5 ms)
+
+
+def resolve_task(task) -> type:
+    if isinstance(task, str):
+        key = task.removeprefix("robofish/").split("-v")[0]
+        if key not in TASKS:
+            raise EnvError(f"unknown task '{task}' (tasks: {', '.join(TASKS)})")
+        return TASKS[key]
+    raise EnvError(f"task must be a task name ({', '.join(TASKS)}), got {task!r}")
+
+
+class Episodes:
+    def __init__(self, task, n: int, assembly=None, obs: str = "state", control_period: float = CONTROL_PERIOD,
+                 dt: float = DT, rate_limit: float = RATE_LIMIT, max_episode_steps: int | None = None,
+                 backend: str = "simd", set: dict | None = None, env_id: str | None = None):
+        from robofish.api import load
+
+        self.task = resolve_task(task)()
+        self.env_id = env_id or f"robofish/{self.task.name}-v0"
+        if obs not in OBS_KINDS:
+            raise EnvError(f"{self.env_id}: obs = {obs!r} (choose from {', '.join(OBS_KINDS)})")
+        if not (isinstance(rate_limit, (int, float)) and rate_limit > 0):
+            raise EnvError(f"{self.env_id}: rate_limit = {rate_limit!r} must be a positive fraction of the range per second")
+        if assembly is None:
+            assembly = "robofish-sensors" if obs == "sensors" else self.task.default_assembly
+        self.assembly = str(assembly)
+        self.plant = Plant(load(assembly, set=set).layout, n, control_period, dt, backend)
+        self.obs_kind = obs
+        p = self.plant
+        if obs == "sensors" and (p.imu is None or p.pressure is None):
+            raise EnvError(f"{self.env_id}: obs='sensors' reads an IMU and a PressureSensor block, and assembly "
+                           f"'{p.layout.diagram.name}' lacks {'an IMU' if p.imu is None else 'a PressureSensor'} "
+                           f"(use robofish-sensors or a variant of it, or obs='state')")
+        self.N = int(n)
+        self.commands = commands_of(p.inputs, self.task.commands, self.env_id)
+        self.n_act = len(self.commands)
+        self.max_steps = int(max_episode_steps or round(self.task.episode_s / control_period))
+        self.step_limit = rate_limit * control_period * 2.0  # in action units ([-1, 1] spans 2)
+        self.observation = self._observation_layout()
+        self.obs_dim = sum(size for _, size, _, _ in self.observation)
+        self.goal = {k: np.zeros((n,) + shape) for k, shape in self.task.goal_shapes.items()}
+        start = np.array([c.to_action(p.start_inputs[c.inputs[0]]) for c in self.commands])
+        self.start_action = np.clip(start, -1.0, 1.0)
+        self.action = np.tile(self.start_action, (n, 1))     # the applied commands, action units
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.rngs: list = [None] * n
+        self._setpoints = None
+        self._position = np.zeros((n, 3))
+        self.readings = None
+
+    # ---------------------------------------------------------------------------- layout
+    def _observation_layout(self) -> list:
+        p = self.plant
+        if self.obs_kind == "sensors":
+            common = [("imu_attitude", 3, "rad", f"{p.imu}.attitude: roll, pitch, yaw"),
+                      ("imu_rate", 3, "rad/s", f"{p.imu}.rate: body angular rate"),
+                      ("imu_accel", 3, "m/s^2", f"{p.imu}.accel: specific force, body frame"),
+                      ("depth", 1, "m", f"{p.pressure}.depth: depth from pressure")]
+        else:
+            common = [("depth", 1, "m", "Z, down positive"),
+                      ("V", 3, "m/s", "body velocity"),
+                      ("omega", 3, "rad/s", "body angular velocity"),
+                      ("gravity_body", 3, "1", "unit vertical (down) in the body frame: roll and pitch")]
+            if p.cpg is not None:
+                n_fins = p.layout.blocks[p.cpg].outputs[0].size
+                common.append(("zeta", n_fins, "rad", f"{p.cpg}.zeta: fin angles"))
+        common.append(("command", self.n_act, "1", "applied commands, action units ("
+                       + ", ".join(c.label for c in self.commands) + ")"))
+        return common + list(self.task.observation)
+
+    # --------------------------------------------------------------------------- stepping
+    def restart_clock(self):
+        self.plant.restart_clock()
+
+    def step(self, actions: np.ndarray, restart: np.ndarray, options: dict | None = None):
+        """One period for all: ``actions`` (N, n_act) checked, ``restart`` (N,) bool members that
+        begin an episode (with reset ``options``).  Returns obs, reward, terminated, truncated, info."""
+        p, task = self.plant, self.task
+        members = np.flatnonzero(restart)
+        opts = check_options(options, task.options, self.env_id)
+        live = ~restart
+        # commands: rate limited toward the action; a restarting member holds the start values
+        step = np.clip(actions - self.action, -self.step_limit, self.step_limit)
+        self.action = np.where(live[:, None], np.clip(self.action + step, -1.0, 1.0), self.start_action)
+        position = self._position
+        with p.sim.changing(signals=False):  # the advance below recomputes every signal
+            if len(members):
+                self._begin(members, opts)
+                position = position.copy()
+                position[members] = self._start_position
+            values = {}
+            for j, c in enumerate(self.commands):
+                col = c.to_input(self.action[:, j])
+                for name in c.inputs:
+                    values[name] = col
+            for name, v in task.setpoints(_At(position), self.goal).items():
+                if name in p.inputs:
+                    si = p.inputs[name]
+                    values[name] = np.clip(v, si.min, si.max)
+            p.set_inputs(values)
+        diverged = p.advance()
+        s = Readings(p)
+        self.readings = s
+        self._position = s.position
+        fresh = {k: v[members].copy() for k, v in self.goal.items()}
+        reward, success = task.reward(s, self.goal)
+        if len(members):  # a new episode's goal is as sampled; its memories start from this reading
+            for k, v in fresh.items():
+                self.goal[k][members] = v
+            task.begin(s, self.goal, members)
+        obs = self._observe(s)
+        dead = p.sim.failed
+        out = np.any(s.position < TANK_MIN, axis=1) | np.any(s.position > TANK_MAX, axis=1)
+        bad = dead | ~np.all(np.isfinite(obs), axis=1)
+        terminated = live & (success | out | bad)
+        reward = np.where(live & (out | bad), FAIL_REWARD, np.where(live, reward, 0.0))
+        self.steps = np.where(live, self.steps + 1, 0)
+        truncated = live & ~terminated & (self.steps >= self.max_steps)
+        obs[bad] = 0.0
+        info = {"success": live & success & ~out & ~bad, "left_tank": live & out, "diverged": live & (dead | diverged)}
+        return obs.astype(np.float32), reward, terminated, truncated, info
+
+    def _begin(self, members: np.ndarray, options: dict):
+        starts, yaws, seeds = [], [], []
+        for m in members:
+            rng = self.rngs[m]
+            pos, yaw, goal = self.task.sample(rng, options, self.env_id)
+            for k, v in goal.items():
+                self.goal[k][m] = v
+            starts.append(pos)
+            yaws.append(yaw)
+            seeds.append(int(rng.integers(0, 2 ** 63)))
+        self._start_position = np.array(starts)
+        self.plant.place(members, self._start_position, np.array(yaws), np.array(seeds, dtype=np.uint64))
+        self.steps[members] = 0
+
+    def _observe(self, s: Readings) -> np.ndarray:
+        p = self.plant
+        if self.obs_kind == "sensors":
+            parts = [p.sim.output(f"{p.imu}.attitude"), p.sim.output(f"{p.imu}.rate"),
+                     p.sim.output(f"{p.imu}.accel"), p.sim.output(f"{p.pressure}.depth")]
+        else:
+            parts = [s.position[:, 2:3], s.V, s.omega, s.R[:, 2, :]]
+            if p.cpg is not None:
+                parts.append(p.sim.output(f"{p.cpg}.zeta"))
+        parts += [self.action, self.task.observe(s, self.goal)]
+        with np.errstate(all="ignore"):
+            return np.concatenate(parts, axis=1)
+
+
+class _At:
+    """Readings stand-in for set-points before the period: positions only."""
+
+    def __init__(self, position):
+        self.position = position

@@ -1,0 +1,109 @@
+"""The plant of an environment: N members of any assembly in one :class:`robofish.simulator.Simulator`
+batch, stepped one control period at a time, members restarted one by one.
+
+One clock serves the whole batch.  An episode of a member starts by placing the fish (pose, zero
+velocities, the assembly's other initial states and input start values) and holding the input start
+values for one control period; the observation after that period is the episode's first.  A single
+environment does the same on its own one-member batch, so member b of a batch and a single
+environment seeded alike see the same clock, the same sample instants and the same sensor noise
+draws, bit for bit.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robofish.envs.spaces import EnvError
+from robofish.errors import SimulationError
+
+
+def _block_of_type(layout, type_name: str) -> str | None:
+    return next((n for n, b in layout.blocks.items() if type(b).__name__ == type_name), None)
+
+
+def quaternion_from_yaw(yaw: np.ndarray) -> np.ndarray:
+    """(N,) yaw [rad] -> (N, 4) unit quaternions (scalar first), level attitude."""
+    q = np.zeros((len(yaw), 4))
+    q[:, 0], q[:, 3] = np.cos(yaw / 2), np.sin(yaw / 2)
+    return q
+
+
+class Plant:
+    """``n`` members of ``layout``; ``dt`` the integrator step, ``period`` the control period [s]."""
+
+    def __init__(self, layout, n: int, period: float, dt: float, backend: str = "simd"):
+        from robofish.simulator import Simulator
+
+        steps = period / dt
+        if not (period > 0 and math.isfinite(period)) or abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise EnvError(f"control_period = {period!r} s must be a positive multiple of dt = {dt:g} s")
+        self.layout, self.N, self.period, self.dt = layout, int(n), float(period), float(dt)
+        self.body = _block_of_type(layout, "RigidBody")
+        if self.body is None:
+            raise EnvError(f"assembly '{layout.diagram.name}' has no RigidBody block: an environment "
+                                f"needs the fish's body (position, attitude, velocities)")
+        self.cpg = _block_of_type(layout, "CPG")
+        self.imu = _block_of_type(layout, "IMU")
+        self.pressure = _block_of_type(layout, "PressureSensor")
+        self.sim = Simulator(layout, batch=self.N, dt=self.dt, backend=backend)
+        self.inputs = layout.diagram.inputs
+        self.start_inputs = {name: float(si.start) for name, si in self.inputs.items()}
+        self._x0 = layout.initial_state()
+        self._slots = {k: layout.state_decl(f"{self.body}.{k}")[0] for k in ("position", "q", "V", "omega")}
+        self.k = 0  # control periods since t = 0
+
+    @property
+    def t(self) -> float:
+        return self.k * self.period
+
+    def restart_clock(self):
+        """Everything back to t = 0 (a seeded reset of the whole batch)."""
+        self.sim.reset()
+        self.k = 0
+
+    def place(self, members: np.ndarray, position: np.ndarray, yaw: np.ndarray, seeds: np.ndarray):
+        """New episodes for ``members``: the assembly's initial states at ``position`` (m, 3 each),
+        level at ``yaw`` [rad], at rest, with noise seeds ``seeds``.  Call inside ``sim.changing()``."""
+        sim = self.sim
+        rows = self._x0[None, :].repeat(len(members), axis=0)
+        p, q = self._slots["position"], self._slots["q"]
+        rows[:, p:p + 3] = position
+        rows[:, q:q + 4] = quaternion_from_yaw(yaw)
+        v, w = self._slots["V"], self._slots["omega"]
+        rows[:, v:v + 3] = 0.0
+        rows[:, w:w + 3] = 0.0
+        sim.X[members] = rows
+        sim.seeds[members] = np.asarray(seeds, dtype=np.uint64)
+        sim.revive(members)
+
+    def set_inputs(self, values: dict):
+        """{input: (N,) values in the input's unit} (inside the caller's ``sim.changing()``)."""
+        with self.sim.changing():
+            for name, v in values.items():
+                self.sim.set_input(name, v)
+
+    def advance(self) -> np.ndarray:
+        """One control period for every member; returns the members that diverged in it."""
+        before = self.sim.failed.copy()
+        self.k += 1
+        try:
+            # sample hits due exactly at the period's end are left to the next period, so they read
+            # the state as it is then (after a member's restart)
+            self.sim.advance_to(self.k * self.period, events_at_end=False)
+        except SimulationError:
+            pass  # reported per member below; the others went on
+        return self.sim.failed & ~before
+
+    # ------------------------------------------------------------------------- readings
+    def body_output(self, port: str) -> np.ndarray:
+        return self.sim.output(f"{self.body}.{port}")
+
+    def rotation(self) -> np.ndarray:
+        """(N, 3, 3) body -> inertial rotation matrices from the body quaternions (eq. 23)."""
+        q0, q1, q2, q3 = self.body_output("q").T
+        return np.stack([
+            np.stack([1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)], -1),
+            np.stack([2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)], -1),
+            np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)], -1),
+        ], 1)
