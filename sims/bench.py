@@ -301,6 +301,8 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
             from robofish.sims.bench_simd import run_simd
             report["simd"] = run_simd(layout, report, quick, tmp, n_large)
         report.pop("_one_fish_result", None)
+        from robofish.envs.bench import run_rl
+        report["rl"] = run_rl(quick, _say)            # (f): the Gymnasium vector env (robofish/envs/bench.py)
         if skip_fmu:
             d = {"skipped": "--no-fmu"}
         else:

@@ -117,6 +117,10 @@ class Episodes:
                     values[name] = np.clip(v, si.min, si.max)
             p.set_inputs(values)
         diverged = p.advance()
+        with np.errstate(all="ignore"):  # a diverged member's values may overflow; it is handled below
+            return self._conclude(p, task, members, live, diverged)
+
+    def _conclude(self, p, task, members, live, diverged):
         s = Readings(p)
         self.readings = s
         self._position = s.position
@@ -162,8 +166,7 @@ class Episodes:
             if p.cpg is not None:
                 parts.append(p.sim.output(f"{p.cpg}.zeta"))
         parts += [self.action, self.task.observe(s, self.goal)]
-        with np.errstate(all="ignore"):
-            return np.concatenate(parts, axis=1)
+        return np.concatenate(parts, axis=1)
 
 
 class _At:
