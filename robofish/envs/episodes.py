@@ -112,9 +112,9 @@ class Episodes:
                 for name in c.inputs:
                     values[name] = col
             for name, v in task.setpoints(_At(position), self.goal).items():
-                if name in p.inputs:
+                if name in p.inputs:  # clipped to the input's range; a diverged member's held at the start value
                     si = p.inputs[name]
-                    values[name] = np.clip(v, si.min, si.max)
+                    values[name] = np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name])
             p.set_inputs(values)
         diverged = p.advance()
         with np.errstate(all="ignore"):  # a diverged member's values may overflow; it is handled below
@@ -132,8 +132,8 @@ class Episodes:
             task.begin(s, self.goal, members)
         obs = self._observe(s)
         dead = p.sim.failed
-        out = np.any(s.position < TANK_MIN, axis=1) | np.any(s.position > TANK_MAX, axis=1)
-        bad = dead | ~np.all(np.isfinite(obs), axis=1)
+        out = (s.position < TANK_MIN).any(axis=1) | (s.position > TANK_MAX).any(axis=1)
+        bad = dead | ~np.isfinite(obs).all(axis=1)
         terminated = live & (success | out | bad)
         reward = np.where(live & (out | bad), FAIL_REWARD, np.where(live, reward, 0.0))
         self.steps = np.where(live, self.steps + 1, 0)
@@ -159,12 +159,12 @@ class Episodes:
     def _observe(self, s: Readings) -> np.ndarray:
         p = self.plant
         if self.obs_kind == "sensors":
-            parts = [p.sim.output(f"{p.imu}.attitude"), p.sim.output(f"{p.imu}.rate"),
-                     p.sim.output(f"{p.imu}.accel"), p.sim.output(f"{p.pressure}.depth")]
+            parts = [p.output(f"{p.imu}.attitude"), p.output(f"{p.imu}.rate"),
+                     p.output(f"{p.imu}.accel"), p.output(f"{p.pressure}.depth")]
         else:
             parts = [s.position[:, 2:3], s.V, s.omega, s.R[:, 2, :]]
             if p.cpg is not None:
-                parts.append(p.sim.output(f"{p.cpg}.zeta"))
+                parts.append(p.output(f"{p.cpg}.zeta"))
         parts += [self.action, self.task.observe(s, self.goal)]
         return np.concatenate(parts, axis=1)
 

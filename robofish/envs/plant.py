@@ -51,6 +51,7 @@ class Plant:
         self.start_inputs = {name: float(si.start) for name, si in self.inputs.items()}
         self._x0 = layout.initial_state()
         self._slots = {k: layout.state_decl(f"{self.body}.{k}")[0] for k in ("position", "q", "V", "omega")}
+        self._outputs: dict = {}
         self.k = 0  # control periods since t = 0
 
     @property
@@ -78,10 +79,12 @@ class Plant:
         sim.revive(members)
 
     def set_inputs(self, values: dict):
-        """{input: (N,) values in the input's unit} (inside the caller's ``sim.changing()``)."""
-        with self.sim.changing():
-            for name, v in values.items():
-                self.sim.set_input(name, v)
+        """{input: (N,) values in the input's unit}, each inside its declared range by construction
+        (mapped actions, clipped set-points), written as the simulator's input columns; call it
+        inside ``sim.changing()``, which turns them into signals."""
+        U, index = self.sim.U, self.layout.input_index
+        for name, v in values.items():
+            U[:, index[name]] = v
 
     def advance(self) -> np.ndarray:
         """One control period for every member; returns the members that diverged in it."""
@@ -96,14 +99,28 @@ class Plant:
         return self.sim.failed & ~before
 
     # ------------------------------------------------------------------------- readings
+    def output(self, key: str) -> np.ndarray:
+        """A block output of every member, (N, size) (the slice looked up once per key)."""
+        sl = self._outputs.get(key)
+        if sl is None:
+            sl = self._outputs[key] = self.layout.output_slice(key)
+        return self.sim.Y[:, sl].copy()
+
     def body_output(self, port: str) -> np.ndarray:
-        return self.sim.output(f"{self.body}.{port}")
+        return self.output(f"{self.body}.{port}")
 
     def rotation(self) -> np.ndarray:
         """(N, 3, 3) body -> inertial rotation matrices from the body quaternions (eq. 23)."""
-        q0, q1, q2, q3 = self.body_output("q").T
-        return np.stack([
-            np.stack([1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)], -1),
-            np.stack([2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)], -1),
-            np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)], -1),
-        ], 1)
+        q = self.body_output("q")
+        q0, q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        R = np.empty((len(q), 3, 3))
+        R[:, 0, 0] = 1 - 2 * (q2 * q2 + q3 * q3)
+        R[:, 0, 1] = 2 * (q1 * q2 - q0 * q3)
+        R[:, 0, 2] = 2 * (q1 * q3 + q0 * q2)
+        R[:, 1, 0] = 2 * (q1 * q2 + q0 * q3)
+        R[:, 1, 1] = 1 - 2 * (q1 * q1 + q3 * q3)
+        R[:, 1, 2] = 2 * (q2 * q3 - q0 * q1)
+        R[:, 2, 0] = 2 * (q1 * q3 - q0 * q2)
+        R[:, 2, 1] = 2 * (q2 * q3 + q0 * q1)
+        R[:, 2, 2] = 1 - 2 * (q1 * q1 + q2 * q2)
+        return R
