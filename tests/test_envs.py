@@ -206,3 +206,21 @@ def test_depth_hold_reward_sign_follows_the_error():
         out.append(sum(env.step(np.array([-0.2, 0.33, o]))[1] for _ in range(100)))
     assert out[0] > out[1]
     assert np.all(TANK_MIN <= env.core.readings.position[0])
+
+
+@pytest.mark.parametrize("value", [np.nan, 1e300])
+def test_divergence_ends_the_episode_and_the_next_one_starts_clean(value):
+    """A member whose state becomes non-finite (the simulator marks it) or absurdly large ends with
+    -10 and info["diverged"]; its observation is zeros (finite float32), and the reset revives it."""
+    env = make(task="Cruise")
+    env.reset(seed=0)
+    sim = env.core.plant.sim
+    off, _ = sim.layout.state_decl("body.V")
+    sim.X[0, off] = value
+    obs, r, te, tr, info = env.step(np.zeros(3))
+    assert te and r == -10.0 and info["diverged"] and not info["left_tank"]
+    assert np.all(obs == 0) and obs.dtype == np.float32
+    obs, _ = env.reset()
+    assert not sim.failed[0] and np.all(np.isfinite(obs))
+    obs, r, te, tr, info = env.step(np.zeros(3))
+    assert not te and not info["diverged"]

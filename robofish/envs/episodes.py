@@ -16,6 +16,7 @@ from robofish.envs.tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
 OBS_KINDS = ("state", "sensors")
 CONTROL_PERIOD = 0.05   # s
 DT = 0.005              # s, RK4 step (docs/performance.md: 5 ms stays within micrometres of 0.5 ms)
+DIVERGED = 1e6          # an observed value beyond this (SI units) counts as divergence
 
 
 def resolve_task(task) -> type:
@@ -116,11 +117,11 @@ class Episodes:
                     si = p.inputs[name]
                     values[name] = np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name])
             p.set_inputs(values)
-        diverged = p.advance()
+        p.advance()
         with np.errstate(all="ignore"):  # a diverged member's values may overflow; it is handled below
-            return self._conclude(p, task, members, live, diverged)
+            return self._conclude(p, task, members, live)
 
-    def _conclude(self, p, task, members, live, diverged):
+    def _conclude(self, p, task, members, live):
         s = Readings(p)
         self.readings = s
         self._position = s.position
@@ -133,13 +134,14 @@ class Episodes:
         obs = self._observe(s)
         dead = p.sim.failed
         out = (s.position < TANK_MIN).any(axis=1) | (s.position > TANK_MAX).any(axis=1)
-        bad = dead | ~np.isfinite(obs).all(axis=1)
+        # diverged: non-finite (the simulator's mark) or beyond DIVERGED in any observed SI value
+        bad = dead | ~(np.abs(obs) < DIVERGED).all(axis=1)
         terminated = live & (success | out | bad)
         reward = np.where(live & (out | bad), FAIL_REWARD, np.where(live, reward, 0.0))
         self.steps = np.where(live, self.steps + 1, 0)
         truncated = live & ~terminated & (self.steps >= self.max_steps)
         obs[bad] = 0.0
-        info = {"success": live & success & ~out & ~bad, "left_tank": live & out, "diverged": live & (dead | diverged)}
+        info = {"success": live & success & ~out & ~bad, "left_tank": live & out & ~bad, "diverged": live & bad}
         return obs.astype(np.float32), reward, terminated, truncated, info
 
     def _begin(self, members: np.ndarray, options: dict):
