@@ -23,6 +23,9 @@ __all__ = sorted(_EXPORTS)
 
 
 def __getattr__(name):
+    if name == "envs":  # the subpackage, on first use (robofish.envs.make)
+        import importlib
+        return importlib.import_module("robofish.envs")
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'robofish' has no attribute '{name}'")
@@ -37,6 +40,45 @@ def __dir__():
     return sorted(set(globals()) | set(_EXPORTS))
 
 
-from robofish.envs.registration import install as _install_envs  # noqa: E402  (cheap: no gymnasium import)
+# ------------------------------------------------------------ Gymnasium ids (robofish.envs)
+class _AfterGymnasium:
+    """One-shot meta-path finder: registers the robofish ids right after Gymnasium's own import, so
+    ``import robofish`` imports neither Gymnasium nor any robofish module for it."""
 
-_install_envs()
+    def find_spec(self, name, path=None, target=None):
+        import sys
+        from importlib.util import find_spec
+
+        if name != "gymnasium":
+            return None
+        if self in sys.meta_path:
+            sys.meta_path.remove(self)
+        spec = find_spec(name)
+        loader = getattr(spec, "loader", None)
+        if loader is None or not hasattr(loader, "exec_module"):
+            return spec
+        run = loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            try:
+                from robofish.envs.registration import register_envs
+                register_envs()
+            except Exception as e:  # pragma: no cover - never break the user's import of Gymnasium
+                print(f"robofish: warning: could not register the Gymnasium environments ({e})", file=sys.stderr)
+
+        loader.exec_module = exec_module
+        return spec
+
+
+def _install_gymnasium_ids():
+    import sys
+
+    if hasattr(sys.modules.get("gymnasium"), "make"):
+        from robofish.envs.registration import register_envs
+        register_envs()
+    elif not any(type(f).__name__ == "_AfterGymnasium" for f in sys.meta_path):
+        sys.meta_path.insert(0, _AfterGymnasium())
+
+
+_install_gymnasium_ids()

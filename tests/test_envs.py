@@ -24,6 +24,12 @@ def test_import_registers_without_loading_gymnasium_or_the_simulator():
     assert eval(out[1]) == sorted(TASK_IDS)
 
 
+def test_robofish_envs_make_after_a_plain_import():
+    code = "import robofish; env = robofish.envs.make(task='PoseControl'); print(env.action_space.shape)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "(3,)"
+
+
 def test_plugin_entry_point_is_declared():
     from importlib.metadata import entry_points
     eps = [e for e in entry_points(group="gymnasium.envs") if e.value.startswith("robofish.")]

@@ -15,7 +15,7 @@ from robofish.envs.tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
 
 OBS_KINDS = ("state", "sensors")
 CONTROL_PERIOD = 0.05   # s
-DT = 0.005              # s, RK4 step (docs/performance.md: 5 ms stays within micrometres of 0.5 ms)
+DT = 0.005              # s, RK4 step (docs/performance.md: 5 ms is within 0.05 mm of 0.5 ms after 60 s)
 DIVERGED = 1e6          # an observed value beyond this (SI units) counts as divergence
 
 
