@@ -61,22 +61,29 @@ class _AfterGymnasium:
 
         def exec_module(module):
             run(module)
-            try:
-                from robofish.envs.registration import register_envs
-                register_envs()
-            except Exception as e:  # pragma: no cover - never break the user's import of Gymnasium
-                print(f"robofish: warning: could not register the Gymnasium environments ({e})", file=sys.stderr)
+            _register_gymnasium_ids()
 
         loader.exec_module = exec_module
         return spec
+
+
+def _register_gymnasium_ids():
+    try:
+        from robofish.envs.registration import register_envs
+    except ImportError:  # a copy of the package without robofish.envs (the Python-backed FMU's)
+        return
+    try:
+        register_envs()
+    except Exception as e:  # pragma: no cover - never break the user's import of Gymnasium
+        import sys
+        print(f"robofish: warning: could not register the Gymnasium environments ({e})", file=sys.stderr)
 
 
 def _install_gymnasium_ids():
     import sys
 
     if hasattr(sys.modules.get("gymnasium"), "make"):
-        from robofish.envs.registration import register_envs
-        register_envs()
+        _register_gymnasium_ids()
     elif not any(type(f).__name__ == "_AfterGymnasium" for f in sys.meta_path):
         sys.meta_path.insert(0, _AfterGymnasium())
 

@@ -82,9 +82,9 @@ class Plant:
         """{input: (N,) values in the input's unit}, each inside its declared range by construction
         (mapped actions, clipped set-points), written as the simulator's input columns; call it
         inside ``sim.changing()``, which turns them into signals."""
-        U, index = self.sim.U, self.layout.input_index
+        U, column = self.sim.U, self.layout.input_column
         for name, v in values.items():
-            U[:, index[name]] = v
+            U[:, column[name]] = v
 
     def advance(self) -> np.ndarray:
         """One control period for every member; returns the members that diverged in it."""

@@ -111,7 +111,7 @@ def observation_scale(make_env, n_act: int, seed: int, steps: int = 100) -> tupl
         obs, *_ = env.step(rng.uniform(-1, 1, (64, n_act)))
         seen.append(obs)
     seen = np.concatenate(seen).astype(np.float64)
-    return seen.mean(0), np.maximum(seen.std(0), 1e-3)
+    return seen.mean(0), np.maximum(seen.std(0), 0.05)   # a near-constant element is not blown up
 
 
 def cem(task: str, generations: int, population: int, episodes: int, elite: float, seed: int,
