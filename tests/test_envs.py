@@ -230,3 +230,19 @@ def test_divergence_ends_the_episode_and_the_next_one_starts_clean(value):
     assert not sim.failed[0] and np.all(np.isfinite(obs))
     obs, r, te, tr, info = env.step(np.zeros(3))
     assert not te and not info["diverged"]
+
+
+def test_baseline_tools_score_policies_on_the_same_episodes():
+    """train.py: a depth-holding linear law (full flapping, offset following the error) beats the
+    random policy on the same held-out episodes; CEM runs and records its curve; bad CLI values exit 2."""
+    from robofish.envs import train
+    mk = train.vector("DepthHold", max_episode_steps=60)
+    core = mk(1).core
+    e = _slice(core, "depth_error")[0]
+    law = lambda obs: np.stack([np.ones(len(obs)), np.full(len(obs), 0.5), np.tanh(20 * obs[:, e])], 1)  # noqa: E731
+    held = train.episode_returns(mk, law, 4, 7)
+    rand = train.episode_returns(mk, train.random_policy(3, 0), 4, 7)
+    assert held.shape == (4,) and held.mean() > rand.mean()
+    out = train.cem("DepthHold", 2, 4, 1, 0.5, 0, progress=False, train_steps=5)
+    assert [c["generation"] for c in out["curve"]] == [1, 2] and np.isfinite(out["theta"]).all()
+    assert train.main(["--generations", "0"]) == 2

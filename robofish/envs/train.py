@@ -115,11 +115,12 @@ def observation_scale(make_env, n_act: int, seed: int, steps: int = 100) -> tupl
 
 
 def cem(task: str, generations: int, population: int, episodes: int, elite: float, seed: int,
-        progress: bool = True) -> dict:
-    """Train; returns the final mean parameters and the learning curve."""
+        progress: bool = True, train_steps: int | None = None) -> dict:
+    """Train (episodes cut at ``train_steps`` if given); returns the final mean parameters and the
+    learning curve."""
     from tqdm import tqdm
 
-    make_env = vector(task)
+    make_env = vector(task, **({"max_episode_steps": train_steps} if train_steps else {}))
     probe = make_env(1)
     obs_dim, n_act = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     mean, scale = observation_scale(make_env, n_act, seed + 10_000)
@@ -156,17 +157,18 @@ def cem(task: str, generations: int, population: int, episodes: int, elite: floa
 
 
 def baselines(task: str, generations: int, population: int, episodes: int, elite: float, eval_n: int,
-              seed: int, eval_seed: int, progress: bool = True) -> dict:
+              seed: int, eval_seed: int, progress: bool = True, train_steps: int | None = None) -> dict:
     make_env = vector(task)
     n_act = make_env(1).single_action_space.shape[0]
     rand = float(episode_returns(make_env, random_policy(n_act, seed), eval_n, eval_seed).mean())
     auto, auto_cmd = autopilot_return(task, eval_n, eval_seed)
-    trained = cem(task, generations, population, episodes, elite, seed, progress)
+    trained = cem(task, generations, population, episodes, elite, seed, progress, train_steps)
     theta = np.repeat(trained["theta"][None, :], eval_n, axis=0)
     cem_return = float(episode_returns(make_env, trained["policy"](theta), eval_n, eval_seed).mean())
     return {"task": task, "random": rand, "autopilot": auto, "autopilot_commands": auto_cmd, "cem": cem_return,
             "curve": trained["curve"], "train_wall_s": trained["wall_s"], "theta": trained["theta"].tolist(),
             "settings": dict(generations=generations, population=population, episodes=episodes, elite=elite,
+                             train_steps=train_steps,
                              eval_episodes=eval_n, seed=seed, eval_seed=eval_seed)}
 
 
@@ -199,11 +201,13 @@ def main(argv=None) -> int:
     tasks = [t.split("/")[1].split("-")[0] for t in TASK_IDS]
     p = argparse.ArgumentParser(prog="python -m robofish.envs.train", description=__doc__.split("\n")[0])
     p.add_argument("--tasks", nargs="+", default=["Cruise", "DepthHold"], choices=tasks)
-    p.add_argument("--generations", type=int, default=10)
-    p.add_argument("--population", type=int, default=48)
-    p.add_argument("--episodes", type=int, default=8, help="training episodes per candidate")
-    p.add_argument("--elite", type=float, default=0.2)
-    p.add_argument("--eval-episodes", type=int, default=128)
+    p.add_argument("--generations", type=int, default=25)
+    p.add_argument("--population", type=int, default=40)
+    p.add_argument("--episodes", type=int, default=6, help="training episodes per candidate")
+    p.add_argument("--elite", type=float, default=0.25)
+    p.add_argument("--train-steps", type=int, default=None, metavar="N",
+                   help="cut training episodes at N steps (evaluation always runs the task's whole episode)")
+    p.add_argument("--eval-episodes", type=int, default=96)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-seed", type=int, default=10 ** 6)
     p.add_argument("--plot", metavar="PNG")
@@ -219,7 +223,7 @@ def main(argv=None) -> int:
     results = []
     for task in args.tasks:
         r = baselines(task, args.generations, args.population, args.episodes, args.elite, args.eval_episodes,
-                      args.seed, args.eval_seed)
+                      args.seed, args.eval_seed, train_steps=args.train_steps)
         results.append(r)
         auto = "n/a" if r["autopilot"] is None else f"{r['autopilot']:.2f} ({r['autopilot_commands']})"
         print(f"robofish/{task}-v0: mean return over {args.eval_episodes} held-out episodes: random {r['random']:.2f}, "
