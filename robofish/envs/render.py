@@ -42,16 +42,16 @@ class TankPicture(_Trail):
         super().__init__(core)
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
+        from matplotlib.patches import Rectangle
 
         self.fig = Figure(figsize=size, dpi=dpi)
         self.canvas = FigureCanvasAgg(self.fig)
         self.top, self.side = self.fig.subplots(2, 1, gridspec_kw={"height_ratios": [2, 0.9]})
-        for ax, (i, j), label in ((self.top, (0, 1), "Y [m]"), (self.side, (0, 2), "depth Z [m]")):
+        for ax, j, label in ((self.top, 1, "Y [m]"), (self.side, 2, "depth Z [m]")):
             ax.set_xlim(TANK_MIN[0] - 0.05, TANK_MAX[0] + 0.05)
             ax.set_ylim(TANK_MAX[j] + 0.05, TANK_MIN[j] - 0.05)   # Y to starboard and depth both downward
-            ax.add_patch(__import__("matplotlib.patches", fromlist=["Rectangle"]).Rectangle(
-                (TANK_MIN[0], TANK_MIN[j]), TANK_MAX[0] - TANK_MIN[0], TANK_MAX[j] - TANK_MIN[j],
-                fill=False, lw=1.2, ec="0.4"))
+            ax.add_patch(Rectangle((TANK_MIN[0], TANK_MIN[j]), TANK_MAX[0] - TANK_MIN[0], TANK_MAX[j] - TANK_MIN[j],
+                                   fill=False, lw=1.2, ec="0.4"))
             ax.set_ylabel(label, fontsize=8)
             ax.set_aspect("equal")
             ax.tick_params(labelsize=7)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.envs.spaces import option_vector
+from robofish.envs.spaces import EnvError, option_vector
 
 TANK_MIN = np.array([-2.0, -1.0, 0.0])
 TANK_MAX = np.array([2.0, 1.0, 0.9])
@@ -78,7 +78,6 @@ class Task:
         if p is None:
             p = np.array([rng.uniform(*x), rng.uniform(*y), rng.uniform(*z)])
         elif np.any(p <= TANK_MIN) or np.any(p >= TANK_MAX):
-            from robofish.envs.spaces import EnvError
             raise EnvError(f"{env_id}: reset option 'start' = {list(p)} m is not inside the tank "
                            f"{list(TANK_MIN)}..{list(TANK_MAX)} m")
         a = option_vector(options, "yaw", 1, env_id)
