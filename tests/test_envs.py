@@ -246,3 +246,22 @@ def test_baseline_tools_score_policies_on_the_same_episodes():
     out = train.cem("DepthHold", 2, 4, 1, 0.5, 0, progress=False, train_steps=5)
     assert [c["generation"] for c in out["curve"]] == [1, 2] and np.isfinite(out["theta"]).all()
     assert train.main(["--generations", "0"]) == 2
+
+
+def test_human_render_mode_drives_a_viser_scene(monkeypatch):
+    pytest.importorskip("viser")
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setenv("ROBOFISH_VIEWER_PORT", str(port))
+    env = make(task="Cruise", render_mode="human")
+    try:
+        env.reset(seed=0)
+        for _ in range(3):
+            env.step(np.array([0.2, 0.3, 0.0]))
+        p = env.core.readings.position[0]
+        assert np.allclose(env._renderer.fish.position, [p[0], p[1], -p[2]])   # Z down -> viser's z up
+        assert len(env._renderer.points) == 4
+    finally:
+        env.close()
