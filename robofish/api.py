@@ -30,6 +30,10 @@ def load(assembly, set=None) -> "Model":
     return Model(find_assembly(assembly).resolve(), _override_strings(set or {}))
 
 
+#: how an item of ``set=`` is named in messages and in params()' "source"
+_SET_ORIGIN = "set['{key}'] = {text}"
+
+
 def _override_strings(values: dict) -> tuple:
     """{"hydro3.S": "60 cm^2", "body.mass": [3, 6, 6]} -> ('hydro3.S=60 cm^2', 'body.mass=[3, 6, 6]')."""
     if not isinstance(values, dict):
@@ -52,7 +56,8 @@ class Model:
 
         self.path = Path(path)
         self.overrides = tuple(overrides)
-        self.layout = load_layout(self.path, list(self.overrides))  # bad names fail here, in one line
+        # bad names fail here, in one line, in the API's words: set['hydro3.S'] = 60 cm^2: ...
+        self.layout = load_layout(self.path, list(self.overrides), origin=_SET_ORIGIN)
 
     @property
     def name(self) -> str:
@@ -111,7 +116,7 @@ class Model:
                            overrides=self.overrides, backend=backend, progress=progress, seed=seed,
                            integrator=integrator)
         result.raise_for_failures()
-        return Run(result, self.name, [dict(m) for m in members])
+        return Run(result, self, [dict(m) for m in members], cmd, sched, values=full)
 
     def _single(self, duration, cmd, init, sched, dt, record_dt, channels, integrator, backend, seed, progress):
         from robofish.simulator import Simulator
@@ -121,7 +126,7 @@ class Model:
         sim.set_inputs(**cmd)
         result = sim.simulate(duration, record_dt=record_dt, channels=channels, schedule=sched, progress=progress)
         result.raise_for_failures()
-        return Run(result, self.name, None)
+        return Run(result, self, None, cmd, sched)
 
     def _initial_states(self, init: dict, dt: float) -> dict | None:
         """``init`` as {block.state: value} for run_batch (the pose keys through robofish.pose)."""
@@ -132,6 +137,16 @@ class Model:
         sim = Simulator(self.layout, dt=dt, backend="numpy")
         _apply_init(sim, init)
         return {f"{b}.{s}": sim.state(f"{b}.{s}")[0] for (b, s) in self.layout.state_offset}
+
+    def value(self, key: str):
+        """The model's own value of a command (its start) or of ``block.param`` / ``block.param[i]``."""
+        d = self.layout.diagram
+        if key in d.inputs:
+            return float(d.inputs[key].start)
+        name, _, index = key.partition("[")
+        off, decl = self.layout.param_decl(name)
+        v = self.layout.default_params()[off:off + decl.size]
+        return float(v[int(index.rstrip("]"))]) if index else (float(v[0]) if decl.size == 1 else v.copy())
 
     def _member_values(self, i: int, member) -> dict:
         """A member's values as numbers; ``block.param`` values may carry units ("60 cm^2")."""
@@ -164,10 +179,15 @@ def _apply_init(sim, init: dict) -> None:
 class Run:
     """Recorded channels of one run or of a batch: ``run["X"]`` is (T,) for one run, (T, N) for a batch."""
 
-    def __init__(self, result, assembly: str, members: list | None):
+    def __init__(self, result, model: Model, members: list | None, cmd: dict | None = None,
+                 schedule: list | None = None, values: list | None = None):
         self.result = result
-        self.assembly = assembly
+        self.model = model
+        self.assembly = model.name
         self.members = members
+        self.cmd = dict(cmd or {})
+        self.schedule = list(schedule or [])
+        self._values = values if values is not None else [dict(m) for m in members or []]
         self.t = result.t
         self.channels = list(result.names)
         self.units = dict(result.units)
@@ -185,6 +205,36 @@ class Run:
         what = "one run" if self.members is None else f"{len(self.members)} members"
         return (f"robofish.Run({self.assembly!r}, {what}, t = 0..{self.t[-1]:g} s, "
                 f"{len(self.t)} records, channels {self.channels})")
+
+    def _member(self, member, what: str) -> int:
+        if member is None:
+            if self.members is not None:
+                raise RobofishError(f"Run.{what}: this run has {len(self)} members; give member=0..{len(self) - 1}")
+            return 0
+        if isinstance(member, bool) or not isinstance(member, (int, np.integer)) or not 0 <= member < len(self):
+            raise RobofishError(f"Run.{what}: member={member!r} is not a member index (0..{len(self) - 1})")
+        return int(member)
+
+    def to_csv(self, path, member: int | None = None) -> Path:
+        """Write one run (or batch member ``member``) as the CSV ``robofish simulate --out`` writes:
+        ``t``, the paper's channels in their order, then the rest; atomically."""
+        from robofish.cli_simulate import run_columns
+        from robofish.io import write_csv
+
+        write_csv(path, run_columns(self.result, self._member(member, "to_csv")))
+        return Path(path)
+
+    def plot(self, path, member: int | None = None) -> Path:
+        """Save the figure ``robofish simulate --plot`` draws (trajectory, attitude, speeds, fins, loops),
+        titled with the assembly, the commands (this member's, for a batch) and the schedule."""
+        from robofish.plots import plot_run
+
+        i = self._member(member, "plot")
+        commands = self.cmd if self.members is None else {
+            k: v for k, v in self._values[i].items() if k in self.model.inputs}
+        plot_run(self.result, path, layout=self.model.layout, assembly=self.assembly, commands=commands,
+                 schedule=self.schedule, member=i)
+        return Path(path)
 
     def to_pandas(self):
         """One run: a DataFrame indexed by time ``t`` [s], one column per channel.  A batch: the same
@@ -207,20 +257,25 @@ class Run:
 
     def to_xarray(self):
         """An xarray Dataset: one variable per channel over (member, time), its unit in
-        ``attrs["units"]``; each member's values are coordinates along ``member`` (e.g. ``P3``).
+        ``attrs["units"]``; every command or parameter any member sets is a coordinate along ``member``
+        (e.g. ``P3``), in the model's units, with the model's value where a member does not set it.
         ``ds.to_array("channel")`` gives the member x time x channel array."""
         try:
             import xarray as xr
         except ImportError:
             raise RobofishError("Run.to_xarray needs xarray (pip install 'robofish[api]')") from None
-        members = self.members if self.members is not None else [{}]
-        coords = {"member": np.arange(len(members)), "time": ("time", self.t, {"units": "s"})}
-        keys = [k for m in members for k in m]
-        for k in dict.fromkeys(keys):
-            vals = [m.get(k, np.nan) for m in members]
+        values = self._values if self.members is not None else [{}]
+        coords = {"member": np.arange(len(values)), "time": ("time", self.t, {"units": "s"})}
+        for k in dict.fromkeys(k for m in values for k in m):
+            vals = [m[k] if k in m else self.model.value(k) for m in values]
             if all(np.ndim(v) == 0 and not isinstance(v, str) for v in vals):
-                coords[k] = ("member", np.asarray(vals, dtype=float))
+                coords[k] = ("member", np.asarray(vals, dtype=float), {"units": self._unit(k)})
         data = self.result.data.transpose(1, 0, 2)  # (N, T, C)
         variables = {c: (("member", "time"), data[:, :, j], {"units": self.units.get(c, "1")})
                      for j, c in enumerate(self.channels)}
         return xr.Dataset(variables, coords=coords, attrs={"assembly": self.assembly})
+
+    def _unit(self, key: str) -> str:
+        if key in self.model.inputs:
+            return self.model.inputs[key][0]
+        return self.model.layout.param_decl(key.partition("[")[0])[1].unit

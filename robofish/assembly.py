@@ -413,13 +413,16 @@ def bound_value(d: Diagram, ref: Ref, where: str = "") -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------- overrides
-def apply_overrides(d: Diagram, overrides=()) -> None:
+def apply_overrides(d: Diagram, overrides=(), origin: str = "--set {item}") -> None:
     """``--set`` items ``block.param=VALUE`` in the YAML value syntax (``0.9``, ``60 cm^2``,
     ``[3 kg, 6 kg, 6 kg]``) or FMU element names ``block.param[i]=VALUE``.  Setting a bound
-    parameter replaces its binding; bound parameters follow their sources afterwards."""
+    parameter replaces its binding; bound parameters follow their sources afterwards.  ``origin``
+    names an item in messages and in ``params``' "set at" (``{item}``, ``{key}``, ``{text}``): the
+    CLI's words by default, the API's from :func:`robofish.load`."""
     for item in overrides:
         key, sep, text = str(item).partition("=")
-        where = f"--set {item}: "
+        here = origin.format(item=item, key=key, text=text)
+        where = f"{here}: "
         ref = Ref.parse(key, where) if sep and "." in key else None
         if ref is None or (ref.start is not None and ref.stop != ref.start + 1):
             raise AssemblyError(f"{where}expected block.param=VALUE or block.param[i]=VALUE")
@@ -446,12 +449,16 @@ def apply_overrides(d: Diagram, overrides=()) -> None:
             value = full
         d.bindings.pop((ref.block, ref.port), None)
         d.set_param(ref.block, ref.port, value, where)
-        d.where[f"{ref.block}.{ref.port}"] = f"--set {item}"
+        d.where[f"{ref.block}.{ref.port}"] = here
     apply_bindings(d)
 
 
-def load_layout(name: str | Path, overrides=()):
+def load_layout(name: str | Path, overrides=(), origin: str = "--set {item}"):
     """Load and compile; ``overrides`` are ``--set`` strings (see :func:`apply_overrides`)."""
+    from robofish.kernel_rules import check_kernel_rules
+
     d = load_assembly(name)
-    apply_overrides(d, overrides)
-    return d.compile()
+    apply_overrides(d, overrides, origin)
+    layout = d.compile()
+    check_kernel_rules(layout)  # every backend: a broken kernel rule is named here, before any run
+    return layout

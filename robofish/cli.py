@@ -8,6 +8,9 @@ import sys
 from robofish.errors import RobofishError
 from robofish.validate import Parser
 
+DESCRIPTION = ("robofish simulates a fin-actuated robotic fish in 3D (the paper's model as composable "
+               "blocks) and exports it as FMI co-simulation units; each command below has its own --help.")
+
 #: name -> (module, one-line help)
 SUBCOMMANDS = {
     "simulate": ("robofish.cli_simulate", "simulate an assembly and write a CSV (and a plot)"),
@@ -30,8 +33,18 @@ def _load(spec: str):
     return getattr(m, attr) if attr else m
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("robofish")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "(not installed)"
+
+
 def build_parser(argv=None) -> Parser:
-    parser = Parser(prog="robofish", description=__doc__.split("\n")[0].strip("`"))
+    parser = Parser(prog="robofish", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"robofish {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = None
     if argv:
@@ -49,7 +62,22 @@ def build_parser(argv=None) -> Parser:
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        rc = _main(sys.argv[1:] if argv is None else list(argv))
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler, not at interpreter exit
+        return rc
+    except SystemExit as e:  # --help, --version and usage errors print and exit through argparse
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            _silence_stdout()
+        raise e
+    except BrokenPipeError:  # the reader left (`robofish params robofish | head`): stop quietly
+        _silence_stdout()
+        return 141  # 128 + SIGPIPE, what a shell tool killed by the closed pipe reports
+
+
+def _main(argv: list) -> int:
     try:
         parser = build_parser(argv)
         args = parser.parse_args(argv)
@@ -63,6 +91,17 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("robofish: interrupted", file=sys.stderr)
         return 130
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that Python's final flush does not raise again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a real file (e.g. captured in a test)
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

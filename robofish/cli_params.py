@@ -28,12 +28,18 @@ def parameter_table(layout) -> list[dict]:
             value = par[off:off + decl.size]
             rows.append({
                 "name": f"{bname}.{decl.name}", "block_type": type(b).__name__,
-                "value": value.tolist() if not decl.scalar else float(value[0]),
+                "value": [_as_written(v) for v in value] if not decl.scalar else _as_written(value[0]),
                 "unit": decl.unit, "min": decl.bounds[0], "max": decl.bounds[1],
                 "description": decl.description,
                 "source": d.where.get(f"{bname}.{decl.name}", "default").rstrip(": ") or "default",
             })
     return rows
+
+
+def _as_written(v) -> float:
+    """A value as it was written: 9 mm is 0.009, not the unit conversion's 0.009000000000000001 (the
+    15 significant digits a float64 holds exactly; the simulation keeps the full value)."""
+    return float(f"{float(v):.15g}")
 
 
 def format_table(rows) -> str:

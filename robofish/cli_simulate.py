@@ -5,7 +5,8 @@ from pathlib import Path
 
 from robofish.assembly import load_layout
 from robofish.commands import check_commands, load_schedule, parse_assignments
-from robofish.io import plot_run, write_csv
+from robofish.io import write_csv
+from robofish.plots import plot_run
 from robofish.pose import apply_pose
 from robofish.simulator import BACKENDS, INTEGRATORS, Simulator
 from robofish import validate as V
@@ -13,6 +14,15 @@ from robofish import validate as V
 CSV_COLUMNS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz",
                "zeta1", "zeta2", "zeta3")
 PLOT_CHANNELS = CSV_COLUMNS[:12]
+
+
+def run_columns(result, member: int = 0) -> dict:
+    """The CSV's columns of one member: ``t``, the paper's channels in their order, then the rest."""
+    cols = {"t": result.t}
+    names = [c for c in CSV_COLUMNS if c in result.names] + [c for c in result.names if c not in CSV_COLUMNS]
+    for n in names:
+        cols[n] = result[n][:, member]
+    return cols
 
 
 def add_arguments(p):
@@ -60,12 +70,8 @@ def run(args) -> int:
                           progress=not args.quiet and sys.stderr.isatty() or (not args.quiet and args.duration >= 30))
     wall = time.perf_counter() - t0
     result.raise_for_failures()
-    cols = {"t": result.t}
-    names = [c for c in CSV_COLUMNS if c in result.names] + [c for c in result.names if c not in CSV_COLUMNS]
-    for n in names:
-        cols[n] = result[n][:, 0]
     with all_or_nothing():  # the CSV and the plot replace the old ones together, or neither does
-        write_csv(args.out, cols)
+        write_csv(args.out, run_columns(result))
         if args.plot:
             plot_run(result, args.plot, layout=layout, assembly=layout.diagram.name, commands=cmds, schedule=schedule)
     if not args.quiet:

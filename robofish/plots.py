@@ -253,7 +253,9 @@ def _loop_panel(ax, lp, cols, t, inputs, commands, schedule, unit_of):
     ax.legend(fontsize=7)
 
 
-def plot_run(result, path, title: str = "", *, layout=None, assembly=None, commands=None, schedule=None) -> None:
-    """Save :func:`run_figure` of member 0 to ``path`` (atomically)."""
-    fig = run_figure(result, layout, assembly=assembly, commands=commands, schedule=schedule, title=title or None)
+def plot_run(result, path, title: str = "", *, layout=None, assembly=None, commands=None, schedule=None,
+             member: int = 0) -> None:
+    """Save :func:`run_figure` of ``member`` to ``path`` (atomically)."""
+    fig = run_figure(result, layout, assembly=assembly, commands=commands, schedule=schedule, member=member,
+                     title=title or None)
     save_figure(fig, path, dpi=100)

@@ -289,5 +289,5 @@ def run(args) -> int:
         for lab in results:
             n = sum(r[lab][1] == "reproduced" for r in rows)
             print(f"{lab}: {n} of {len(rows)} claims reproduced")
-    print(f"wrote {args.out}/index.html in {wall:.0f} s")
+    print(f"wrote {Path(args.out) / 'index.html'} in {wall:.0f} s")
     return 0

@@ -58,12 +58,13 @@ class _Job:
     threads: int = 0           # numba threads inside the chunk (0: numba's default)
 
 
-def _layout(assembly: str, overrides: tuple):
+def cached_layout(assembly, overrides=()):
+    """The layout of ``assembly`` with ``overrides``, loaded once per process (the one every batch uses)."""
     from robofish.assembly import load_layout
 
-    key = (assembly, overrides)
+    key = (str(assembly), tuple(overrides))
     if key not in _LAYOUTS:
-        _LAYOUTS[key] = load_layout(assembly, overrides=list(overrides))
+        _LAYOUTS[key] = load_layout(key[0], overrides=list(key[1]))
     return _LAYOUTS[key]
 
 
@@ -198,7 +199,7 @@ def simulate_chunk(job: _Job, write, out=None):
             numba.set_num_threads(min(job.threads, numba.config.NUMBA_NUM_THREADS))
         except ImportError:  # pragma: no cover
             pass
-    layout = _layout(job.assembly, job.overrides)
+    layout = cached_layout(job.assembly, job.overrides)
     sim = Simulator(layout, batch=len(job.members), dt=job.dt, integrator=job.integrator,
                     backend=job.backend, seed=job.seed + job.start)
     _apply_init(sim, job.init, job.start)
@@ -256,7 +257,7 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
     assembly = str(assembly)
     overrides = tuple(overrides)
     # fail fast on bad input here, not on a remote worker
-    layout = _layout(assembly, overrides)
+    layout = cached_layout(assembly, overrides)
     names = list(layout.channels) if channels is None else list(channels)
     sched = None if schedule is None else tuple((float(t), tuple(dict(c).items())) for t, c in schedule)
     every = record_dt / dt

@@ -515,5 +515,5 @@ def run(args) -> int:
         for c in claims:
             print(f"  [{c['verdict']}] {c['figure']}: {c['claim']}: {c['shown']} (target {c['target']})")
         names = list(dict.fromkeys(["sweep.csv"] + [f.name for f in files]))  # a one-part sweep's table is sweep.csv
-        print(f"wrote {args.out}/ ({', '.join(names)})")
+        print(f"wrote {Path(args.out)}{os.sep} ({', '.join(names)})")  # Path: 'sw/' prints as sw/, not sw//
     return 0

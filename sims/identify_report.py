@@ -1,0 +1,132 @@
+"""What identification reports: the JSON-ready fit, its text table and its figure."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from robofish.sims.identify_data import ANGLES
+from robofish.sims.identify_params import TABLE_II
+from robofish.sims.identify_problem import Problem
+
+def report_dict(problem, method, best, grid, lsq, unc) -> dict:
+    x = np.asarray(best["x"], float)
+    params = []
+    for i, p in enumerate(problem.params):
+        tb = TABLE_II.get(p.coeff.split("[")[0])
+        params.append({
+            "name": p.name, "slots": [f"{k}[{j}]" if j is not None else k for k, j in p.slots],
+            "value": float(x[i]), "start": float(problem.default[i]),
+            # a std only where the data determine the parameters; else the pseudo-inverse's, marked so
+            "std": float(unc["std"][i]) if unc["identifiable"] else None,
+            "std_pseudo_inverse": None if unc["identifiable"] else float(unc["std"][i]),
+            "bounds": [p.lo, p.hi], "table_ii": list(tb) if tb else None,
+            "at_bound": bool(np.isclose(x[i], p.lo, atol=1e-6 * (p.hi - p.lo))
+                             or np.isclose(x[i], p.hi, atol=1e-6 * (p.hi - p.lo))),
+            "beyond_table_ii": (None if not tb else float(max(tb[0] - x[i], x[i] - tb[1], 0.0))),
+        })
+    fit_runs = _run_summaries(problem, x)
+    out = {"assembly": problem.assembly, "overrides": list(problem.overrides), "method": method,
+           "params": params, "cost": float(0.5 * unc["residuals"] @ unc["residuals"]),
+           "n_residuals": int(len(unc["residuals"])), "dof": unc["dof"], "s2": unc["s2"],
+           "condition_JtJ": unc["cond"], "identifiable": unc["identifiable"],
+           "correlation": np.round(unc["corr"], 4).tolist(), "runs": fit_runs,
+           "simulations": problem.evaluations}
+    if grid is not None:
+        out["grid"] = {"x": [float(v) for v in grid["x"]], "cost": grid["cost"], "points": len(grid["costs"]),
+                       "steps": [p.step for p in problem.params]}
+    if lsq is not None:
+        out["least_squares"] = {"x": [float(v) for v in lsq["x"]], "cost": lsq["cost"],
+                                "starts": [{"start": [float(v) for v in f["start"]], "x": [float(v) for v in f["x"]],
+                                            "cost": f["cost"], "nfev": f["nfev"]} for f in lsq["starts"]]}
+    return out
+
+
+def _run_summaries(problem: Problem, x) -> list:
+    out = []
+    for run in problem.runs:
+        res = problem.simulate(run, np.stack([problem.default, x]))
+        pred = problem.predictions(run, res)
+        entry = {"name": run.name, "commands": run.commands, "channels": {}}
+        for c, d in run.data.items():
+            ok = np.isfinite(d)
+            def rms(m):
+                diff = m[ok] - d[ok]
+                if c in ANGLES:
+                    diff = (diff + 180.0) % 360.0 - 180.0
+                return float(np.sqrt(np.mean(diff ** 2)))
+            entry["channels"][c] = {"rms_start": rms(pred[c][0]), "rms_fit": rms(pred[c][1]),
+                                    "sigma": run.sigma.get(c, problem.sigma.get(c, 1.0))}
+        for c, spec in run.targets.items():
+            entry["channels"][c] = {"target": spec["value"], "sigma": spec["sigma"], "window": list(spec["window"]),
+                                    "model_start": float(pred[c][0, 0]), "model_fit": float(pred[c][1, 0])}
+        out.append(entry)
+    return out
+
+
+def plot_fit(problem: Problem, report: dict, path) -> None:
+    """Data vs the model at the start and at the fit, one panel per (run, channel) time series; the
+    title says the assembly, each run's commands (and schedule) and the fitted values."""
+    from robofish.plots import command_text, depth_axis, new_figure, save_figure
+
+    x = np.array([p["value"] for p in report["params"]])
+    panels = [(run, c) for run in problem.runs for c in run.data] + \
+             [(run, c) for run in problem.runs for c in run.targets]
+    ncol = min(3, len(panels))
+    nrow = math.ceil(len(panels) / ncol)
+    fig = new_figure((4.6 * ncol, 3.0 * nrow + 0.9))
+    axes = fig.subplots(nrow, ncol, squeeze=False)
+    sims = {run.name: problem.simulate(run, np.stack([problem.default, x])) for run in problem.runs}
+    for ax, (run, c) in zip(axes.ravel(), panels):
+        res = sims[run.name]
+        ax.plot(res.t, res[c][:, 0], color="0.6", lw=1, label="start")
+        ax.plot(res.t, res[c][:, 1], color="C3", lw=1.2, label="fit")
+        if c in run.data:
+            ax.plot(run.t, run.data[c], ".", ms=2, color="C0", label="data")
+        else:
+            spec = run.targets[c]
+            ax.hlines(spec["value"], *spec["window"], color="C0", lw=2, label="target")
+            ax.axhspan(spec["value"] - spec["sigma"], spec["value"] + spec["sigma"], color="C0", alpha=0.15)
+        ax.set_title(f"{run.name}: {c}", fontsize=9)
+        if c == "Z":
+            depth_axis(ax, label="depth Z [m]")
+        ax.set_xlabel("t [s]", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(panels):]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=7)
+    import textwrap
+
+    inputs = problem.layout.diagram.inputs
+    runs = "; ".join(f"{run.name}: {command_text(run.commands, inputs, run.schedule)}" for run in problem.runs)
+    fitted = ", ".join(f"{p['name']} = {p['value']:.3g}" + (f" ± {p['std']:.2g}" if p["std"] is not None else "")
+                       for p in report["params"])
+    fig.suptitle(textwrap.fill(f"{problem.assembly} — {runs}", 60 * ncol) + "\nfit: "
+                 + textwrap.fill(fitted, 60 * ncol), fontsize=8)
+    save_figure(fig, path)
+
+
+def format_report(report: dict) -> str:
+    lines = [f"{'parameter':32s} {'fit':>10s} {'± std':>9s} {'start':>8s}  bounds"]
+    for p in report["params"]:
+        flag = "  (at bound)" if p["at_bound"] else ""
+        if p["beyond_table_ii"]:
+            flag += f"  ({p['beyond_table_ii']:.3g} beyond Table II)"
+        std = f"{p['std']:9.2g}" if p["std"] is not None else f"{'n/a':>9s}"
+        lines.append(f"{p['name']:32s} {p['value']:10.4g} {std} {p['start']:8.3g}  "
+                     f"[{p['bounds'][0]:g}, {p['bounds'][1]:g}]{flag}")
+    lines.append(f"cost ½Σr² = {report['cost']:.4g} over {report['n_residuals']} residuals, "
+                 f"s² = {report['s2']:.3g} (1 = fits to the stated accuracy), cond(JᵀJ) = "
+                 f"{report['condition_JtJ']:.2g}{'' if report['identifiable'] else ' - NOT identifiable'}")
+    for run in report["runs"]:
+        for c, v in run["channels"].items():
+            if "target" in v:
+                lines.append(f"  {run['name']}: {c} target {v['target']:.4g} ± {v['sigma']:.2g}, model "
+                             f"{v['model_start']:.4g} -> {v['model_fit']:.4g}")
+            else:
+                lines.append(f"  {run['name']}: {c} rms {v['rms_start']:.4g} -> {v['rms_fit']:.4g} "
+                             f"(sigma {v['sigma']:g})")
+    if "grid" in report:
+        lines.append(f"grid: {report['grid']['points']} points, best cost {report['grid']['cost']:.4g} at "
+                     + ", ".join(f"{v:.4g}" for v in report["grid"]["x"]))
+    lines.append(f"{report['simulations']} simulations")
+    return "\n".join(lines)
