@@ -83,3 +83,58 @@ def test_nothing_in_the_repository_points_at_shared():
     hits = [f for f in files if not f.endswith((".png", ".fmu", ".so"))
             and (REPO / f).is_file() and outside in (REPO / f).read_text(errors="ignore")]
     assert hits == []
+
+
+def test_set_errors_speak_the_apis_words():
+    """robofish.load(set=...) names the dict item, never the CLI's --set."""
+    for bad, says in (({"hydro3.nope": 1}, "no parameter 'nope'"), ({"hydro3.S": "3 kg"}, "does not match"),
+                      ({"hull": 1}, "block.param")):
+        with pytest.raises(RobofishError) as e:
+            robofish.load("robofish", set=bad)
+        msg = str(e.value)
+        key = next(iter(bad))
+        assert msg.startswith(f"set['{key}'] = ") and says in msg and "--set" not in msg, msg
+    with pytest.raises(RobofishError, match=r"^set\['body.nope'\]"):
+        robofish.load("robofish").with_params({"body.nope": 2})
+
+
+def test_params_show_values_as_written():
+    """90 cm^2 is 0.009 m^2 in params() and its source is the API's item (not 0.009000000000000001)."""
+    model = robofish.load("robofish", set={"hydro3.S": "90 cm^2", "body.mass[0]": "3100 g"})
+    rows = {r["name"]: r for r in model.params()}
+    assert repr(rows["hydro3.S"]["value"]) == "0.009" and rows["hydro3.S"]["source"] == "set['hydro3.S'] = 90 cm^2"
+    assert repr(rows["body.mass"]["value"][0]) == "3.1"
+    # the simulation keeps the converted value untouched (display only)
+    off, _ = model.layout.param_decl("hydro3.S")
+    assert model.layout.default_params()[off] == 90 * 1e-4
+
+
+def test_to_xarray_has_every_member_key_with_the_models_value_where_unset():
+    pytest.importorskip("xarray")
+    model = robofish.load("robofish")
+    default_cl1 = model.value("hydro3.c_L1")
+    runs = model.simulate(0.05, cmd={"f": 1.0}, members=[{"P3": 10}, {"P3": 20, "hydro3.c_L1": 0.9},
+                                                           {"hydro3.S": "90 cm^2"}], backend="numpy", record_dt=0.05)
+    ds = runs.to_xarray()
+    assert list(ds["hydro3.c_L1"].values) == [default_cl1, 0.9, default_cl1]
+    assert list(ds["P3"].values) == [10, 20, model.inputs["P3"][3]]  # the input's start where unset
+    assert ds["hydro3.S"].values[2] == pytest.approx(0.009) and ds["hydro3.S"].attrs["units"] == "m^2"
+    assert list(ds["f"].values) == [1.0, 1.0, 1.0] and ds["P3"].attrs["units"] == "deg"
+
+
+def test_run_to_csv_and_plot_are_the_clis(tmp_path):
+    from robofish.cli import main
+
+    run = robofish.load("robofish").simulate(0.3, cmd={"f": 1.0, "P3": 15}, backend="numpy", record_dt=0.05)
+    run.to_csv(tmp_path / "api.csv")
+    assert main(["simulate", "robofish", "--cmd", "f=1", "P3=15", "--duration", "0.3", "--record-dt", "0.05",
+                 "--backend", "numpy", "--quiet", "--out", str(tmp_path / "cli.csv")]) == 0
+    assert (tmp_path / "api.csv").read_text() == (tmp_path / "cli.csv").read_text()
+    assert run.plot(tmp_path / "api.png").stat().st_size > 20_000
+    batch = robofish.load("robofish").simulate(0.1, members=[{"P3": 10}, {"P3": 30}], backend="numpy")
+    with pytest.raises(RobofishError, match="give member=0..1"):
+        batch.to_csv(tmp_path / "b.csv")
+    batch.to_csv(tmp_path / "b1.csv", member=1)
+    from robofish.io import read_csv
+
+    assert np.allclose(read_csv(tmp_path / "b1.csv")["zeta3"], batch["zeta3"][:, 1], rtol=1e-8, atol=1e-12)

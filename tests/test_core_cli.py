@@ -163,3 +163,64 @@ def test_unwritable_output_and_existing_file_kept(tmp_path, capsys):
         rc, io = cli("simulate", "robofish", "--out", ro / "o.csv", capsys=capsys)
         assert rc == 2 and "permission denied" in io.err
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".keep.csv")]  # no temp files left
+
+
+REPO = BASE.parent.parent
+
+
+def test_run_sh_runs_the_command_in_the_callers_folder(tmp_path):
+    """run.sh may change folder to bootstrap, never for the user's command: a relative assembly and a
+    relative --out are the caller's."""
+    (tmp_path / "my.yaml").write_text(f"extends: {BASE}\nname: mine\n")
+    r = subprocess.run([str(REPO / "run.sh"), "simulate", "my.yaml", "--backend", "numpy", "--duration", "0.02",
+                        "--out", "x.csv", "--quiet"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "x.csv").is_file() and not (REPO / "x.csv").exists()
+
+
+class _ClosedPipe:
+    """A stdout whose reader has gone (``| head`` after its lines)."""
+
+    def write(self, s):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    def flush(self):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    def fileno(self):
+        raise ValueError("not a real file")
+
+
+def test_a_closed_pipe_ends_quietly(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "stdout", _ClosedPipe())
+    assert main(["params", "robofish"]) == 141
+    monkeypatch.undo()
+    assert capsys.readouterr().err == ""
+
+
+def test_a_closed_pipe_ends_quietly_in_a_real_process():
+    """The reader closes before the first write: the writer gets EPIPE, exits without a traceback."""
+    p = subprocess.Popen([sys.executable, "-m", "robofish.cli", "params", "robofish"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141 and err == "", err
+
+
+def test_top_level_help_and_version(capsys):
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    description = out.split("\n\n")[1].replace("\n", " ")
+    assert description.startswith("robofish simulates") and description.rstrip().endswith(".") and "``" not in out
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    from importlib.metadata import version
+
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"robofish {version('robofish')}"
+
+
+def test_export_fmu_native_refuses_backend(tmp_path, capsys):
+    rc = main(["export-fmu", "robofish", "--native", "--backend", "numpy", "-o", str(tmp_path / "F.fmu")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "--backend numpy does not apply to --native" in err
+    assert not (tmp_path / "F.fmu").exists()

@@ -1,0 +1,68 @@
+"""Issue 23: a kernel that breaks the kernel rules is named when its assembly is loaded, whatever the
+backend (numba ran it silently, a one-member numpy run too, a numpy sweep crashed with numpy's
+"truth value of an array" and only the C paths gave the good message)."""
+import textwrap
+
+import pytest
+
+from robofish.assembly import load_layout
+from robofish.cli import main
+from robofish.codegen import CodegenError
+
+from test_core_cli import BASE
+
+BLOCKS = textwrap.dedent('''\
+    from robofish import Block, Port, register
+
+
+    @register
+    class RuleBreakingClamp(Block):
+        inputs = (Port("u", 1, "1"),)
+        outputs = (Port("y", 1, "1"),)
+
+        @staticmethod
+        def output(t, x, u, p, y):
+            if u.u > 0.5:
+                y.y[0] = 0.5
+            else:
+                y.y[0] = u.u
+    ''')
+
+
+@pytest.fixture
+def bad_variant(tmp_path):
+    (tmp_path / "rule_breaking_blocks.py").write_text(BLOCKS)
+    (tmp_path / "bad.yaml").write_text(f"extends: {BASE}\nname: bad-clamp\nimports: [rule_breaking_blocks]\n"
+                                       "blocks:\n  clamp: {type: RuleBreakingClamp}\n"
+                                       "connections:\n  clamp.u: \"body.q[0]\"\n")
+    return tmp_path / "bad.yaml"
+
+
+def test_loading_names_the_block_the_kernel_and_the_line(bad_variant):
+    with pytest.raises(CodegenError) as e:
+        load_layout(bad_variant)
+    msg = str(e.value)
+    assert "block clamp (RuleBreakingClamp), kernel output" in msg and "rule_breaking_blocks.py:11" in msg
+    assert "if u.u > 0.5" in msg and "where()" in msg and "breaks the kernel rules" in msg
+
+
+@pytest.mark.parametrize("command", [["simulate", "{v}", "--backend", "numpy", "--duration", "0.01", "--out", "{d}/x.csv"],
+                                     ["simulate", "{v}", "--duration", "0.01", "--out", "{d}/x.csv"],
+                                     ["sweep", "{v}", "f=0.5,1", "--backend", "numpy", "--duration", "0.1",
+                                      "--out", "{d}/sw"]])
+def test_every_backend_gets_the_message_first(bad_variant, capsys, command):
+    args = [a.format(v=bad_variant, d=bad_variant.parent) for a in command]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("robofish: error: block clamp (RuleBreakingClamp), kernel output") and err.count("\n") == 1
+    assert not (bad_variant.parent / "x.csv").exists() and not (bad_variant.parent / "sw").exists()
+
+
+def test_a_diagram_within_the_rules_loads_and_the_check_is_cached(monkeypatch):
+    import robofish.codegen.trace as trace
+
+    load_layout("robofish")
+    calls = []
+    monkeypatch.setattr(trace, "trace_layout", lambda *a, **k: calls.append(a))
+    load_layout("robofish", ["hydro3.c_L1=0.7"])  # the same blocks: no second trace
+    assert calls == []
