@@ -16,6 +16,34 @@ CSV_COLUMNS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "w
 PLOT_CHANNELS = CSV_COLUMNS[:12]
 
 
+#: what a backend builds before its first step (numpy builds nothing)
+BUILDS = {"compiled": "compiling the diagram with numba (once; cached for later runs)",
+          "c": "building the C model (once; cached for later runs)",
+          "simd": "building the vector C model (once; cached for later runs)"}
+
+
+def build_simulator(layout, *, announce: bool, **kw):
+    """A Simulator whose backend has built its code before the run (numba compiles on the first call:
+    one step, then a reset), so that a run's progress and wall time are the simulation's alone.
+    ``announce``: say so on stderr when the build takes more than half a second.  Returns
+    (simulator, build seconds, what was built or None)."""
+    import threading
+
+    t0 = time.perf_counter()
+    label = BUILDS.get(kw.get("backend", "compiled"))
+    note = threading.Timer(0.5, lambda: print(f"{label} ...", file=sys.stderr, flush=True))
+    if announce and label:
+        note.start()
+    try:
+        sim = Simulator(layout, **kw)
+        if sim.backend == "compiled":
+            sim.simulate(sim.dt, record_dt=sim.dt)
+            sim.reset()
+    finally:
+        note.cancel()
+    return sim, time.perf_counter() - t0, label
+
+
 def run_columns(result, member: int = 0) -> dict:
     """The CSV's columns of one member: ``t``, the paper's channels in their order, then the rest."""
     cols = {"t": result.t}
@@ -62,12 +90,13 @@ def run(args) -> int:
         raise V.UsageError(f"--plot: assembly {layout.diagram.name} has no output channel '{missing[0]}' to plot")
     schedule = load_schedule(args.schedule, layout.diagram.inputs, args.duration, args.dt) if args.schedule else []
     V.commands_vs_schedule(cmds, schedule)
-    sim = Simulator(layout, dt=args.dt, integrator=args.integrator, backend=args.backend, seed=args.seed)
+    progress = not args.quiet and (sys.stderr.isatty() or args.duration >= 30)
+    sim, build, built = build_simulator(layout, announce=progress, dt=args.dt, integrator=args.integrator,
+                                 backend=args.backend, seed=args.seed)
     apply_pose(sim, init)
     sim.set_inputs(**cmds)
     t0 = time.perf_counter()
-    result = sim.simulate(args.duration, record_dt=args.record_dt, schedule=schedule,
-                          progress=not args.quiet and sys.stderr.isatty() or (not args.quiet and args.duration >= 30))
+    result = sim.simulate(args.duration, record_dt=args.record_dt, schedule=schedule, progress=progress)
     wall = time.perf_counter() - t0
     result.raise_for_failures()
     with all_or_nothing():  # the CSV and the plot replace the old ones together, or neither does
@@ -82,6 +111,7 @@ def run(args) -> int:
                      f"mean Vx over the last quarter {r['Vx'][-n:].mean():.4f} m/s")
         else:  # a diagram of one's own, without the fish's channels
             final = "final " + " ".join(f"{k}={v[-1]:.4g}" for k, v in list(r.items())[1:6])
-        print(f"{layout.diagram.name}: {args.duration:g} s simulated in {wall:.2f} s wall; {final}")
+        built = f" (+ {build:.1f} s {built.split(' (')[0]})" if built and build >= 0.5 else ""
+        print(f"{layout.diagram.name}: {args.duration:g} s simulated in {wall:.2f} s wall{built}; {final}")
         print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0

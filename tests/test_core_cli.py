@@ -224,3 +224,26 @@ def test_export_fmu_native_refuses_backend(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "--backend numpy does not apply to --native" in err
     assert not (tmp_path / "F.fmu").exists()
+
+
+def test_the_build_is_its_own_step_and_reported_apart_from_the_run(tmp_path, capsys, monkeypatch):
+    """A slow first build (numba, C) is announced as such and not counted as simulation time."""
+    import time as _time
+
+    import robofish.cli_simulate as cs
+    from robofish.assembly import load_layout
+    from robofish.simulator import Simulator
+
+    class SlowBuild(Simulator):  # a cold cache: the build takes a while, then runs like numpy
+        def __init__(self, layout, **kw):
+            _time.sleep(0.8)
+            super().__init__(layout, **{**kw, "backend": "numpy"})
+
+    monkeypatch.setattr(cs, "Simulator", SlowBuild)
+    sim, build, what = cs.build_simulator(load_layout("robofish"), announce=True, backend="c")
+    assert build >= 0.8 and what.startswith("building the C model (once")
+    assert capsys.readouterr().err.strip() == f"{what} ..."
+    rc = main(["simulate", "robofish", "--backend", "c", "--duration", "0.05", "--out", str(tmp_path / "x.csv")])
+    out = capsys.readouterr().out
+    built = float(out.split("wall (+ ")[1].split(" s building the C model)")[0])
+    assert rc == 0 and built >= 0.8, out
