@@ -29,8 +29,11 @@ def check_kernel_rules(layout) -> None:
     signatures = {_signature(b) for b in blocks}
     if signatures <= _PASSED:
         return
-    from robofish.codegen import CodegenError
-    from robofish.codegen.trace import trace_layout
+    try:
+        from robofish.codegen import CodegenError
+        from robofish.codegen.trace import trace_layout
+    except ImportError:  # a copy of the package without its code generators (inside a Python FMU)
+        return
 
     try:
         trace_layout(layout)

@@ -1,7 +1,9 @@
 """Fuzz the viewer: 20 websocket clients (loopback) connect at random times, move every GUI control
 at random (in range, out of range, NaN, buttons and menus), then leave, some politely, some by
 dropping the connection.  The server keeps stepping and serving throughout, and a client that
-connects afterwards still steers the fish."""
+connects afterwards still steers the fish.  Nothing here depends on the machine's speed: progress is
+counted in frames and simulated time, awaited with generous deadlines, never as a rate over a
+wall-clock window."""
 from __future__ import annotations
 
 import asyncio
@@ -119,31 +121,36 @@ async def _steer_until(url, uuid, value, applied, timeout=30.0):
         reader.cancel()
 
 
+def _wait_for(condition, timeout: float = 120.0) -> bool:
+    """Poll ``condition`` until it holds or ``timeout`` passes (a deadline, not a rate)."""
+    end = time.monotonic() + timeout
+    while not condition() and time.monotonic() < end:
+        time.sleep(0.05)
+    return condition()
+
+
 def test_twenty_random_clients_and_the_viewer_keeps_serving():
     app = ViewerApp(load_layout("robofish-tail-only"), port=0, backend="numpy").start()
     try:
         url = app.url.replace("http://", "ws://")
         controls = _controls(app)
         assert {k for _, k, _ in controls} >= {"button", "number", "bool", "menu"}
-        frames0 = app.frames_published
         stats = asyncio.run(_storm(url, controls))
         assert stats["connected"] == CLIENTS and stats["updates"] > 100, stats
         assert stats["most_at_once"] >= 5, stats  # they overlapped
         assert app._thread.is_alive()
         # every client is gone (also the dropped ones), and frames kept coming
-        deadline = time.monotonic() + 20
-        while app.server.get_clients() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not app.server.get_clients(), f"{len(app.server.get_clients())} clients still listed"
-        assert app.frames_published > frames0 + 10, (frames0, app.frames_published)
-        # the storm may have paused it or slowed it down: play, then a new client steers f
+        assert _wait_for(lambda: not app.server.get_clients(), 60), \
+            f"{len(app.server.get_clients())} clients still listed"
+        # the storm may have paused it or slowed it down: play; frames keep coming, however slow the machine
         app.set_playing(True)
         app.set_speed(1.0)
+        frames = app.frames_published
+        assert _wait_for(lambda: app.frames_published >= frames + 10), (frames, app.frames_published)
         f = app.sliders["f"]._impl.uuid
-        asyncio.run(_steer_until(url, f, 1.25, lambda: app.sim.inputs()["f"][0] == 1.25))
+        asyncio.run(_steer_until(url, f, 1.25, lambda: app.sim.inputs()["f"][0] == 1.25, timeout=120))
         assert app.sim.inputs()["f"][0] == 1.25, (app.sim.inputs(), app.sliders["f"].value)
         t0 = app.frame.t
-        time.sleep(1.0)
-        assert app.frame.t > t0, "the simulation no longer advances"
+        assert _wait_for(lambda: app.frame.t > t0 + 0.05), "the simulation no longer advances"
     finally:
         app.stop()

@@ -235,13 +235,12 @@ def test_a_kernel_that_breaks_the_rules_is_named_by_its_line(tmp_path, capsys):
     a.write_text("imports: [badblk]\nblocks:\n  c: {type: Constant, structure: {size: 3, unit: N}, "
                  "params: {value: [1, -2, 3]}}\n  b: {type: HalfWave}\nconnections:\n  b.u: c.y\n"
                  "outputs:\n  y0: {from: 'b.y[0]', unit: N}\n")
-    assert main(["simulate", str(a), "--backend", "numpy", "--duration", "0.01", "--out", str(tmp_path / "o.csv")]) == 0
-    assert "final y0=1" in capsys.readouterr().out   # a diagram without the fish's channels
-    if "c" not in BACKENDS:
-        pytest.skip("no C backend in this checkout")
-    assert main(["simulate", str(a), "--backend", "c", "--duration", "0.01", "--out", str(tmp_path / "o.csv")]) == 2
-    err = capsys.readouterr().err
-    assert f"{tmp_path / 'badblk.py'}:12: `if u.u[i] > 0:`" in err and err.count("\n") == 1
+    # checked when the assembly is loaded (issue 23): numpy, numba and C all name the line first
+    for backend in ("numpy", "compiled", "c"):
+        assert main(["simulate", str(a), "--backend", backend, "--duration", "0.01", "--out", str(tmp_path / "o.csv")]) == 2
+        err = capsys.readouterr().err
+        assert f"{tmp_path / 'badblk.py'}:12: `if u.u[i] > 0:`" in err and err.count("\n") == 1, backend
+    assert not (tmp_path / "o.csv").exists()
 
 
 def test_a_package_next_to_the_file_and_its_fmu_copy(tmp_path):
