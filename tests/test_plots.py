@@ -161,3 +161,40 @@ def test_scenario_figure_depth_down_and_title(ascent):
     assert panel(fig, "side view").yaxis_inverted()
     title = fig._suptitle.get_text().replace("\n", " ")
     assert title.startswith("robofish (printed)") and "Fig. 9 (a)" in title and "f = 1.5 Hz" in title
+
+
+def test_block_diagram_layout_reads_left_to_right(tmp_path):
+    """graph --draw: inputs in declaration order on the left, layers along the signal flow, every wire
+    named by its ports, only wires through a state drawn as feedback, no two nodes in one slot."""
+    from robofish.block_diagram import layered_positions
+
+    base = load_layout("robofish")
+    order = ["O3", "f", "P2", "O1", "P1", "O2", "P3"]  # a declaration order other than the shipped one
+    si = base.diagram.inputs
+    variant = tmp_path / "reordered.yaml"
+    variant.write_text("extends: " + str(base.diagram.source) + "\ninputs:\n" + "".join(f"  {n}: null\n" for n in si)
+                       + "".join(f"  {n}_: {{to: \"{si[n].to.block}.{si[n].to.port}"
+                                 f"{'' if si[n].to.start is None else f'[{si[n].to.start}]'}\", unit: {si[n].unit}, "
+                                 f"start: {si[n].start}, min: {si[n].min}, max: {si[n].max}}}\n" for n in order))
+    layout = load_layout(variant)
+    assert list(layout.diagram.inputs) == [n + "_" for n in order]
+    pl = layered_positions(layout)
+    inputs_y = [pl.pos[f"[{n}]"][1] for n in layout.diagram.inputs]
+    assert pl.inputs == [f"[{n}]" for n in layout.diagram.inputs] and inputs_y == sorted(inputs_y)
+    assert all(pl.layer[n] == 0 for n in pl.inputs) and all(pl.layer[b] >= 1 for b in layout.blocks)
+    slots = [(round(x), round(y, 6)) for x, y in pl.pos.values()]
+    assert len(slots) == len(set(slots))
+    feedback = {(w.source, w.dest) for w in pl.wires if w.feedback}
+    assert feedback == {("sum", "body")}  # the forces into the rigid body: the one loop, through its state
+    for w in pl.wires:
+        if not w.feedback:
+            assert pl.layer[w.dest] > pl.layer[w.source]
+            xs = [x for x, _ in w.path]
+            assert xs == sorted(xs) and len(xs) == pl.layer[w.dest] - pl.layer[w.source] + 1  # a point a layer
+    labels = {(w.source, w.dest): w.labels for w in pl.wires}
+    assert labels[("body", "hull")] == ["V", "omega"] and labels[("[P3_]", "cpg")] == ["P[2]"]
+    assert "zeta[0] → zeta" in labels[("cpg", "fin1")] and "F → F_hull" in labels[("hull", "sum")]
+    from robofish.cli_graph import draw
+
+    draw(layout, tmp_path / "g.png")
+    assert (tmp_path / "g.png").stat().st_size > 20_000
