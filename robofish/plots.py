@@ -82,7 +82,7 @@ def informative(values) -> bool:
 
 def robust_range(values, k: float = 3.0):
     """(lo, hi, clipped): the data range, or Tukey's far-out fences (quartiles ∓ k·IQR) when values
-    lie beyond them, so one outlier does not flatten a colour map or a line plot."""
+    lie far beyond them, so one outlier does not flatten a colour map or a line plot."""
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     if not len(v):
@@ -93,6 +93,13 @@ def robust_range(values, k: float = 3.0):
     if iqr <= 0:
         return lo, hi, False
     flo, fhi = max(lo, q1 - k * iqr), min(hi, q3 + k * iqr)
+    # a side is clipped only when its far-out values would squeeze the rest into a third of the scale:
+    # a diverged member is cut off, a tall but genuine peak (one curve's maximum) is drawn
+    span = fhi - flo
+    if hi - fhi <= 2 * span:
+        fhi = hi
+    if flo - lo <= 2 * span:
+        flo = lo
     return flo, fhi, (flo > lo or fhi < hi)
 
 

@@ -160,6 +160,7 @@ class PartResult:
     rows: list        # grid rows (axis values)
     table: dict       # column -> array: axis columns, metric columns, t_steady, failed
     skipped: list = field(default_factory=list)   # metrics not plotted: zero or constant everywhere
+    units: dict = field(default_factory=dict)     # axis key -> unit ('P1+P2' -> 'deg', 'hydro3.c_L1' -> '1')
 
 
 def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.0, record_dt=0.05,
@@ -196,7 +197,22 @@ def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.
             s = summarize(cols, f, p.metrics)
             for m in p.metrics + ["t_steady"]:
                 table[m][j] = s[m]
-        out.append(PartResult(p, rows, table))
+        out.append(PartResult(p, rows, table, units=axis_units(assembly, overrides, p.axes)))
+    return out
+
+
+def axis_units(assembly, overrides, keys) -> dict:
+    """Each axis key's unit from the assembly: a command's input unit, a parameter's declared unit."""
+    from robofish.sims.runner import cached_layout
+
+    layout = cached_layout(assembly, tuple(overrides))
+    out = {}
+    for key in keys:
+        first = key.split("+")[0]
+        if first in layout.diagram.inputs:
+            out[key] = layout.diagram.inputs[first].unit
+        else:
+            out[key] = layout.param_decl(first.partition("[")[0])[1].unit
     return out
 
 
@@ -273,10 +289,19 @@ def table_csv(pr: PartResult) -> dict:
     return {k: pr.table[k] for k in list(pr.part.axes) + pr.part.metrics + ["t_steady", "failed"]}
 
 
-def axis_label(key: str) -> str:
-    """'P1+P2' -> 'P1 = P2 [deg]', 'f' -> 'f [Hz]'."""
-    unit = {"f": "Hz"}.get(key.split("+")[0], "deg" if key[:1] in "PO" and "." not in key else "")
+def axis_label(key: str, units: dict | None = None) -> str:
+    """'P1+P2' -> 'P1 = P2 [deg]', 'f' -> 'f [Hz]', 'hydro3.c_L1' -> 'hydro3.c_L1 [1]' (units from
+    :func:`axis_units`; without them the fish's commands' units)."""
+    unit = (units or {}).get(key) or {"f": "Hz"}.get(key.split("+")[0], "deg" if key[:1] in "PO" and "." not in key else "")
     return key.replace("+", " = ") + (f" [{unit}]" if unit else "")
+
+
+def _categorical(ax, axis: str, values) -> None:
+    """Grid values as categories: one cell per listed value, each labelled (at most ~12 labels)."""
+    idx = np.arange(len(values))
+    step = max(1, math.ceil(len(values) / 12))
+    ticks, labels = idx[::step], [f"{v:g}" for v in list(values)[::step]]
+    (ax.set_xticks if axis == "x" else ax.set_yticks)(ticks, labels)
 
 
 def part_figure(prs, metric: str, labels=None, assembly: str | None = None):
@@ -299,10 +324,11 @@ def part_figure(prs, metric: str, labels=None, assembly: str | None = None):
     ncol = len(prs) + (1 if heat else 0)
     fig = new_figure((5.2 * ncol, 4.3))
     axs = fig.subplots(1, ncol, squeeze=False)
-    lo, hi, clipped = robust_range(np.concatenate([pr.table[metric] for pr in prs]))
+    units = prs[0].units
     for j, pr in enumerate(prs):
         ax = axs[0, j]
         y = pr.table[metric]
+        lo, hi, clipped = robust_range(y)  # each result its own scale: printed and calibrated differ 50x
         if not vary:
             ax.bar([0], y)
         else:
@@ -315,7 +341,7 @@ def part_figure(prs, metric: str, labels=None, assembly: str | None = None):
                     for edge, out, mk in ((hi, y[s] > hi, "^"), (lo, y[s] < lo, "v")):
                         if out.any():
                             ax.plot(pr.table[x_key][s][out], np.full(out.sum(), edge), mk, ms=7, color=line.get_color())
-            ax.set_xlabel(axis_label(x_key))
+            ax.set_xlabel(axis_label(x_key, units))
             if len(vary) > 1:
                 ax.legend(fontsize=7, ncol=2)
         if clipped:
@@ -330,20 +356,24 @@ def part_figure(prs, metric: str, labels=None, assembly: str | None = None):
         ax.grid(alpha=0.3)
     if heat:
         pr, ax = prs[0], axs[0, -1]
+        lo, hi, clipped = robust_range(pr.table[metric])
         ka, kb = [k for k in part.axes if len(part.axes[k]) > 1]    # grid order: kb varies fastest
         z = pr.table[metric].reshape(len(part.axes[ka]), len(part.axes[kb]))
         xk, yk = (kb, ka) if part.x == kb else (ka, kb)
-        im = ax.pcolormesh(part.axes[xk], part.axes[yk], z if xk == kb else z.T, shading="nearest", cmap="viridis",
-                           vmin=lo, vmax=hi)
+        # categorical axes: one cell per grid value, labelled with it (a list need not be evenly spaced)
+        im = ax.pcolormesh(np.arange(len(part.axes[xk])), np.arange(len(part.axes[yk])), z if xk == kb else z.T,
+                           shading="nearest", cmap="viridis", vmin=lo, vmax=hi)
+        _categorical(ax, "x", part.axes[xk])
+        _categorical(ax, "y", part.axes[yk])
         bar = f"{metric} [{unit}]"
         if clipped:
             bar += f"\ncolours clipped to {lo:.3g} .. {hi:.3g} (data {np.nanmin(z):.3g} .. {np.nanmax(z):.3g})"
         fig.colorbar(im, ax=ax, label=bar, extend="both" if clipped else "neither")
-        ax.set(xlabel=axis_label(xk), ylabel=axis_label(yk), title=f"{metric} (heat map)")
+        ax.set(xlabel=axis_label(xk, units), ylabel=axis_label(yk, units), title=f"{metric} (heat map)")
     heads = ", ".join(a for a in ([assembly] if isinstance(assembly, str) else (assembly or [])) if a)
     fixed = command_text(part.fixed) if part.fixed else "no fixed commands"
     fig.suptitle(f"{part.title}\n{heads + ': ' if heads else ''}{fixed}; varying "
-                 + ", ".join(axis_label(k) for k in vary), fontsize=10)
+                 + ", ".join(axis_label(k, units) for k in vary), fontsize=10)
     return fig
 
 

@@ -198,3 +198,34 @@ def test_block_diagram_layout_reads_left_to_right(tmp_path):
 
     draw(layout, tmp_path / "g.png")
     assert (tmp_path / "g.png").stat().st_size > 20_000
+
+
+def test_sweep_heat_map_has_categorical_axes_and_units():
+    """A listed, unevenly spaced axis (tau = 0.1, 0.5, 1) is one cell per value, labelled with it; every
+    axis says its unit, the parameter's from the assembly."""
+    from robofish.sims.sweep import Part, PartResult, axis_units, part_figure
+
+    axes = {"hydro3.c_L1": [0.1, 0.5, 1.0], "f": [0.5, 1.0]}
+    part = Part("grid", "listed values", axes, {}, ["Vx"])
+    rows = part.grid()
+    table = {k: np.array([r[k] for r in rows]) for k in axes}
+    table.update(Vx=0.01 * np.arange(1, 7), t_steady=np.full(6, 5.0), failed=np.zeros(6))
+    pr = PartResult(part, rows, table, units=axis_units("robofish", (), axes))
+    fig = part_figure(pr, "Vx")
+    heat = fig.axes[1]
+    assert [t.get_text() for t in heat.get_xticklabels()] == ["0.1", "0.5", "1"]
+    assert [t.get_text() for t in heat.get_yticklabels()] == ["0.5", "1"]
+    assert heat.get_xlim() == pytest.approx((-0.5, 2.5))  # cells, not a continuous -0.1 .. 1.2
+    assert heat.get_xlabel() == "hydro3.c_L1 [1]" and heat.get_ylabel() == "f [Hz]"
+    assert fig.axes[0].get_xlabel() == "hydro3.c_L1 [1]" and fig.axes[0].get_ylabel() == "Vx [m/s]"
+
+
+def test_a_tall_genuine_peak_is_drawn_not_clipped():
+    """The report's pitching sweep: one curve's peak (0.122) far above the rest stays on the scale."""
+    from robofish.sims.sweep import part_figure
+
+    vx = np.array([0.01, 0.012, 0.015, 0.02, 0.03, 0.05, 0.08, 0.122, 0.09])
+    lo, hi, clipped = robust_range(vx)
+    assert not clipped and hi == pytest.approx(0.122)
+    fig = part_figure([sweep_result(vx, vx), sweep_result(vx / 50, vx / 50)], "Vx", labels=["calibrated", "printed"])
+    assert fig.axes[0].get_ylim()[1] >= 0.122 and fig.axes[1].get_ylim()[1] < 0.01  # each result its own scale
