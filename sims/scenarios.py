@@ -184,7 +184,8 @@ class Run:
     claims: list
     wall: float
     failure: str = ""     # set when the run diverged (strict=False)
-    assembly: str = ""    # what ran (the label may be e.g. "printed")
+    assembly: str = ""    # the name of what ran (the label may be e.g. "printed")
+    path: str = ""        # the assembly as given (a file or a shipped name), to read it again
 
 
 def run_scenario(sc: Scenario, assembly="robofish", overrides=(), label=None, progress=False,
@@ -195,6 +196,7 @@ def run_scenario(sc: Scenario, assembly="robofish", overrides=(), label=None, pr
     from robofish.sims.runner import run_batch
 
     layout = load_layout(assembly, list(overrides))
+    name = layout.diagram.name  # titles and the JSON say the assembly's name, not its file's
     check_against(sc, layout)
     t0 = time.perf_counter()
     res = run_batch(assembly, [dict(sc.commands)], duration or sc.duration, record_dt=sc.record_dt,
@@ -206,11 +208,11 @@ def run_scenario(sc: Scenario, assembly="robofish", overrides=(), label=None, pr
         if strict:
             res.raise_for_failures()
         metrics = {m: math.nan for m in (sc.metrics or METRICS)}
-        return Run(sc, label or str(assembly), cols, metrics, evaluate_claims(sc.claims, metrics), wall,
-                   failure=str(res.failures[0]), assembly=str(assembly))
+        return Run(sc, label or name, cols, metrics, evaluate_claims(sc.claims, metrics), wall,
+                   failure=str(res.failures[0]), assembly=name, path=str(assembly))
     metrics = summarize(cols, sc.f, sc.metrics or None)
-    return Run(sc, label or str(assembly), cols, metrics, evaluate_claims(sc.claims, metrics), wall,
-               assembly=str(assembly))
+    return Run(sc, label or name, cols, metrics, evaluate_claims(sc.claims, metrics), wall,
+               assembly=name, path=str(assembly))
 
 
 def evaluate_claims(claims, metrics: dict) -> list[dict]:
@@ -289,7 +291,7 @@ def scenario_figure(runs: list[Run], title: str = ""):
     what = f"{sc.figure}: {sc.title}" if sc.figure or sc.title else sc.name
     heads = ", ".join(dict.fromkeys(r.label if r.label in (r.assembly, "") else f"{r.assembly or '?'} ({r.label})"
                                     for r in runs))
-    fig.suptitle(title or figure_title(heads, sc.commands, _inputs_of(runs[0].assembly), sc.schedule, what, 95),
+    fig.suptitle(title or figure_title(heads, sc.commands, _inputs_of(runs[0].path or runs[0].assembly), sc.schedule, what, 95),
                  fontsize=10)
     return fig
 

@@ -229,3 +229,17 @@ def test_a_tall_genuine_peak_is_drawn_not_clipped():
     assert not clipped and hi == pytest.approx(0.122)
     fig = part_figure([sweep_result(vx, vx), sweep_result(vx / 50, vx / 50)], "Vx", labels=["calibrated", "printed"])
     assert fig.axes[0].get_ylim()[1] >= 0.122 and fig.axes[1].get_ylim()[1] < 0.01  # each result its own scale
+
+
+def test_scenario_title_names_the_assembly_not_its_file(tmp_path, monkeypatch):
+    import robofish.sims.runner as runner
+    from robofish.sims.scenarios import load_scenario, run_scenario, scenario_figure
+
+    batch = runner.run_batch  # on numpy: a new diagram's numba compile is not what this test is about
+    monkeypatch.setattr(runner, "run_batch", lambda *a, **k: batch(*a, **{**k, "backend": "numpy"}))
+
+    variant = tmp_path / "thruster-fish.yaml"
+    variant.write_text(f"extends: {load_layout('robofish').diagram.source}\nname: my-fish\n")
+    run = run_scenario(load_scenario("forward"), str(variant), duration=0.2)
+    title = scenario_figure([run])._suptitle.get_text()
+    assert "my-fish" in title and "thruster-fish" not in title and "f = 1 Hz" in title.replace("f = 1.0 Hz", "f = 1 Hz")
