@@ -63,46 +63,73 @@ def _run_summaries(problem: Problem, x) -> list:
     return out
 
 
-def plot_fit(problem: Problem, report: dict, path) -> None:
-    """Data vs the model at the start and at the fit, one panel per (run, channel) time series; the
-    title says the assembly, each run's commands (and schedule) and the fitted values."""
-    from robofish.plots import command_text, depth_axis, new_figure, save_figure
-
-    x = np.array([p["value"] for p in report["params"]])
-    panels = [(run, c) for run in problem.runs for c in run.data] + \
-             [(run, c) for run in problem.runs for c in run.targets]
-    ncol = min(3, len(panels))
-    nrow = math.ceil(len(panels) / ncol)
-    fig = new_figure((4.6 * ncol, 3.0 * nrow + 0.9))
-    axes = fig.subplots(nrow, ncol, squeeze=False)
-    sims = {run.name: problem.simulate(run, np.stack([problem.default, x])) for run in problem.runs}
-    for ax, (run, c) in zip(axes.ravel(), panels):
-        res = sims[run.name]
-        ax.plot(res.t, res[c][:, 0], color="0.6", lw=1, label="start")
-        ax.plot(res.t, res[c][:, 1], color="C3", lw=1.2, label="fit")
-        if c in run.data:
-            ax.plot(run.t, run.data[c], ".", ms=2, color="C0", label="data")
-        else:
-            spec = run.targets[c]
-            ax.hlines(spec["value"], *spec["window"], color="C0", lw=2, label="target")
-            ax.axhspan(spec["value"] - spec["sigma"], spec["value"] + spec["sigma"], color="C0", alpha=0.15)
-        ax.set_title(f"{run.name}: {c}", fontsize=9)
-        if c == "Z":
-            depth_axis(ax, label="depth Z [m]")
-        ax.set_xlabel("t [s]", fontsize=8)
-        ax.tick_params(labelsize=7)
-    for ax in axes.ravel()[len(panels):]:
-        ax.axis("off")
-    axes.ravel()[0].legend(fontsize=7)
+def fit_figure(problem: Problem, report: dict):
+    """Data vs the model at the start and at the fit, one panel per (run, channel) that shows
+    something: a channel flat in the data and in the model (zero everywhere, e.g. roll of a planar
+    swim) is listed, not drawn.  Data are thinned open markers under the fit's line; each y axis
+    has the channel's unit; the title says the assembly, each run's commands (and schedule), the
+    fitted values and the channels left out."""
     import textwrap
 
+    from robofish.plots import command_text, depth_axis, informative, new_figure
+
+    x = np.array([p["value"] for p in report["params"]])
+    sims = {run.name: problem.simulate(run, np.stack([problem.default, x])) for run in problem.runs}
+    panels, flat = [], []
+    for run in problem.runs:
+        res = sims[run.name]
+        for c in run.data:
+            shows = informative(run.data[c]) or informative(res[c][:, 0]) or informative(res[c][:, 1])
+            (panels if shows else flat).append((run, c))
+        panels += [(run, c) for c in run.targets]
+    ncol = max(1, min(3, len(panels)))
+    nrow = max(1, math.ceil(len(panels) / ncol))
+    fig = new_figure((4.6 * ncol, 3.0 * nrow + 1.1))
+    axes = fig.subplots(nrow, ncol, squeeze=False)
+    units = {n: so.unit for n, so in problem.layout.diagram.outputs.items()}
+    for ax, (run, c) in zip(axes.ravel(), panels):
+        res = sims[run.name]
+        if c in run.data:
+            step = max(1, len(run.t) // 150)  # a readable cloud, not a solid band over the line
+            ax.plot(run.t[::step], run.data[c][::step], "o", ms=3, mfc="none", mec="0.45", mew=0.6,
+                    label="data", zorder=1)
+        else:
+            spec = run.targets[c]
+            ax.hlines(spec["value"], *spec["window"], color="0.3", lw=2, label="target", zorder=1)
+            ax.axhspan(spec["value"] - spec["sigma"], spec["value"] + spec["sigma"], color="0.5", alpha=0.15)
+        ax.plot(res.t, res[c][:, 0], color="C0", lw=1, ls="--", label="model at start", zorder=2)
+        ax.plot(res.t, res[c][:, 1], color="C3", lw=1.6, label="model at fit", zorder=3)
+        ax.set_title(f"{run.name}: {c}", fontsize=9)
+        unit = units.get(c, "")
+        if c == "Z":
+            depth_axis(ax, label=f"depth Z [{unit or 'm'}]")
+        else:
+            ax.set_ylabel(f"{c} [{unit}]" if unit else c, fontsize=8)
+        ax.set_xlabel("t [s]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(panels):]:
+        ax.axis("off")
+    if panels:
+        axes.ravel()[0].legend(fontsize=7)
     inputs = problem.layout.diagram.inputs
     runs = "; ".join(f"{run.name}: {command_text(run.commands, inputs, run.schedule)}" for run in problem.runs)
     fitted = ", ".join(f"{p['name']} = {p['value']:.3g}" + (f" ± {p['std']:.2g}" if p["std"] is not None else "")
                        for p in report["params"])
-    fig.suptitle(textwrap.fill(f"{problem.assembly} — {runs}", 60 * ncol) + "\nfit: "
-                 + textwrap.fill(fitted, 60 * ncol), fontsize=8)
-    save_figure(fig, path)
+    left_out = ("\nnot drawn (flat in data and model): " + ", ".join(
+        f"{r.name}: {c}" if len(problem.runs) > 1 else c for r, c in flat)) if flat else ""
+    fig.suptitle(textwrap.fill(f"{problem.layout.diagram.name} — {runs}", 60 * ncol) + "\nfit: "
+                 + textwrap.fill(fitted, 60 * ncol) + textwrap.fill(left_out, 60 * ncol, replace_whitespace=False),
+                 fontsize=8)
+    fig.flat_channels = [c for _, c in flat]
+    return fig
+
+
+def plot_fit(problem: Problem, report: dict, path) -> None:
+    """Save :func:`fit_figure` to ``path`` (atomically)."""
+    from robofish.plots import save_figure
+
+    save_figure(fit_figure(problem, report), path)
 
 
 def format_report(report: dict) -> str:

@@ -186,3 +186,26 @@ def test_target_mean_and_rate_on_a_known_trajectory():
     pred = ident.Problem.predictions(None, run, res)
     assert abs(pred["Vx"][0, 0] - 0.1) < 1e-3      # mean of whole periods (endpoints both included)
     assert abs(pred["Z"][0, 0] + 0.05) < 1e-9       # the sine is at the same phase at both ends
+
+
+def test_fit_figure_draws_the_channels_that_show_something(tmp_path, layout):
+    """identify --plot: no flat panels (listed in the title instead), units on every y axis, data as
+    open markers beneath the model's lines."""
+    from robofish.sims.identify_report import fit_figure
+
+    csv = tmp_path / "swim.csv"
+    assert main(["simulate", "robofish", "--cmd", "f=1", "P3=20", "--duration", "1", "--out", str(csv), "--quiet"]) == 0
+    runs = ident.parse_run_args([[str(csv), "f=1", "P3=20"]], layout)  # every channel of the CSV
+    problem = ident.Problem("robofish", runs, ident.parse_params(["hydro3.c_L1"], layout))
+    fig = fit_figure(problem, {"params": [{"name": "hydro3.c_L1", "value": 0.5, "std": None}]})
+    drawn = [ax for ax in fig.axes if ax.get_title()]
+    assert fig.flat_channels and len(drawn) + len(fig.flat_channels) == len(runs[0].data)
+    assert "not drawn (flat in data and model): " + fig.flat_channels[0] in fig._suptitle.get_text()
+    units = {n: so.unit for n, so in layout.diagram.outputs.items()}
+    for ax in drawn:
+        channel = ax.get_title().split(": ")[1]
+        assert f"[{units[channel]}]" in ax.get_ylabel()
+        data, start, fit = ax.get_lines()[:3]
+        assert data.get_linestyle() == "None" and data.get_markerfacecolor() == "none"
+        assert fit.get_zorder() > data.get_zorder() and start.get_linestyle() == "--"
+        assert max(np.ptp(line.get_ydata()) for line in (data, start, fit)) > 0  # not a flat panel
