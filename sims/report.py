@@ -150,7 +150,9 @@ min-width:420px;margin:0}figcaption{font-size:12px;color:#555}.note{background:#
 border-left:4px solid #f0c040}code{background:#f4f4f4}"""
 
 
-def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
+def write_report(tmp: Path, scen, results, quick: bool, started: float) -> None:
+    """Figures, data and the page; ``started``: the command's ``time.perf_counter()`` at its start, so
+    that the page's total is the command's (the figures included)."""
     labels = list(results)
     slug = {lab: "".join(ch if ch.isalnum() else "-" for ch in results[lab]["assembly"]) for lab in labels}
     # figures
@@ -187,6 +189,8 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
         return "\n".join(h) + "</table>"
 
     counts = {lab: sum(r[lab][1] == "reproduced" for r in rows) for lab in labels}
+    wall = time.perf_counter() - started  # everything but this page's own few milliseconds
+    simulated = sum(results[lab]["wall_scenarios"] + results[lab]["wall_sweeps"] for lab in labels)
     h = [f"<!doctype html><html><head><meta charset='utf-8'><title>robofish: Section IV reproduced</title>"
          f"<style>{CSS}</style></head><body>",
          "<h1>robofish vs. the paper's Section IV</h1>",
@@ -194,7 +198,8 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
          + ", ".join(f"<b>{html.escape(lab)}</b> (<code>assemblies/{results[lab]['assembly']}.yaml</code>)"
                      for lab in labels) + ". "
          f"{'<b>Quick mode</b>: coarse grids, 15 s runs - trends only indicative. ' if quick else ''}"
-         f"Total run time {wall:.0f} s wall.</p>",
+         f"Total run time {wall:.0f} s wall ({simulated:.0f} s simulating, {wall - simulated:.0f} s loading, "
+         f"drawing and writing).</p>",
          "<p>" + "; ".join(f"{html.escape(l)}: {counts[l]} of {len(rows)} claims reproduced" for l in labels) + ".</p>",
          "<p class='note'>How claims are judged: a value claim is reproduced within the stated relative tolerance "
          "of the paper's <i>simulated</i> value; a sign/threshold claim uses the sensor accuracy the paper states "
@@ -269,20 +274,20 @@ def add_arguments(p):
     from robofish.validate import output_dir
 
     p.add_argument("--out", default="report", type=output_dir, help="output directory (default report)")
-    p.add_argument("--quick", action="store_true", help="coarse grids and 15 s runs (a smoke test, ~1 min)")
+    p.add_argument("--quick", action="store_true", help="coarse grids and 15 s runs (a smoke test, about 30 s on an idle 2-core machine)")
     p.add_argument("--assembly", nargs="*", metavar="NAME",
                    help="parameter sets to compare (default: robofish and robofish-calibrated if shipped)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def run(args) -> int:
+    t0 = time.perf_counter()
     sets = parameter_sets(args.assembly)
     for n in S.list_scenarios():  # every scenario file must load before anything runs
         S.load_scenario(n)
-    t0 = time.perf_counter()
     with W.staging(args.out, "index.html") as tmp:
         scen, results = run_all(sets, args.quick, not args.quiet)
-        write_report(tmp, scen, results, args.quick, time.perf_counter() - t0)
+        write_report(tmp, scen, results, args.quick, t0)
     wall = time.perf_counter() - t0
     if not args.quiet:
         rows = json.loads((Path(args.out) / "claims.json").read_text())
