@@ -274,7 +274,7 @@ def add_arguments(p):
     from robofish.validate import output_dir
 
     p.add_argument("--out", default="report", type=output_dir, help="output directory (default report)")
-    p.add_argument("--quick", action="store_true", help="coarse grids and 15 s runs (a smoke test, about 30 s on an idle 2-core machine)")
+    p.add_argument("--quick", action="store_true", help="coarse grids and 15 s runs (a smoke test, several times faster than the full report)")
     p.add_argument("--assembly", nargs="*", metavar="NAME",
                    help="parameter sets to compare (default: robofish and robofish-calibrated if shipped)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

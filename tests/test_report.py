@@ -51,3 +51,37 @@ def test_the_calibrated_set_is_compared_when_shipped():
     sets = [asm for _, asm in R.parameter_sets()]
     assert sets[0] == "robofish"
     assert ("robofish-calibrated" in sets) == ("robofish-calibrated" in list_assemblies())
+
+
+def test_docs_quote_the_numbers_of_one_report():
+    """Every number the docs mark (<!-- n:KEY -->value<!-- /n -->) and docs/paper.md's claims table
+    are those of docs/paper-numbers.json, which `python -m robofish.sims.doc_numbers` writes from one
+    full report run."""
+    from robofish.sims import doc_numbers as D
+
+    numbers = json.loads(D.NUMBERS.read_text())
+    quoted = 0
+    for path in D.doc_files():
+        text = path.read_text()
+        for key, value in D.spans(text):
+            assert key in numbers, f"{path.name}: <!-- n:{key} --> is not in {D.NUMBERS.name}"
+            assert value == numbers[key], f"{path.name}: {key} says {value!r}, the report gave {numbers[key]!r}"
+            quoted += 1
+        if path.name == "paper.md":
+            table = D.TABLE.search(text)
+            assert table and table[2] == D.claims_table(numbers)
+    assert quoted >= 10
+    assert numbers["printed.reproduced"].endswith(f"of {len(numbers['rows'])}")
+
+
+def test_the_quoted_claims_are_the_codes():
+    """The stored table's claims are the ones the scenario files and the sweep presets declare now."""
+    from robofish.sims import doc_numbers as D
+    from robofish.sims import sweep as W
+
+    numbers = json.loads(D.NUMBERS.read_text())
+    declared = {(f"scenario {n}", c["text"]) for n in S.list_scenarios() for c in S.load_scenario(n).claims}
+    declared |= {("sweep", c["text"]) for name in W.PRESETS for p in W.preset(name) for c in p.claims}
+    stored = {(r["source"], r["claim"]) for r in numbers["rows"]}
+    assert stored == declared
+    assert numbers["labels"] == [label for label, _ in R.parameter_sets()]
