@@ -45,7 +45,7 @@ def test_unknown_key_or_metric_leaves_nothing_behind(tmp_path, capsys):
     assert not (tmp_path / "o").exists() and not list(tmp_path.glob(".o.*"))
 
 
-def test_tiny_sweep_runs_as_one_batch_and_speed_grows_with_frequency(tmp_path):
+def test_tiny_sweep_runs_as_one_batch_and_speed_grows_with_frequency(tmp_path, capsys):
     out = tmp_path / "sw"
     assert main(["sweep", "robofish", "f=0.5:1.5:0.5", "P3=10,20", "--metric", "Vx", "turn_rate",
                  "--duration", "12", "--out", str(out), "--quiet"]) == 0
@@ -54,9 +54,11 @@ def test_tiny_sweep_runs_as_one_batch_and_speed_grows_with_frequency(tmp_path):
     vx = csv["Vx"].reshape(3, 2)                  # f slowest, P3 fastest
     assert np.all(np.diff(vx, axis=0) > 0) and np.all(np.diff(vx, axis=1) > 0)
     assert (out / "sweep-Vx.png").stat().st_size > 10_000
-    # a second run replaces the earlier output in one piece
+    # a second run replaces the earlier output in one piece; the folder given as 'sw/' prints once
     assert main(["sweep", "robofish", "f=1", "P3=10", "--metric", "Vx", "--duration", "2",
-                 "--out", str(out), "--quiet"]) == 0
+                 "--out", str(out) + "/"]) == 0
+    wrote = capsys.readouterr().out.strip().splitlines()[-1]
+    assert wrote.startswith(f"wrote {out}/ (") and "//" not in wrote, wrote
     assert len(np.atleast_1d(np.genfromtxt(out / "sweep.csv", delimiter=",", names=True))) == 1
 
 
