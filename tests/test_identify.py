@@ -209,3 +209,18 @@ def test_fit_figure_draws_the_channels_that_show_something(tmp_path, layout):
         assert data.get_linestyle() == "None" and data.get_markerfacecolor() == "none"
         assert fit.get_zorder() > data.get_zorder() and start.get_linestyle() == "--"
         assert max(np.ptp(line.get_ydata()) for line in (data, start, fit)) > 0  # not a flat panel
+
+
+def test_identify_loads_the_layout_once(tmp_path, monkeypatch):
+    """The CLI, the problem and every batch share one layout (issue 24: it was loaded twice)."""
+    import robofish.assembly
+
+    csv = tmp_path / "swim.csv"
+    assert main(["simulate", "robofish", "--cmd", "f=1", "P3=20", "--duration", "0.4", "--backend", "numpy",
+                 "--out", str(csv), "--quiet"]) == 0
+    calls, load = [], robofish.assembly.load_layout
+    monkeypatch.setattr(robofish.assembly, "load_layout", lambda *a, **k: calls.append(a) or load(*a, **k))
+    assert main(["identify", "--run", str(csv), "f=1", "P3=20", "--channels", "wz", "--params", "hydro3.c_L1",
+                 "--bounds", "hydro3.c_L1=0.4:0.6", "--method", "grid", "--grid-step", "0.1",
+                 "--set", "hydro3.c_D2=1.4321", "--quiet"]) == 0
+    assert len(calls) == 1, calls
