@@ -40,10 +40,14 @@ def _override_strings(values: dict) -> tuple:
         raise RobofishError(f"set= takes a dict of 'block.param': value, got {type(values).__name__}")
     out = []
     for key, v in values.items():
-        if isinstance(v, (list, tuple, np.ndarray)):
-            v = "[" + ", ".join(str(x) if isinstance(x, str) else repr(float(x)) for x in v) + "]"
-        elif not isinstance(v, str):
-            v = repr(float(v))
+        try:
+            if isinstance(v, (list, tuple, np.ndarray)):
+                v = "[" + ", ".join(str(x) if isinstance(x, str) else repr(float(x)) for x in v) + "]"
+            elif not isinstance(v, str):
+                v = repr(float(v))
+        except (TypeError, ValueError):
+            raise RobofishError(f"set['{key}'] = {v!r}: expected a number, a list or a string with a unit "
+                                f"(e.g. 0.9, [3, 6, 6], \"60 cm^2\")") from None
         out.append(f"{key}={v}")
     return tuple(out)
 
@@ -115,7 +119,7 @@ class Model:
         from robofish.commands import check_commands, parse_schedule
 
         d = self.layout.diagram
-        cmd = {k: float(v) for k, v in (cmd or {}).items()}
+        cmd = _numbers(cmd, "cmd")
         check_commands(cmd, d.inputs)
         sched = parse_schedule(list(schedule), d.inputs, "schedule", duration, dt) if schedule is not None else []
         if members is None:
@@ -179,13 +183,28 @@ class Model:
         return out
 
 
+def _numbers(values, what: str) -> dict:
+    """{name: number} from ``cmd=`` / ``init=``, a bad entry named in the API's words."""
+    if values is None:
+        return {}
+    if not isinstance(values, dict):
+        raise RobofishError(f"{what}= takes a dict of name: number, got {type(values).__name__}")
+    out = {}
+    for k, v in values.items():
+        try:
+            out[k] = float(v)
+        except (TypeError, ValueError):
+            raise RobofishError(f"{what}['{k}'] = {v!r} is not a number") from None
+    return out
+
+
 def _apply_init(sim, init: dict) -> None:
     from robofish.pose import POSE_KEYS, apply_pose
 
     if not isinstance(init, dict):
         raise RobofishError(f"init= takes a dict (pose keys {', '.join(POSE_KEYS)} or block.state), "
                             f"got {type(init).__name__}")
-    apply_pose(sim, {k: float(v) for k, v in init.items() if "." not in k})
+    apply_pose(sim, _numbers({k: v for k, v in init.items() if "." not in k}, "init"))
     for k, v in init.items():
         if "." in k:
             sim.set_initial(k, v)

@@ -88,7 +88,8 @@ def test_nothing_in_the_repository_points_at_shared():
 def test_set_errors_speak_the_apis_words():
     """robofish.load(set=...) names the dict item, never the CLI's --set."""
     for bad, says in (({"hydro3.nope": 1}, "no parameter 'nope'"), ({"hydro3.S": "3 kg"}, "does not match"),
-                      ({"hull": 1}, "block.param")):
+                      ({"hull": 1}, "block.param"), ({"hull.C_D": None}, "expected a number"),
+                      ({"nope.x": 1}, "unknown block 'nope'")):
         with pytest.raises(RobofishError) as e:
             robofish.load("robofish", set=bad)
         msg = str(e.value)
@@ -96,6 +97,15 @@ def test_set_errors_speak_the_apis_words():
         assert msg.startswith(f"set['{key}'] = ") and says in msg and "--set" not in msg, msg
     with pytest.raises(RobofishError, match=r"^set\['body.nope'\]"):
         robofish.load("robofish").with_params({"body.nope": 2})
+
+
+def test_cmd_and_init_errors_name_the_item():
+    model = robofish.load("robofish")
+    for kw, says in ((dict(cmd={"f": "x"}), "cmd['f'] = 'x' is not a number"),
+                     (dict(init={"Z": "deep"}), "init['Z'] = 'deep' is not a number"),
+                     (dict(cmd=[1]), "cmd= takes a dict")):
+        with pytest.raises(RobofishError, match=re.escape(says)):
+            model.simulate(0.01, backend="numpy", **kw)
 
 
 def test_params_show_values_as_written():
