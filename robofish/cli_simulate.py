@@ -17,9 +17,9 @@ PLOT_CHANNELS = CSV_COLUMNS[:12]
 
 
 #: what a backend builds before its first step (numpy builds nothing)
-BUILDS = {"compiled": "compiling the diagram with numba (once; cached for later runs)",
-          "c": "building the C model (once; cached for later runs)",
-          "simd": "building the vector C model (once; cached for later runs)"}
+BUILDS = {"compiled": "compiling the diagram with numba, or loading it from the cache (compiled once)",
+          "c": "building the C model, or loading it from the cache (built once)",
+          "simd": "building the vector C model, or loading it from the cache (built once)"}
 
 
 def build_simulator(layout, *, announce: bool, **kw):

@@ -241,9 +241,9 @@ def test_the_build_is_its_own_step_and_reported_apart_from_the_run(tmp_path, cap
 
     monkeypatch.setattr(cs, "Simulator", SlowBuild)
     sim, build, what = cs.build_simulator(load_layout("robofish"), announce=True, backend="c")
-    assert build >= 0.8 and what.startswith("building the C model (once")
+    assert build >= 0.8 and what.startswith("building the C model, or loading it from the cache (built once)")
     assert capsys.readouterr().err.strip() == f"{what} ..."
     rc = main(["simulate", "robofish", "--backend", "c", "--duration", "0.05", "--out", str(tmp_path / "x.csv")])
     out = capsys.readouterr().out
-    built = float(out.split("wall (+ ")[1].split(" s building the C model)")[0])
+    built = float(out.split("wall (+ ")[1].split(" s building the C model, or loading it from the cache)")[0])
     assert rc == 0 and built >= 0.8, out
