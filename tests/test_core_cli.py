@@ -247,3 +247,25 @@ def test_the_build_is_its_own_step_and_reported_apart_from_the_run(tmp_path, cap
     out = capsys.readouterr().out
     built = float(out.split("wall (+ ")[1].split(" s building the C model, or loading it from the cache)")[0])
     assert rc == 0 and built >= 0.8, out
+
+
+def test_readme_fmu_block_example_makes_its_fmu_first():
+    """The README's FMU-as-block example is self-contained: the FMU its YAML names is made by a
+    command shown before it (from a shipped assembly), and its parameter exists on that FMU's block."""
+    import re
+
+    text = (REPO / "README.md").read_text()
+    section = text[text.index("## FMUs as blocks"):]
+    section = section[:section.index("\n## ", 5)]
+    yaml_at = section.index("```yaml")
+    fmu = re.search(r"path: (\S+\.fmu)", section[yaml_at:])[1]
+    made = re.search(rf"robofish export-fmu (\S+) --block (\w+) -o {re.escape(fmu)}", section[:yaml_at])
+    assert made, f"no command before the YAML makes {fmu}"
+    from robofish.assembly import load_layout
+
+    layout = load_layout(made[1])
+    block = layout.blocks[made[2]]
+    params = re.search(r"params: \{(\w+):", section[yaml_at:])[1]
+    assert params.startswith(f"{made[2]}_")  # an exported block names its parameters block_param
+    assert params.split("_", 1)[1] in {p.name for p in block.params}
+    assert "--duration 30" in section and "depth_ref=0.5 --duration 60" in text
