@@ -62,6 +62,9 @@ class Model:
         self.overrides = tuple(overrides)
         # bad names fail here, in one line, in the API's words: set['hydro3.S'] = 60 cm^2: ...
         self.layout = load_layout(self.path, list(self.overrides), origin=_SET_ORIGIN)
+        from robofish.kernel_rules import check_kernel_rules
+
+        check_kernel_rules(self.layout)  # a kernel outside the rules is named at load, whatever the backend
 
     @property
     def name(self) -> str:
@@ -252,10 +255,9 @@ class Run:
     def to_csv(self, path, member: int | None = None) -> Path:
         """Write one run (or batch member ``member``) as the CSV ``robofish simulate --out`` writes:
         ``t``, the paper's channels in their order, then the rest; atomically."""
-        from robofish.cli_simulate import run_columns
-        from robofish.io import write_csv
+        from robofish.run_csv import write_run_csv
 
-        write_csv(path, run_columns(self.result, self._member(member, "to_csv")))
+        write_run_csv(path, self.result, self._member(member, "to_csv"))
         return Path(path)
 
     def plot(self, path, member: int | None = None) -> Path:

@@ -454,10 +454,6 @@ def apply_overrides(d: Diagram, overrides=(), origin: str = "--set {item}") -> N
 
 def load_layout(name: str | Path, overrides=(), origin: str = "--set {item}"):
     """Load and compile; ``overrides`` are ``--set`` strings (see :func:`apply_overrides`)."""
-    from robofish.kernel_rules import check_kernel_rules
-
     d = load_assembly(name)
     apply_overrides(d, overrides, origin)
-    layout = d.compile()
-    check_kernel_rules(layout)  # every backend: a broken kernel rule is named here, before any run
-    return layout
+    return d.compile()

@@ -7,18 +7,18 @@ from robofish.assembly import load_layout
 from robofish.commands import check_commands, load_schedule, parse_assignments
 from robofish.io import write_csv
 from robofish.plots import plot_run
+from robofish.kernel_rules import check_kernel_rules
 from robofish.pose import apply_pose
 from robofish import backends
 from robofish.simulator import INTEGRATORS, Simulator
 from robofish import validate as V
 
-CSV_COLUMNS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz",
-               "zeta1", "zeta2", "zeta3")
+from robofish.run_csv import CSV_COLUMNS, run_columns  # noqa: F401  (the CSV lives below the CLI)
 PLOT_CHANNELS = CSV_COLUMNS[:12]
 
 
 #: what a backend builds before its first step (numpy builds nothing)
-BUILDS = {"compiled": "compiling the diagram with numba, or loading it from the cache (compiled once)",
+BUILDS = {"numba": "compiling the diagram with numba, or loading it from the cache (compiled once)",
           "c": "building the C model, or loading it from the cache (built once)",
           "simd": "building the vector C model, or loading it from the cache (built once)"}
 
@@ -31,27 +31,18 @@ def build_simulator(layout, *, announce: bool, **kw):
     import threading
 
     t0 = time.perf_counter()
-    label = BUILDS.get(kw.get("backend", "compiled"))
+    label = BUILDS.get(backends.resolve(kw.get("backend", "auto"), kw.get("batch", 1)))
     note = threading.Timer(0.5, lambda: print(f"{label} ...", file=sys.stderr, flush=True))
     if announce and label:
         note.start()
     try:
         sim = Simulator(layout, **kw)
-        if sim.backend == "compiled":
+        if sim.backend == "numba":
             sim.simulate(sim.dt, record_dt=sim.dt)
             sim.reset()
     finally:
         note.cancel()
     return sim, time.perf_counter() - t0, label
-
-
-def run_columns(result, member: int = 0) -> dict:
-    """The CSV's columns of one member: ``t``, the paper's channels in their order, then the rest."""
-    cols = {"t": result.t}
-    names = [c for c in CSV_COLUMNS if c in result.names] + [c for c in result.names if c not in CSV_COLUMNS]
-    for n in names:
-        cols[n] = result[n][:, member]
-    return cols
 
 
 def add_arguments(p):
@@ -84,6 +75,7 @@ def run(args) -> int:
     init = parse_assignments(args.init, "--init")
     V.finite_values(init, "--init")
     layout = load_layout(args.assembly, args.set)
+    check_kernel_rules(layout)  # the rules every backend needs, named before anything else is checked
     check_commands(cmds, layout.diagram.inputs)
     missing = [c for c in PLOT_CHANNELS if c not in layout.channels] if args.plot else []
     if missing:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robofish.kernel_rules import check_kernel_rules
 from robofish import backends, integrators, noise
 from robofish.errors import CommandError, RobofishError, SimulationError
 from robofish.layout import Layout
@@ -123,6 +124,7 @@ class Simulator:
         self.seed = int(seed)
         self.rtol, self.atol = rtol, atol
         self._unit_norm = np.array(layout.unit_norm, dtype=np.int64).reshape(-1, 2)
+        check_kernel_rules(layout)  # whatever the backend: a broken kernel rule is named before any build or run
         # the numpy glue serves the adaptive integrator and the divergence diagnosis on every backend
         self._np_outputs, self._np_rhs = layout.glue()
         self._backend = backends.prepare(layout, backend, self.N)

@@ -1,5 +1,5 @@
-"""Issue 23: a kernel that breaks the kernel rules is named when its assembly is loaded, whatever the
-backend (numba ran it silently, a one-member numpy run too, a numpy sweep crashed with numpy's
+"""Issue 23: a kernel that breaks the kernel rules is named when its assembly is loaded (by the CLI or
+the API) or a simulator is built, whatever the backend (numba ran it silently, a one-member numpy run too, a numpy sweep crashed with numpy's
 "truth value of an array" and only the C paths gave the good message)."""
 import textwrap
 
@@ -38,9 +38,13 @@ def bad_variant(tmp_path):
     return tmp_path / "bad.yaml"
 
 
-def test_loading_names_the_block_the_kernel_and_the_line(bad_variant):
+@pytest.mark.parametrize("how", ["api", "simulator"])
+def test_loading_names_the_block_the_kernel_and_the_line(bad_variant, how):
+    import robofish
+    from robofish.simulator import Simulator
+
     with pytest.raises(CodegenError) as e:
-        load_layout(bad_variant)
+        robofish.load(bad_variant) if how == "api" else Simulator(load_layout(bad_variant), backend="numpy")
     msg = str(e.value)
     assert "block clamp (RuleBreakingClamp), kernel output" in msg and "rule_breaking_blocks.py:11" in msg
     assert "if u.u > 0.5" in msg and "where()" in msg and "breaks the kernel rules" in msg
@@ -61,8 +65,10 @@ def test_every_backend_gets_the_message_first(bad_variant, capsys, command):
 def test_a_diagram_within_the_rules_loads_and_the_check_is_cached(monkeypatch):
     import robofish.codegen.trace as trace
 
-    load_layout("robofish")
+    from robofish.kernel_rules import check_kernel_rules
+
+    check_kernel_rules(load_layout("robofish"))
     calls = []
     monkeypatch.setattr(trace, "trace_layout", lambda *a, **k: calls.append(a))
-    load_layout("robofish", ["hydro3.c_L1=0.7"])  # the same blocks: no second trace
+    check_kernel_rules(load_layout("robofish", ["hydro3.c_L1=0.7"]))  # the same blocks: no second trace
     assert calls == []
