@@ -44,6 +44,10 @@ class Linearization:
     held: dict = field(default_factory=dict)   # sampled state element name -> held value
     assembly: str = ""
 
+    def __getitem__(self, key: str):
+        """``lin["A"]`` as ``lin.A`` (also the names, units and operating point)."""
+        return getattr(self, key)
+
     NOTE = "sampled (discrete) states are held fixed at their operating-point values (listed in 'held')"
 
     def eigenvalues(self) -> np.ndarray:

@@ -142,28 +142,48 @@ void rf_jacobian(double t, const double *x, const double *y, const double *par, 
 """
 
 _JACOBIAN = r"""
+/* columns that share no row are seeded together, one tangent per group; group c's entries
+   RF_GROUP_PTR[c] .. RF_GROUP_PTR[c + 1] - 1 are (row RF_GROUP_ROW[k], column RF_GROUP_COL[k]) */
 void rf_jacobian(double t, const double *x, const double *y, const double *par, double *J)
 {
-    double v[RF_DERIV_NV + 1] = {0}, jv[RF_DERIV_NF + 1];
+    double v[RF_DERIV_NV + 1], jv[RF_DERIV_NF + 1];
     for (int i = 0; i < RF_DERIV_NF * RF_DERIV_NV; ++i) J[i] = 0.0;
-    for (int j = 0; j < RF_DERIV_NV; ++j) {
-        v[j] = 1.0;
+    for (int c = 0; c < RF_NGROUPS; ++c) {
+        for (int j = 0; j < RF_DERIV_NV; ++j) v[j] = RF_GROUP_OF[j] == c ? 1.0 : 0.0;
         rf_jvp(t, x, y, par, v, jv);
-        v[j] = 0.0;
-        for (int i = 0; i < RF_DERIV_NF; ++i) J[i * RF_DERIV_NV + j] = jv[i];
+        for (int k = RF_GROUP_PTR[c]; k < RF_GROUP_PTR[c + 1]; ++k)
+            J[RF_GROUP_ROW[k] * RF_DERIV_NV + RF_GROUP_COL[k]] = jv[RF_GROUP_ROW[k]];
     }
 }
 """
+
+
+def column_groups(sparsity: list, n_columns: int) -> list:
+    """Column -> group: greedy, columns in order of decreasing fill, each in the first group none of
+    whose columns shares a row with it (so one tangent per group gives every column's entries)."""
+    rows_of = [set() for _ in range(n_columns)]
+    for i, cols in enumerate(sparsity):
+        for j in cols:
+            rows_of[j].add(i)
+    group = [0] * n_columns
+    used: list = []  # per group: the rows its columns touch
+    for j in sorted(range(n_columns), key=lambda j: -len(rows_of[j])):
+        c = next((c for c, rows in enumerate(used) if not rows & rows_of[j]), len(used))
+        if c == len(used):
+            used.append(set())
+        used[c] |= rows_of[j]
+        group[j] = c
+    return group
 
 
 def _load(kind, i):  # the C functions' arguments: t, x, y, par and d (the direction or weights)
     return "t" if kind == "t" else f"{'d' if kind == 'dir' else kind}[{i}]"
 
 
-def _table(ctype, name, values) -> str:
+def _table(ctype, name, values, static: bool = False) -> str:
     values = list(values) or [0]
     body = ", ".join(c_const(v) if ctype == "double" else str(int(v)) for v in values)
-    return f"const {ctype} {name}[{len(values)}] = {{{body}}};"
+    return f"{'static ' if static else ''}const {ctype} {name}[{len(values)}] = {{{body}}};"
 
 
 def c_sources(layout, graph: DerivativeGraph | None = None) -> dict:
@@ -182,7 +202,14 @@ def c_sources(layout, graph: DerivativeGraph | None = None) -> dict:
         return (f"void {name}(double t, const double *x, const double *y, const double *par{arg}, double *{out})\n"
                 f"{{\n    (void)t; (void)x; (void)y; (void)par;{' (void)d;' if vec else ''}\n{body}\n}}\n")
 
-    body = ["#include <math.h>", '#include "rf_deriv.h"', PRELUDE,
+    groups = column_groups(g.sparsity, nv)
+    n_groups = max(groups, default=-1) + 1
+    entries = sorted((groups[j], i, j) for i, cols in enumerate(g.sparsity) for j in cols)
+    group_ptr = np.searchsorted([c for c, _, _ in entries], np.arange(n_groups + 1))
+    body = ["#include <math.h>", '#include "rf_deriv.h"', PRELUDE, f"#define RF_NGROUPS {n_groups}",
+            _table("int", "RF_GROUP_OF", groups, True), _table("int", "RF_GROUP_PTR", group_ptr, True),
+            _table("int", "RF_GROUP_ROW", [i for _, i, _ in entries], True),
+            _table("int", "RF_GROUP_COL", [j for _, _, j in entries], True),
             _table("int", "RF_JAC_ROWPTR", rowptr), _table("int", "RF_JAC_COLS", [c for r in g.sparsity for c in r]),
             _table("int", "RF_KNOWN_INDEX", [v.index for v in g.knowns]),
             _table("double", "RF_KNOWN_SCALE", [v.scale for v in g.knowns]),
