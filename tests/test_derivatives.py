@@ -260,3 +260,16 @@ def test_cost_measurement_runs_the_generated_functions():
     r = jvp_cost(load_layout("robofish"), repeats=1, budget_s=1e-3)
     assert all(r[f"{k}_s"] > 0 and np.isfinite(r[f"{k}_s"]) for k in KINDS)
     assert 0 < r["nnz"] < r["rows"] * r["columns"]
+
+
+def test_jacobian_column_groups_share_no_row(model):
+    """rf_jacobian seeds each group of columns with one tangent: that is exact only if no two
+    columns of a group have an entry in the same row."""
+    from robofish.codegen.derivatives import column_groups
+
+    L, der = model
+    groups = np.array(column_groups(der.graph.sparsity, der.shape[1]))
+    S = der.sparsity
+    for c in np.unique(groups):
+        assert S[:, groups == c].sum(axis=1).max() <= 1, f"group {c} has two columns in one row"
+    assert len(np.unique(groups)) <= der.shape[1]
