@@ -78,6 +78,8 @@ class DerivativeGraph:
 
 
 def derivative_graph(layout, trace: DiagramTrace | None = None) -> DerivativeGraph:
+    """``f``, ``J·dir`` and ``dirᵀ·J`` of ``layout`` built into ``trace``'s graph (default: a new trace
+    without the sampled updates), and J's structural sparsity."""
     trace = trace_layout(layout, updates=False) if trace is None else trace
     names = variables(layout)
     knowns = names["states"] + names["inputs"] + names["params"]
