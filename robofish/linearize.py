@@ -146,10 +146,10 @@ def linearize(layout, t: float, x=None, u=None, dt: float = 1e-3, seed: int = 0)
     """A, B, C, D of ``layout`` at time ``t`` (see the module docstring and :func:`operating_point`)."""
     xx, uu, p = operating_point(layout, t, x, u, dt, seed)
     der = derivatives(layout)
-    J = der.jacobian(float(t), xx, uu, p)
-    f = der.f(float(t), xx, uu, p)
     g = der.graph
     ns, ni = g.n_states, g.n_inputs
+    J = der.jacobian(float(t), xx, uu, p, columns=range(ns + ni))  # the parameters' columns are not asked
+    f = der.f(float(t), xx, uu, p)
     states = [v.name for v in g.knowns[:ns]]
     inputs = [v.name for v in g.knowns[ns:ns + ni]]
     outputs = [v.name for v in g.unknowns[ns:]]

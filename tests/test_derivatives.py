@@ -167,6 +167,9 @@ def test_c_agrees_with_numpy(model):
             a, b = getattr(dc, fn)(*pt, *arg), getattr(der, fn)(*pt, *arg)
             assert a.shape == b.shape
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(), err_msg=fn)
+        cols = [0, nv // 2, nv - 1]
+        np.testing.assert_array_equal(dc.jacobian(*pt, columns=cols), a[:, cols])
+        np.testing.assert_allclose(der.jacobian(*pt, columns=cols), b[:, cols], rtol=1e-12, atol=1e-300)
     src = c_sources(L, der.graph)["rf_deriv.c"]
     assert "void rf_jvp(" in src and "void rf_vjp(" in src and "RF_JAC_ROWPTR" in src
 

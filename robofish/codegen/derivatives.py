@@ -329,9 +329,16 @@ class Derivatives:
             return self._numpy(self.graph.adjoint, t, x, u, p, w)
         return self._c("rf_vjp", t, x, u, p, self._check(w, self.shape[0]), self.shape[1])
 
-    def jacobian(self, t, x, u, p) -> np.ndarray:
-        """J = ∂f/∂v, (rows, columns)."""
+    def jacobian(self, t, x, u, p, columns=None) -> np.ndarray:
+        """J = ∂f/∂v, (rows, columns); ``columns``: only those knowns (indices), one tangent each
+        (e.g. ``range(n_states + n_inputs)`` for A, B, C, D without the parameters)."""
         nf, nv = self.shape
+        if columns is not None:
+            cols = np.asarray(list(columns), dtype=int)
+            if self._lib is None:
+                return self._numpy(self.graph.tangent, t, x, u, p, np.eye(max(nv, 1))[:nv][:, cols]).reshape(nf, len(cols))
+            eye = np.eye(nv)
+            return np.array([self._c("rf_jvp", t, x, u, p, eye[j], nf) for j in cols]).reshape(len(cols), nf).T
         if self._lib is None:
             return self._numpy(self.graph.tangent, t, x, u, p, np.eye(max(nv, 1))[:nv]).reshape(nf, nv)
         return self._c("rf_jacobian", t, x, u, p, None, nf * nv).reshape(nf, nv)
