@@ -237,7 +237,7 @@ class Derivatives:
         self.shape = g.shape
         self._lib = None
         if backend == "c":
-            from robofish.codegen.c_library import compile_shared
+            from robofish.codegen.toolchain import compile_shared
 
             self._lib = lib = ctypes.CDLL(str(compile_shared(c_sources(layout, g), tag="deriv")))
             for fn in ("rf_f", "rf_jvp", "rf_vjp", "rf_jacobian"):
