@@ -39,7 +39,7 @@ KINDS = ("f", "jvp", "vjp", "jacobian")
 def jvp_cost(layout, x=None, u=None, t: float = 0.0, repeats: int = 7, budget_s: float = 0.05) -> dict:
     """Seconds per call of f, J v, wᵀ J and J (medians of ``repeats``, each ~``budget_s``) and their
     ratios to f, at (t, x, u) (default: the initial state and the inputs' starts)."""
-    from robofish.codegen.c_library import compile_shared
+    from robofish.codegen.toolchain import compile_shared
     from robofish.codegen.derivatives import c_sources, derivative_graph
 
     g = derivative_graph(layout)
