@@ -54,17 +54,17 @@ def _package_files() -> dict[str, str]:
     files = {}
     for sub, root in trees.items():
         for f in sorted(root.glob("*.py")):
-            files[f"{sub}/{f.name}".lstrip("/")] = f.read_text()
+            files[f"{sub}/{f.name}".lstrip("/")] = f.read_text(encoding="utf-8")
     # the FMU reads its own assembly from resources/assembly; shipped YAML files stay out so that
     # editing one does not change the package hash (and cost a numba recompile)
     assemblies = Path(robofish.assemblies.__file__).parent
     for f in sorted(assemblies.glob("*.py")):
-        files[f"assemblies/{f.name}"] = f.read_text()
+        files[f"assemblies/{f.name}"] = f.read_text(encoding="utf-8")
     for name in FMU_MODULES:
         if name == "__init__.py":
             files["fmu_export/__init__.py"] = '"""The FMU model (private copy inside an FMU)."""\n'
         elif (here / name).exists():
-            files[f"fmu_export/{name}"] = (here / name).read_text()
+            files[f"fmu_export/{name}"] = (here / name).read_text(encoding="utf-8")
     return files
 
 
@@ -82,7 +82,7 @@ def write_package(dest: Path) -> str:
     for rel, text in files.items():
         path = dest / pkg / rel
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(_rewrite(text, pkg) if rel.endswith(".py") else text)
+        path.write_text(_rewrite(text, pkg) if rel.endswith(".py") else text, encoding="utf-8")
     return pkg
 
 
@@ -105,16 +105,16 @@ def write_assembly(path: Path, dest: Path, pkg: str) -> str:
         names[f] = f"{stem}.yaml"
     for upper, base in zip(diagram.files[1:], diagram.files):
         text = re.sub(r"^(extends\s*:\s*)[^#\n]*?(\s*(#.*)?)$", rf"\g<1>{names[base]}\g<2>",
-                      upper.read_text(), count=1, flags=re.M)
-        (dest / names[upper]).write_text(text)
-    (dest / names[diagram.files[0]]).write_text(diagram.files[0].read_text())
+                      upper.read_text(encoding="utf-8"), count=1, flags=re.M)
+        (dest / names[upper]).write_text(text, encoding="utf-8")
+    (dest / names[diagram.files[0]]).write_text(diagram.files[0].read_text(encoding="utf-8"), encoding="utf-8")
     for module, folder, _ in diagram.imports:
         local = local_module(module, folder)
         for src in ([local] if local is not None and local.is_file() else
                     sorted(local.rglob("*.py")) if local is not None else []):
             target = dest / src.relative_to(local.parent)
             target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_text(_rewrite(src.read_text(), pkg))
+            target.write_text(_rewrite(src.read_text(encoding="utf-8"), pkg), encoding="utf-8")
     return names[diagram.files[-1]]
 
 
@@ -154,7 +154,7 @@ def _cache_root() -> Path:
     try:
         root.mkdir(parents=True, exist_ok=True)
         probe = root / f".probe.{{os.getpid()}}"
-        probe.write_text("")
+        probe.write_text("", encoding="utf-8")
         probe.unlink()
         return root
     except OSError:
@@ -176,7 +176,7 @@ def _package_path():
             tmp = cache.with_name(f"{{_PKG}}.{{os.getpid()}}.tmp")
             shutil.rmtree(tmp, ignore_errors=True)
             shutil.copytree(here / _PKG, tmp / _PKG, ignore=shutil.ignore_patterns("__pycache__"))
-            (tmp / "COMPLETE").write_text("complete")
+            (tmp / "COMPLETE").write_text("complete", encoding="utf-8")
             try:
                 os.replace(tmp, cache)
             except OSError:  # another process got there first
@@ -238,7 +238,8 @@ def add_documentation(fmu: Path, layout, config: dict, ident: str, fmi: int) -> 
     pose = interface.pose_of_state(layout, layout.initial_state())
     variables = interface.specs(layout, config["starts"], y0, pose, config["dt"], config["seed"])
     how = ("A Python-backed FMU (pythonfmu): the host needs Python >= 3.10 with the packages of "
-           "resources/requirements.txt; a C/C++ host must preload libpython (LD_PRELOAD) and set PYTHONPATH. "
+           "resources/requirements.txt; in a C/C++ host the FMU loads the Python it was exported with (elsewhere set "
+           "LD_PRELOAD to a libpython, PYTHONHOME and PYTHONPATH). "
            "robofish export-fmu --native makes an FMU that needs no Python.")
     meta = {"ident": ident, "description": config["description"], "how": how}
     with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as z:
@@ -246,6 +247,23 @@ def add_documentation(fmu: Path, layout, config: dict, ident: str, fmi: int) -> 
 
 
 # ------------------------------------------------------------------------------ status shim
+def python_runtime() -> dict[str, str]:
+    """The Python this FMU is built with, for the status shim to start in a host without Python:
+    its shared library (empty for a static build), its home and the site-packages (numpy & co.)."""
+    import sysconfig
+
+    lib = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("INSTSONAME") or "")
+    shared = bool(sysconfig.get_config_var("Py_ENABLE_SHARED")) and lib.is_file()
+    paths = sysconfig.get_paths()
+    site = list(dict.fromkeys([paths["purelib"], paths["platlib"]]))
+    return {"RF_PYTHON_LIB": str(lib) if shared else "", "RF_PYTHON_HOME": sys.base_prefix,
+            "RF_PYTHON_PATH": os.pathsep.join(site)}
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
 def compile_status_shim(dest: Path, fmi: int = 2) -> bool:
     """Compile the status shim (status_shim.c; for FMI 3 the source shim3.py writes from the FMI 3
     header fmpy ships) to ``dest`` with the system C compiler; False if there is no compiler."""
@@ -262,10 +280,11 @@ def compile_status_shim(dest: Path, fmi: int = 2) -> bool:
         headers = fmi_headers(3)
         src = dest.with_name("status_shim3.c")
         for name, text in headers.items():
-            (dest.parent / name).write_text(text)
-        src.write_text(shim_source(headers["fmi3FunctionTypes.h"]))
+            (dest.parent / name).write_text(text, encoding="utf-8")
+        src.write_text(shim_source(headers["fmi3FunctionTypes.h"]), encoding="utf-8")
         include.append(f"-I{dest.parent}")
-    proc = subprocess.run([cc, "-shared", "-fPIC", "-O2", *include, "-o", str(dest), str(src), "-ldl"],
+    python = [f"-D{k}={_c_string(v)}" for k, v in python_runtime().items()]
+    proc = subprocess.run([cc, "-shared", "-fPIC", "-O2", *include, *python, "-o", str(dest), str(src), "-ldl"],
                           capture_output=True, text=True)
     if proc.returncode:
         warnings.warn(f"the status shim did not compile: {proc.stderr.strip()[:300]}")
@@ -313,6 +332,22 @@ def finish_binaries(fmu: Path, ident: str, dist: str, shim: bool, fmi: int = 2) 
                 dst.write(shim_so, so)
         shutil.copyfile(rebuilt, fmu)
     return bool(shim)
+
+
+def drop_sources(fmu: Path) -> None:
+    """Remove ``sources/``: pythonfmu3 ships its C++ sources without the buildDescription.xml FMI 3
+    needs (``fmpy compile`` then fails with an IndexError), and they would not rebuild this binary (the
+    status shim in front of pythonfmu's) anyway.  A Python-backed FMU declares no sources."""
+    with zipfile.ZipFile(fmu) as src:
+        if not any(n.startswith("sources/") for n in src.namelist()):
+            return
+        with tempfile.TemporaryDirectory() as tmp:
+            rebuilt = Path(tmp) / "fmu.zip"
+            with zipfile.ZipFile(rebuilt, "w", zipfile.ZIP_DEFLATED) as dst:
+                for item in src.infolist():
+                    if not item.filename.startswith("sources/"):
+                        dst.writestr(item, src.read(item))
+            shutil.copyfile(rebuilt, fmu)
 
 
 def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=(), backend: str = "compiled",
@@ -366,8 +401,8 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
         # pythonfmu3 finds the class by a regex that wants "Fmi3Slave" among the written bases
         bases = f"_fmi.{base}" if fmi == 2 else f"_fmi.{base}, _fmi.Fmi3Slave"
         entry.write_text(_ENTRY.format(title=layout.diagram.name, pkg=pkg, face=face, cls=ident, bases=bases,
-                                       config=repr(config), requires=requires))
-        (stage / "requirements.txt").write_text(requirements_txt(requires))
+                                       config=repr(config), requires=requires), encoding="utf-8")
+        (stage / "requirements.txt").write_text(requirements_txt(requires), encoding="utf-8")
         saved_path = list(sys.path)
         try:
             with atomic_path(out, ".fmu") as tmp_fmu:
@@ -386,6 +421,7 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
                 add_documentation(tmp_fmu, layout, config, ident, fmi)
                 shimmed = finish_binaries(tmp_fmu, ident, "pythonfmu" if fmi == 2 else "pythonfmu3",
                                           shim=status_shim, fmi=fmi)
+                drop_sources(tmp_fmu)
                 if status_shim and not shimmed:
                     warnings.warn("no C compiler: the FMU reports refused calls as a discard from doStep (and an "
                                   "OK from a refused set in FMI 3) instead of an error (install gcc, or pass "

@@ -15,6 +15,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Integer, Real
 
+from robofish.fmu_export import interface
 from robofish.fmu_export.slave import FmiFace
 from robofish.fmu_export.units import base_unit
 
@@ -52,7 +53,7 @@ class FishFmi2(FmiFace, Fmi2Slave):
         self._describe(cfg, DefaultExperiment)
         self.version = cfg.get("version", "")
         self.register_variable(Integer("fmu_status", causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
-                                       description="3 after a refused call (read and cleared by the status shim), else 0",
+                                       description=interface.STATUS.description,
                                        getter=self._take_status), nested=False)
         self._fish_init(self.resources, cfg)
         self._check_backend()

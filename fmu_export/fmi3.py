@@ -12,6 +12,7 @@ from pythonfmu3.enums import Fmi3Initial, Fmi3Status
 from pythonfmu3.unit import Unit
 from pythonfmu3.variables import Float64, Int32
 
+from robofish.fmu_export import interface
 from robofish.fmu_export.slave import FmiFace
 from robofish.fmu_export.units import base_unit
 
@@ -30,10 +31,8 @@ class FishFmi3(FmiFace, Fmi3Slave):
         self._describe(cfg, DefaultExperiment)
         self.time = 0.0
         self.register_variable(Int32("fmu_status", causality=Fmi3Causality.local, variability=Fmi3Variability.discrete,
-                                     description="3 after a refused call (read and cleared by the status shim), else 0",
+                                     description=interface.STATUS.description,
                                      getter=self._take_status))
-        self.register_variable(Float64("time", causality=Fmi3Causality.independent,
-                                       variability=Fmi3Variability.continuous))
         self._fish_init(self.resources, cfg)
         self._check_backend()
         units = []
@@ -51,6 +50,9 @@ class FishFmi3(FmiFace, Fmi3Slave):
             else:
                 var = Float64(v.name, start=v.start, unit=v.unit if v.unit not in ("", "1") else None, **kw)
             self.register_variable(var, nested=False)
+        # last: the value references of the interface's variables are those of the native FMU (interface.numbered)
+        self.register_variable(Float64("time", causality=Fmi3Causality.independent,
+                                       variability=Fmi3Variability.continuous))
 
     def _warn(self, msg: str):
         self.log(f"{self.instance_name}: {msg}", Fmi3Status.warning)

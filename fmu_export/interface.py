@@ -22,6 +22,9 @@ import numpy as np
 from robofish.pose import POSE_KEYS
 from robofish.validate import MIN_DT
 
+#: longest internal step [s]: beyond it the integrator's time tolerances (1e-9 dt) swallow whole
+#: communication steps; a communication step shorter than dt is integrated as one RK4 step of its length
+MAX_DT = 1.0
 #: the rigid body's pose keys (robofish.pose), their units and the state each one sets
 POSE_UNITS = {"X": "m", "Y": "m", "Z": "m", "roll": "deg", "pitch": "deg", "yaw": "deg",
               "Vx": "m/s", "Vy": "m/s", "Vz": "m/s", "wx": "deg/s", "wy": "deg/s", "wz": "deg/s"}
@@ -121,7 +124,7 @@ def specs(layout, u_start: dict, y0: np.ndarray, pose: dict, dt: float, seed: in
                         f"initial {key} of {body} (set before initialisation)", "pose", k))
     out.append(Spec("dt", "parameter", "fixed", float(dt), "s",
                     "internal integration step (fixed-step RK4); a communication step runs as many as needed",
-                    "dt", 0, 1.0, MIN_DT, None))
+                    "dt", 0, 1.0, MIN_DT, MAX_DT))
     out.append(Spec("seed", "parameter", "fixed", int(seed), "", "seed of the blocks' random generators",
                     "seed", 0, integer=True, min=0))
     seen = {v.name for v in out}
@@ -131,6 +134,19 @@ def specs(layout, u_start: dict, y0: np.ndarray, pose: dict, dt: float, seed: in
             if vname not in seen:
                 out.append(Spec(vname, "local", "continuous", None, decl.unit, decl.description, "local", off + i))
     return out
+
+
+#: value reference 0 of both FMU kinds: 3 after a refused call (read and cleared by the Python FMU's status shim)
+STATUS = Spec("fmu_status", "local", "discrete", None, "", "3 after a refused call (reading it clears it), else 0",
+              "status", integer=True)
+TIME = Spec("time", "independent", "continuous", None, "s", "simulation time", "time")
+
+
+def numbered(variables: list[Spec], fmi: int) -> list[Spec]:
+    """The variables in value-reference order, one numbering for both FMU kinds (so a host's
+    configuration works with either): fmu_status is 0, the interface's variables follow from 1 in
+    :func:`specs` order, FMI 3's independent time comes last."""
+    return [STATUS, *variables, *([TIME] if fmi == 3 else [])]
 
 
 # ------------------------------------------------------------------------------ dependencies

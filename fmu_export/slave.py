@@ -150,6 +150,9 @@ class FishModel:
         self._set_fixed("dt", value)
         if not value >= MIN_DT:  # a smaller step would make every doStep practically endless
             raise FmuError(f"dt = {value!r} s is below {MIN_DT:g} s")
+        if value > interface.MAX_DT:  # the integrator's time tolerances (1e-9 dt) would swallow whole steps
+            raise FmuError(f"dt = {value!r} s is above {interface.MAX_DT:g} s (a communication step shorter "
+                           "than dt is one RK4 step of its own length)")
         self._dt = float(value)
 
     def _set_seed(self, value: int):

@@ -8,7 +8,9 @@
  * call that can be refused the shim reads (and so clears) fmu_status and returns an error when it was set.
  *
  * pythonfmu's binary sits next to this one as <this name>_pythonfmu.so and is opened with
- * RTLD_DEEPBIND so that its own fmi* symbols are not resolved to ours.
+ * RTLD_DEEPBIND so that its own fmi* symbols are not resolved to ours.  It takes the Python API
+ * from the process: in a host without Python the shim first loads the Python the FMU was built with
+ * (start_python), so a C/C++ host started from an empty environment runs it as it is.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -19,14 +21,56 @@
 static const unsigned int STATUS_VR = 0;
 enum { OK = 0, DISCARD = 2, ERR = 3 };
 
+#include <stdlib.h>
+
+/* The Python this FMU was built with (baked in at export, see builder.compile_status_shim): its
+ * shared library, its home (PYTHONHOME) and the site-packages with numpy & co. (PYTHONPATH). */
+#ifndef RF_PYTHON_LIB
+#define RF_PYTHON_LIB ""
+#define RF_PYTHON_HOME ""
+#define RF_PYTHON_PATH ""
+#endif
+
 static void *real_lib;
+static char python_problem[1024];  /* why the build's Python could not be started here */
 
 /* Why a Python-backed FMU cannot start in this host, or NULL if it can. */
 static const char *no_python(void) {
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) return NULL;
-    return "robofish FMU: this Python-backed FMU needs libpython in the host process: run a C/C++ host with "
-           "LD_PRELOAD=<path>/libpython3.X.so.1.0 and PYTHONPATH=<site-packages with numpy, scipy, networkx, PyYAML, "
-           "numba> (resources/requirements.txt), or export the FMU with robofish export-fmu --native (no Python needed)";
+    if (!python_problem[0] && dlsym(RTLD_DEFAULT, "Py_IsInitialized")) return NULL;
+    if (!python_problem[0])
+        snprintf(python_problem, sizeof python_problem, "no Python library in the host process");
+    static char text[2048];
+    snprintf(text, sizeof text, "robofish FMU: this Python-backed FMU needs libpython in the host process (%s): set "
+             "LD_PRELOAD=<path>/libpython3.X.so.1.0, PYTHONHOME=<that Python's prefix> and PYTHONPATH=<site-packages with "
+             "numpy, scipy, networkx, PyYAML, numba> (resources/requirements.txt), or export the FMU with robofish "
+             "export-fmu --native (no Python needed)", python_problem);
+    return text;
+}
+
+/* A C/C++ host without Python (started from an empty environment, say): load the Python this FMU
+ * was built with and point an interpreter that has not started yet at its home and site-packages,
+ * so the user needs to export nothing.  A host that already runs Python is left alone. */
+static void start_python(void) {
+    typedef int (*is_init_t)(void);
+    is_init_t is_init = (is_init_t)dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (is_init && is_init()) return;
+    if (!is_init) {
+        if (!RF_PYTHON_LIB[0]) {
+            snprintf(python_problem, sizeof python_problem, "this FMU was built without a shared libpython");
+            return;
+        }
+        if (!dlopen(RF_PYTHON_LIB, RTLD_NOW | RTLD_GLOBAL)) {
+            snprintf(python_problem, sizeof python_problem, "the Python it was built with is not here: %s", dlerror());
+            return;
+        }
+    }
+    if (!getenv("PYTHONHOME") && RF_PYTHON_HOME[0]) setenv("PYTHONHOME", RF_PYTHON_HOME, 1);
+    const char *path = getenv("PYTHONPATH");
+    if (RF_PYTHON_PATH[0] && (!path || !strstr(path, RF_PYTHON_PATH))) {
+        static char joined[8192];
+        snprintf(joined, sizeof joined, "%s%s%s", path && *path ? path : "", path && *path ? ":" : "", RF_PYTHON_PATH);
+        setenv("PYTHONPATH", joined, 1);
+    }
 }
 
 static void *sym(const char *name) {
@@ -38,6 +82,7 @@ static void *sym(const char *name) {
         if (n < 3 || n + 16 >= sizeof path) return NULL;
         memcpy(path, info.dli_fname, n - 3); /* strip ".so" */
         strcpy(path + n - 3, "_pythonfmu.so");
+        start_python();
         real_lib = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_DEEPBIND);
         if (!real_lib) {
             static int told;  /* once, not at every forwarded call */

@@ -120,6 +120,9 @@ def test_fmi3_fmu_validates_and_matches_native(tmp_path):
     fmu3 = build_fmu("robofish", tmp_path / "Fish3.fmu", fmi=3)
     assert validate_fmu(str(fmu3)) == []
     assert read_model_description(str(fmu3)).fmiVersion == "3.0"
+    # pythonfmu3's sources/ had no buildDescription.xml (fmpy compile: IndexError) and could not rebuild
+    # this binary (the status shim): a Python-backed FMU declares no sources
+    assert not [n for n in zipfile.ZipFile(fmu3).namelist() if n.startswith("sources/")]
     names = ["X", "Y", "yaw", "Vx", "zeta3"]
     res = fmpy.simulate_fmu(str(fmu3), stop_time=1.0, output_interval=H, output=names,
                             start_values={**CMD, "hydro3.c_L1": 0.9})
@@ -270,11 +273,25 @@ def test_step_after_a_divergence_is_refused(fmu):
 
 
 def test_out_of_bounds_start_value_is_refused_before_initialisation(fmu):
+    """The one behaviour: a start value out of its bounds, set in initialization mode, is refused with
+    fmi2Error and a message naming it, the bound and the time, is not applied, and the run goes on."""
     md = read_model_description(str(fmu))
-    with pytest.raises(Exception) as e:
-        fmpy.simulate_fmu(str(fmu), stop_time=0.1, output_interval=H, start_values={"body.mass[1]": -3.0})
-    assert "status 3" in str(e.value) or "error" in str(e.value).lower()
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    s = Slave(fmu, "start")
+    s.s.reset()
+    s.s.setupExperiment(startTime=0.0)
+    s.s.enterInitializationMode()
+    before = s.get(["body.mass[1]"])[0]
+    with pytest.raises(FMICallException) as e:
+        s.set({"body.mass[1]": -3.0})
+    assert e.value.status == 3  # fmi2Error: refused, not fatal
+    msg = s.messages[-1][1]
+    assert "parameter body.mass[1] = -3.0 at t = 0 s" in msg and "below its lower bound" in msg, msg
+    assert s.get(["body.mass[1]"])[0] == before > 0  # not applied
+    s.set(CMD)
+    s.s.exitInitializationMode()
+    assert_matches_native(s.run(0.1), s.outputs, native(0.1, schedule=[(0.0, CMD)]))  # the old mass
+    s.free()
 
 
 # ------------------------------------------------------------------------------- cross-check
@@ -286,12 +303,12 @@ def test_crosscheck_bundle_verifies_with_fmpy_band(tmp_path, capsys):
     assert cli_main(["export-fmu", "--verify", str(d)]) == 0
     assert "inside fmpy's reference band" in capsys.readouterr().out
     # a wrong reference must fail the band test
-    ref = (d / "Robofish_ref.csv").read_text().splitlines()
+    ref = (d / "Robofish_ref.csv").read_text(encoding="utf-8").splitlines()
     head = ref[0].split(",")
     j = head.index("X")
     bad = [ref[0]] + [",".join(c if i != j else str(float(c) + 0.05) for i, c in enumerate(r.split(",")))
                       for r in ref[1:]]
-    (d / "Robofish_ref.csv").write_text("\n".join(bad) + "\n")
+    (d / "Robofish_ref.csv").write_text("\n".join(bad) + "\n", encoding="utf-8")
     assert cli_main(["export-fmu", "--verify", str(d)]) == 2
     assert "X" in capsys.readouterr().err
 
@@ -327,17 +344,19 @@ def libpython() -> str:
     return str(lib)
 
 
-def test_ecos_cpp_host_runs_the_fmu_with_the_same_results(fmu, tmp_path):
+def test_ecos_cpp_host_runs_the_fmu_from_an_empty_environment_with_the_same_results(fmu, tmp_path):
+    """No recipe: no LD_PRELOAD, PYTHONHOME or PYTHONPATH, PATH without the build's Python (the status
+    shim starts the Python the FMU was built with)."""
     ecospy = pytest.importorskip("ecospy")
     lib = libpython()
     if not Path(lib).exists():
-        pytest.skip(f"ecos needs a shared libpython to LD_PRELOAD; {lib} does not exist (static Python build)")
+        pytest.skip(f"a C++ host needs a shared libpython; {lib} does not exist (static Python build)")
     bindir = tmp_path / "ecos"
     shutil.copytree(Path(ecospy.__file__).parent / "binaries", bindir)
     exe = bindir / "ecos"
     exe.chmod(0o755)  # the wheel ships it without the executable bit
     write_ssp(fmu, tmp_path / "fishsys.ssp", {**CMD, "hydro3.c_L1": 0.9})
-    env = {**os.environ, "LD_PRELOAD": lib, "PYTHONPATH": _site_packages()}
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     proc = subprocess.run([str(exe), "simulate", "--path", str(tmp_path / "fishsys.ssp"), "--parameterSet", "run",
                            "--stopTime", "1.0", "--stepSize", str(H), "--noParallel"],
                           capture_output=True, text=True, timeout=240, cwd=tmp_path, env=env)
@@ -346,7 +365,7 @@ def test_ecos_cpp_host_runs_the_fmu_with_the_same_results(fmu, tmp_path):
     assert csv_path.is_file(), proc.stdout[-2000:]
     import csv
 
-    with open(csv_path) as fh:
+    with open(csv_path, encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
     head = [h.strip() for h in rows[0]]
     names = ["X", "Y", "Z", "yaw", "Vx", "zeta3"]
@@ -377,7 +396,7 @@ def test_missing_modules_and_old_python_are_named_in_one_message(fmu, tmp_path):
     text = z.read(entry).decode().replace("\n_check_host()\n", "\n_REQUIRES['no_such_mod'] = 'no-such-mod>=1'\n_check_host()\n")
     assert "no_such_mod" in text
     script = tmp_path / "entry.py"
-    script.write_text(text)
+    script.write_text(text, encoding="utf-8")
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0
     last = proc.stderr.strip().splitlines()[-1]
@@ -385,8 +404,15 @@ def test_missing_modules_and_old_python_are_named_in_one_message(fmu, tmp_path):
     assert "missing: no-such-mod>=1." in last and "numpy>=" in last and "requirements.txt" in last
 
 
-def test_a_host_without_libpython_is_told_the_ld_preload_fix(fmu, tmp_path):
+def test_a_host_that_cannot_start_the_builds_python_is_told_what_to_set(tmp_path, monkeypatch):
+    """The FMU on a machine without the Python it was built with: instantiate fails with one line
+    naming LD_PRELOAD, PYTHONHOME, PYTHONPATH and --native."""
     ecospy = pytest.importorskip("ecospy")
+    from robofish.fmu_export import builder
+
+    real = builder.python_runtime()
+    monkeypatch.setattr(builder, "python_runtime", lambda: {**real, "RF_PYTHON_LIB": str(tmp_path / "libpython3.99.so")})
+    fmu = build_fmu("robofish-tail-only", tmp_path / "Moved.fmu", backend="numpy")
     bindir = tmp_path / "ecos"
     shutil.copytree(Path(ecospy.__file__).parent / "binaries", bindir)
     (bindir / "ecos").chmod(0o755)
@@ -394,14 +420,66 @@ def test_a_host_without_libpython_is_told_the_ld_preload_fix(fmu, tmp_path):
     proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", f"HOME={tmp_path}", str(bindir / "ecos"), "simulate",
                            "--path", str(tmp_path / "fishsys.ssp"), "--stopTime", "0.05", "--stepSize", str(H)],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    text = proc.stdout + proc.stderr
-    assert "needs libpython in the host process" in text and "LD_PRELOAD=" in text and "--native" in text
+    lines = [ln for ln in (proc.stdout + proc.stderr).splitlines() if "needs libpython in the host process" in ln]
+    assert lines, proc.stdout[-2000:] + proc.stderr[-2000:]
+    line = lines[0]
+    assert "the Python it was built with is not here" in line and "libpython3.99.so" in line
+    assert all(k in line for k in ("LD_PRELOAD=", "PYTHONHOME=", "PYTHONPATH=", "--native"))
+
+
+def _text_io_without_encoding(path: Path) -> list[int]:
+    """Lines of ``path`` that open a text file (open, read_text, write_text) without naming its encoding."""
+    import ast
+
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if not isinstance(node, ast.Call) or any(k.arg in ("encoding", None) for k in node.keywords):
+            continue
+        fn = node.func
+        if isinstance(fn, ast.Attribute) and fn.attr in ("read_text", "write_text"):
+            found.append(node.lineno)
+        elif isinstance(fn, ast.Name) and fn.id == "open":
+            mode = node.args[1] if len(node.args) > 1 else next((k.value for k in node.keywords if k.arg == "mode"), None)
+            if not (isinstance(mode, ast.Constant) and "b" in str(mode.value)):
+                found.append(node.lineno)
+    return found
+
+
+def test_every_text_file_read_or_written_names_its_encoding():
+    """An embedded interpreter runs under the C locale (ASCII): a file read without an encoding fails
+    on the first non-ASCII byte (robofish.yaml has a few)."""
+    repo = Path(__file__).resolve().parents[1]
+    files = [f for f in repo.rglob("*.py") if not any(p.startswith(".") or p in ("build", "node_modules")
+                                                       for p in f.relative_to(repo).parts)]
+    assert len(files) > 50
+    bad = {str(f.relative_to(repo)): lines for f in files if (lines := _text_io_without_encoding(f))}
+    assert bad == {}, f"text I/O without encoding='utf-8': {bad}"
+
+
+def test_assemblies_load_and_export_under_an_ascii_locale(tmp_path):
+    """The C locale of an embedded interpreter, imitated: no UTF-8 mode, no locale coercion."""
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "LC_ALL": "C", "PYTHONCOERCECLOCALE": "0",
+           "PYTHONUTF8": "0"}
+    code = ("import locale; assert locale.getpreferredencoding(False) != 'UTF-8'\n"
+            "from robofish.assembly import load_layout\n"
+            "from robofish.fmu_export.builder import write_assembly, write_package\n"
+            "from pathlib import Path\n"
+            "import sys\n"
+            "load_layout('robofish')\n"
+            "pkg = write_package(Path(sys.argv[1]))\n"
+            "write_assembly(Path(load_layout('robofish').diagram.source), Path(sys.argv[1]) / 'assembly', pkg)\n"
+            "print('ok')\n")
+    proc = subprocess.run([sys.executable, "-X", "utf8=0", "-c", code, str(tmp_path)], capture_output=True, text=True,
+                          env=env, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
+    copied = (tmp_path / "assembly" / "robofish.yaml").read_text(encoding="utf-8")
+    assert any(ord(c) > 127 for c in copied)  # the case that failed: non-ASCII bytes, read and written
 
 
 @pytest.mark.slow
 def test_an_unwritable_home_falls_back_for_the_caches(fmu, tmp_path):
     home = tmp_path / "home"
-    home.write_text("a file: nothing can be created under it, even by root")
+    home.write_text("a file: nothing can be created under it, even by root", encoding="utf-8")
     script = f"""
         import json, fmpy
         res = fmpy.simulate_fmu({str(fmu)!r}, stop_time=0.05, output_interval={H}, output=["X"])
@@ -410,7 +488,7 @@ def test_an_unwritable_home_falls_back_for_the_caches(fmu, tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "ROBOFISH_CACHE"}
     env["HOME"] = str(home)
     path = tmp_path / "host.py"
-    path.write_text(textwrap.dedent(script))
+    path.write_text(textwrap.dedent(script), encoding="utf-8")
     proc = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0 and "RESULT:" in proc.stdout, proc.stderr[-2000:]
 

@@ -99,6 +99,8 @@ def test_binary_needs_only_libc_and_libm_exports_only_fmi_and_carries_its_source
     needed = subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True).stdout
     libs = {ln.split("[")[1].rstrip("]") for ln in needed.splitlines() if "(NEEDED)" in ln}
     assert libs <= {"libc.so.6", "libm.so.6"} and "python" not in needed
+    # docs/fmu.md: the prototype fish references only GLIBC_2.2.5 symbol versions (any x86-64 glibc)
+    assert glibc_versions(lib) == {"2.2.5"}
     exported = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout.split()
     symbols = [s for s in exported[2::3]]
     assert symbols and all(s.startswith(f"fmi{fmi}") for s in symbols), symbols[:10]
@@ -109,6 +111,25 @@ def test_binary_needs_only_libc_and_libm_exports_only_fmi_and_carries_its_source
     else:
         files = read_model_description(str(fmus[2])).buildConfigurations[0].sourceFileSets[0].sourceFiles
         assert {"rf_model.c", "rf_fmu_vars.c", "rf_fmu.c", "fmi2.c"} == set(files)
+
+
+def glibc_versions(lib: Path) -> set[str]:
+    import re
+
+    if not shutil.which("objdump"):
+        pytest.skip("objdump (binutils) is not installed")
+    table = subprocess.run(["objdump", "-T", str(lib)], capture_output=True, text=True, check=True).stdout
+    return set(re.findall(r"\bGLIBC_([0-9.]+)", table))
+
+
+def test_a_sampled_assemblys_binary_needs_glibc_2_29_at_most(tmp_path):
+    """docs/fmu.md: kernels that call log (the noisy sensors) add GLIBC_2.29, nothing newer."""
+    fmu = build_native_fmu("robofish-depth-hold", tmp_path / "Depth.fmu")
+    lib = tmp_path / "Depth.so"
+    with zipfile.ZipFile(fmu) as z:
+        lib.write_bytes(z.read(next(n for n in z.namelist() if n.endswith(".so"))))
+    versions = glibc_versions(lib)
+    assert "2.2.5" in versions and max(tuple(map(int, v.split("."))) for v in versions) <= (2, 29), versions
 
 
 # ------------------------------------------------------------------- the model description
@@ -128,11 +149,13 @@ def python_fmus(tmp_path_factory):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_same_interface_as_the_python_backed_fmu(fmus, python_fmus, fmi):
-    py = {v.name: v for v in read_model_description(str(python_fmus[fmi])).modelVariables if v.name != "fmu_status"}
+    py = {v.name: v for v in read_model_description(str(python_fmus[fmi])).modelVariables}
     nat = {v.name: v for v in read_model_description(str(fmus[fmi])).modelVariables}
     assert set(py) == set(nat) and len(nat) > 200
     for name, a in py.items():
         b = nat[name]
+        # one numbering for both kinds: a host's configuration (value references) works with either
+        assert a.valueReference == b.valueReference, (name, a.valueReference, b.valueReference)
         for key in ("type", "causality", "variability", "initial", "unit", "description"):
             assert getattr(a, key) == getattr(b, key), (name, key)
         for key in ("min", "max", "start"):
@@ -279,7 +302,7 @@ def test_ecos_runs_it_from_a_clean_environment_with_the_same_results(fmus, fmi, 
            "--noParallel"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    with open(tmp_path / "fishsys.csv") as fh:
+    with open(tmp_path / "fishsys.csv", encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
     head = [h.strip() for h in rows[0]]
     names = ["X", "Y", "Z", "yaw", "Vx", "zeta3"]

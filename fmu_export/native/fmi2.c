@@ -1,15 +1,21 @@
 /* FMI 2.0 co-simulation face of the robofish FMU core (rf_fmu.c).  Generic: no model in here. */
+#include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include "fmi2Functions.h"
 #include "rf_fmu.h"
 
+#define LIVE 0x6669736832ULL  /* marks a live instance: a freed or foreign pointer is refused, not used */
+
 typedef struct {
+    uint64_t live;
     rf_fmu_state s;
     fmi2CallbackFunctions cb;
     char name[128];
     int logging;
+    int status;  /* fmu_status */
 } Instance;
 
 static void say(Instance *in, fmi2Status status, const char *category, const char *text) {
@@ -26,17 +32,26 @@ static void say(Instance *in, fmi2Status status, const char *category, const cha
 
 static fmi2Status refuse(Instance *in, const char *msg) {
     char text[RF_MSG + 140];
+    in->status = 3;
     snprintf(text, sizeof text, "%s: %s", in->name, msg);
     say(in, fmi2Error, "logStatusError", text);
     return fmi2Error;
 }
+
+/* Every entry point starts with this: a NULL (or freed) instance gets fmi2Error, not a crash. */
+#define INSTANCE(c) Instance *in = (Instance *)(c); if (!in || in->live != LIVE) return fmi2Error
+/* ... and the calls whose order the standard prescribes check the instance's mode. */
+#define MAY(call, fn) do { char why_[RF_MSG]; if (rf_fmu_may(&in->s, call, fn, why_)) return refuse(in, why_); } while (0)
+/* pointer arguments the call needs */
+#define NEED(cond, fn, what) do { if (!(cond)) return refuse(in, fn ": " what " is NULL"); } while (0)
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]) {
     (void)n; (void)cats;
-    ((Instance *)c)->logging = on;
+    INSTANCE(c);
+    in->logging = on;
     return fmi2OK;
 }
 
@@ -57,67 +72,97 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Instance *in = calloc(1, sizeof *in);
     if (!in) return NULL;
     *in = tmp;
+    in->live = LIVE;
     in->logging = logging;
     rf_fmu_start(&in->s);
     return in;
 }
 
-void fmi2FreeInstance(fmi2Component c) { free(c); }
+void fmi2FreeInstance(fmi2Component c) {
+    Instance *in = c;
+    if (!in || in->live != LIVE) return;
+    in->live = 0;
+    free(in);
+}
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stop_defined, fmi2Real stop) {
-    (void)tol_defined; (void)tol; (void)stop_defined; (void)stop;
-    rf_fmu_set_start_time(&((Instance *)c)->s, start);
+    (void)tol_defined; (void)tol; (void)stop_defined;
+    INSTANCE(c);
+    MAY(RF_C_SETUP, "fmi2SetupExperiment");
+    if (!isfinite(start) || (stop_defined && !(stop >= start)))
+        return refuse(in, "fmi2SetupExperiment: the start time must be finite and the stop time (if defined) >= start");
+    rf_fmu_set_start_time(&in->s, start);
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) { (void)c; return fmi2OK; }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    INSTANCE(c);
+    MAY(RF_C_ENTER_INIT, "fmi2EnterInitializationMode");
+    rf_fmu_enter_init(&in->s);
+    return fmi2OK;
+}
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_EXIT_INIT, "fmi2ExitInitializationMode");
     char msg[RF_MSG];
     return rf_fmu_exit_init(&in->s, msg) ? refuse(in, msg) : fmi2OK;
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
+fmi2Status fmi2Terminate(fmi2Component c) {
+    INSTANCE(c);
+    MAY(RF_C_TERMINATE, "fmi2Terminate");
+    rf_fmu_terminate(&in->s);
+    return fmi2OK;
+}
 
 fmi2Status fmi2Reset(fmi2Component c) {
-    rf_fmu_start(&((Instance *)c)->s);
+    INSTANCE(c);
+    rf_fmu_start(&in->s);
     return fmi2OK;
 }
 
 /* ------------------------------------------------------------------------------ values */
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_GET, "fmi2GetReal");
+    NEED(!n || (vr && v), "fmi2GetReal", "the value reference or value array");
     char msg[RF_MSG];
     for (size_t i = 0; i < n; i++)
-        if (rf_fmu_get(&in->s, vr[i], 0, &v[i], msg)) return refuse(in, msg);
+        if (rf_fmu_get(&in->s, vr[i], 0, &v[i], &in->status, msg)) return refuse(in, msg);
     return fmi2OK;
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_GET, "fmi2GetInteger");
+    NEED(!n || (vr && v), "fmi2GetInteger", "the value reference or value array");
     char msg[RF_MSG];
     double x;
     for (size_t i = 0; i < n; i++) {
-        if (rf_fmu_get(&in->s, vr[i], 1, &x, msg)) return refuse(in, msg);
+        if (rf_fmu_get(&in->s, vr[i], 1, &x, &in->status, msg)) return refuse(in, msg);
         v[i] = (fmi2Integer)x;
     }
     return fmi2OK;
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
-    (void)v;
-    return n ? refuse(c, "this FMU has no Boolean variables") : fmi2OK;
+    (void)v; (void)vr;
+    INSTANCE(c);
+    return n ? refuse(in, "this FMU has no Boolean variables") : fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) {
-    (void)v;
-    return n ? refuse(c, "this FMU has no String variables") : fmi2OK;
+    (void)v; (void)vr;
+    INSTANCE(c);
+    return n ? refuse(in, "this FMU has no String variables") : fmi2OK;
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_SET, "fmi2SetReal");
+    NEED(!n || (vr && v), "fmi2SetReal", "the value reference or value array");
     char msg[RF_MSG];
     for (size_t i = 0; i < n; i++)
         if (rf_fmu_set(&in->s, vr[i], 0, v[i], msg)) return refuse(in, msg);
@@ -125,7 +170,9 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_SET, "fmi2SetInteger");
+    NEED(!n || (vr && v), "fmi2SetInteger", "the value reference or value array");
     char msg[RF_MSG];
     for (size_t i = 0; i < n; i++)
         if (rf_fmu_set(&in->s, vr[i], 1, (double)v[i], msg)) return refuse(in, msg);
@@ -133,30 +180,35 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {
-    (void)v;
-    return n ? refuse(c, "this FMU has no Boolean variables") : fmi2OK;
+    (void)v; (void)vr;
+    INSTANCE(c);
+    return n ? refuse(in, "this FMU has no Boolean variables") : fmi2OK;
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {
-    (void)v;
-    return n ? refuse(c, "this FMU has no String variables") : fmi2OK;
+    (void)v; (void)vr;
+    INSTANCE(c);
+    return n ? refuse(in, "this FMU has no String variables") : fmi2OK;
 }
 
 /* ------------------------------------------------------------------------------- state */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_GET_STATE, "fmi2GetFMUstate");
+    NEED(state, "fmi2GetFMUstate", "the state pointer");
     return rf_fmu_save(&in->s, state) ? refuse(in, "getFMUstate: out of memory") : fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_SET_STATE, "fmi2SetFMUstate");
     char msg[RF_MSG];
     if (!state) return refuse(in, "setFMUstate: no state given");
     return rf_fmu_restore(&in->s, state, sizeof(rf_fmu_state), msg) ? refuse(in, msg) : fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    (void)c;
+    INSTANCE(c);
     if (!state) return fmi2OK;
     free(*state);
     *state = NULL;
@@ -164,20 +216,24 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    (void)c; (void)state;
+    (void)state;
+    INSTANCE(c);
+    NEED(size, "fmi2SerializedFMUstateSize", "the size pointer");
     *size = sizeof(rf_fmu_state);
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
-    if (!state || !bytes) return refuse(c, "serializeFMUstate: no state or no buffer given");
-    if (size < sizeof(rf_fmu_state)) return refuse(c, "serializeFMUstate: the buffer is too small");
+    INSTANCE(c);
+    if (!state || !bytes) return refuse(in, "serializeFMUstate: no state or no buffer given");
+    if (size < sizeof(rf_fmu_state)) return refuse(in, "serializeFMUstate: the buffer is too small");
     memcpy(bytes, state, sizeof(rf_fmu_state));
     return fmi2OK;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
-    Instance *in = c;
+    INSTANCE(c);
+    NEED(bytes && state, "fmi2DeSerializeFMUstate", "the byte array or the state pointer");
     char msg[RF_MSG];
     return rf_fmu_deserialize(bytes, size, state, msg) ? refuse(in, msg) : fmi2OK;
 }
@@ -185,39 +241,45 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[]) {
     (void)u; (void)nu; (void)z; (void)nz; (void)du; (void)dz;
-    return refuse(c, "getDirectionalDerivative is not provided (providesDirectionalDerivative=false)");
+    INSTANCE(c);
+    return refuse(in, "getDirectionalDerivative is not provided (providesDirectionalDerivative=false)");
 }
 
 /* ------------------------------------------------------------------------ co-simulation */
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer order[], const fmi2Real v[]) {
     (void)vr; (void)order; (void)v;
-    return n ? refuse(c, "setRealInputDerivatives: inputs are held constant over a step (canInterpolateInputs=false)")
+    INSTANCE(c);
+    return n ? refuse(in, "setRealInputDerivatives: inputs are held constant over a step (canInterpolateInputs=false)")
              : fmi2OK;
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer order[], fmi2Real v[]) {
     (void)vr; (void)order; (void)v;
-    return n ? refuse(c, "getRealOutputDerivatives is not provided (maxOutputDerivativeOrder=0)") : fmi2OK;
+    INSTANCE(c);
+    return n ? refuse(in, "getRealOutputDerivatives is not provided (maxOutputDerivativeOrder=0)") : fmi2OK;
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_DO_STEP, "fmi2DoStep");
     char msg[RF_MSG];
     (void)no_set_prior;
     return rf_fmu_do_step(&in->s, t, h, msg) ? refuse(in, msg) : fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) { return refuse(c, "cancelStep: steps are not asynchronous"); }
+fmi2Status fmi2CancelStep(fmi2Component c) { INSTANCE(c); return refuse(in, "cancelStep: steps are not asynchronous"); }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *v) {
     (void)s; (void)v;
-    return refuse(c, "getStatus: steps are not asynchronous");
+    INSTANCE(c);
+    return refuse(in, "getStatus: steps are not asynchronous");
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *v) {
-    Instance *in = c;
+    INSTANCE(c);
+    NEED(v, "fmi2GetRealStatus", "the value pointer");
     if (s == fmi2LastSuccessfulTime) {
         *v = rf_fmu_time(&in->s);
         return fmi2OK;
@@ -227,11 +289,13 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *v) {
     (void)s; (void)v;
-    return refuse(c, "getIntegerStatus: not provided");
+    INSTANCE(c);
+    return refuse(in, "getIntegerStatus: not provided");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {
-    Instance *in = c;
+    INSTANCE(c);
+    NEED(v, "fmi2GetBooleanStatus", "the value pointer");
     if (s == fmi2Terminated) {
         *v = in->s.failed;
         return fmi2OK;
@@ -241,5 +305,6 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v) {
     (void)s; (void)v;
-    return refuse(c, "getStringStatus: not provided");
+    INSTANCE(c);
+    return refuse(in, "getStringStatus: not provided");
 }

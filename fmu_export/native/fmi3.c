@@ -1,30 +1,44 @@
 /* FMI 3.0 co-simulation face of the robofish FMU core (rf_fmu.c).  Generic: no model in here. */
+#include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include "fmi3Functions.h"
 #include "rf_fmu.h"
 
+#define LIVE 0x6669736833ULL  /* marks a live instance: a freed or foreign pointer is refused, not used */
+
 typedef struct {
+    uint64_t live;
     rf_fmu_state s;
     fmi3InstanceEnvironment env;
     fmi3LogMessageCallback logger;
     char name[128];
     int logging;
+    int status;  /* fmu_status */
 } Instance;
 
 static fmi3Status refuse(Instance *in, const char *msg) {
     char text[RF_MSG + 140];
     snprintf(text, sizeof text, "%s: %s", in->name, msg);
+    in->status = 3;
     if (in->logger) in->logger(in->env, fmi3Error, "logStatusError", text);
     return fmi3Error;
 }
+
+/* Every entry point starts with this: a NULL (or freed) instance gets fmi3Error, not a crash. */
+#define INSTANCE(c) Instance *in = (Instance *)(c); if (!in || in->live != LIVE) return fmi3Error
+/* ... and the calls whose order the standard prescribes check the instance's mode. */
+#define MAY(call, fn) do { char why_[RF_MSG]; if (rf_fmu_may(&in->s, call, fn, why_)) return refuse(in, why_); } while (0)
+#define NEED(cond, fn, what) do { if (!(cond)) return refuse(in, fn ": " what " is NULL"); } while (0)
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cats[]) {
     (void)n; (void)cats;
-    ((Instance *)c)->logging = on;
+    INSTANCE(c);
+    in->logging = on;
     return fmi3OK;
 }
 
@@ -41,6 +55,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     }
     Instance *in = calloc(1, sizeof *in);
     if (!in) return NULL;
+    in->live = LIVE;
     in->env = env;
     in->logger = logger;
     in->logging = logging;
@@ -65,41 +80,67 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token
     return NULL;
 }
 
-void fmi3FreeInstance(fmi3Instance c) { free(c); }
+void fmi3FreeInstance(fmi3Instance c) {
+    Instance *in = c;
+    if (!in || in->live != LIVE) return;
+    in->live = 0;
+    free(in);
+}
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tol_defined, fmi3Float64 tol, fmi3Float64 start,
                                        fmi3Boolean stop_defined, fmi3Float64 stop) {
-    (void)tol_defined; (void)tol; (void)stop_defined; (void)stop;
-    rf_fmu_set_start_time(&((Instance *)c)->s, start);
+    (void)tol_defined; (void)tol;
+    INSTANCE(c);
+    MAY(RF_C_ENTER_INIT, "fmi3EnterInitializationMode");
+    if (!isfinite(start) || (stop_defined && !(stop >= start)))
+        return refuse(in, "fmi3EnterInitializationMode: the start time must be finite and the stop time (if defined) >= start");
+    rf_fmu_set_start_time(&in->s, start);
+    rf_fmu_enter_init(&in->s);
     return fmi3OK;
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_EXIT_INIT, "fmi3ExitInitializationMode");
     char msg[RF_MSG];
     return rf_fmu_exit_init(&in->s, msg) ? refuse(in, msg) : fmi3OK;
 }
 
-fmi3Status fmi3EnterStepMode(fmi3Instance c) { (void)c; return fmi3OK; }
-fmi3Status fmi3Terminate(fmi3Instance c) { (void)c; return fmi3OK; }
+fmi3Status fmi3EnterStepMode(fmi3Instance c) {
+    INSTANCE(c);
+    MAY(RF_C_ENTER_STEP, "fmi3EnterStepMode");
+    return fmi3OK;
+}
+
+fmi3Status fmi3Terminate(fmi3Instance c) {
+    INSTANCE(c);
+    MAY(RF_C_TERMINATE, "fmi3Terminate");
+    rf_fmu_terminate(&in->s);
+    return fmi3OK;
+}
 
 fmi3Status fmi3Reset(fmi3Instance c) {
-    rf_fmu_start(&((Instance *)c)->s);
+    INSTANCE(c);
+    rf_fmu_start(&in->s);
     return fmi3OK;
 }
 
 /* ------------------------------------------------------------------------------ values */
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 v[], size_t nv) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_GET, "fmi3GetFloat64");
+    NEED(!n || (vr && v), "fmi3GetFloat64", "the value reference or value array");
     char msg[RF_MSG];
     if (nv < n) return refuse(in, "getFloat64: fewer values than value references");
     for (size_t i = 0; i < n; i++)
-        if (rf_fmu_get(&in->s, vr[i], 0, &v[i], msg)) return refuse(in, msg);
+        if (rf_fmu_get(&in->s, vr[i], 0, &v[i], &in->status, msg)) return refuse(in, msg);
     return fmi3OK;
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 v[], size_t nv) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_SET, "fmi3SetFloat64");
+    NEED(!n || (vr && v), "fmi3SetFloat64", "the value reference or value array");
     char msg[RF_MSG];
     if (nv < n) return refuse(in, "setFloat64: fewer values than value references");
     for (size_t i = 0; i < n; i++)
@@ -108,19 +149,23 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Int32 v[], size_t nv) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_GET, "fmi3GetInt32");
+    NEED(!n || (vr && v), "fmi3GetInt32", "the value reference or value array");
     char msg[RF_MSG];
     double x;
     if (nv < n) return refuse(in, "getInt32: fewer values than value references");
     for (size_t i = 0; i < n; i++) {
-        if (rf_fmu_get(&in->s, vr[i], 1, &x, msg)) return refuse(in, msg);
+        if (rf_fmu_get(&in->s, vr[i], 1, &x, &in->status, msg)) return refuse(in, msg);
         v[i] = (fmi3Int32)x;
     }
     return fmi3OK;
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Int32 v[], size_t nv) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_SET, "fmi3SetInt32");
+    NEED(!n || (vr && v), "fmi3SetInt32", "the value reference or value array");
     char msg[RF_MSG];
     if (nv < n) return refuse(in, "setInt32: fewer values than value references");
     for (size_t i = 0; i < n; i++)
@@ -132,7 +177,8 @@ fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
 #define NO_VARIABLES(fn, T, cv)                                                                              \
     fmi3Status fn(fmi3Instance c, const fmi3ValueReference vr[], size_t n, cv T v[], size_t nv) {            \
         (void)vr; (void)v; (void)nv;                                                                         \
-        return n ? refuse(c, #fn ": this FMU has no variables of this type") : fmi3OK;                       \
+        INSTANCE(c);                                                                                         \
+        return n ? refuse(in, #fn ": this FMU has no variables of this type") : fmi3OK;                       \
     }
 NO_VARIABLES(fmi3GetFloat32, fmi3Float32, )
 NO_VARIABLES(fmi3GetInt8, fmi3Int8, )
@@ -158,40 +204,47 @@ NO_VARIABLES(fmi3SetString, fmi3String, const)
 fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t n, size_t sizes[], fmi3Binary v[],
                          size_t nv) {
     (void)vr; (void)sizes; (void)v; (void)nv;
-    return n ? refuse(c, "getBinary: this FMU has no Binary variables") : fmi3OK;
+    INSTANCE(c);
+    return n ? refuse(in, "getBinary: this FMU has no Binary variables") : fmi3OK;
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const size_t sizes[],
                          const fmi3Binary v[], size_t nv) {
     (void)vr; (void)sizes; (void)v; (void)nv;
-    return n ? refuse(c, "setBinary: this FMU has no Binary variables") : fmi3OK;
+    INSTANCE(c);
+    return n ? refuse(in, "setBinary: this FMU has no Binary variables") : fmi3OK;
 }
 
 fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Clock v[]) {
     (void)vr; (void)v;
-    return n ? refuse(c, "getClock: this FMU has no clocks") : fmi3OK;
+    INSTANCE(c);
+    return n ? refuse(in, "getClock: this FMU has no clocks") : fmi3OK;
 }
 
 fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Clock v[]) {
     (void)vr; (void)v;
-    return n ? refuse(c, "setClock: this FMU has no clocks") : fmi3OK;
+    INSTANCE(c);
+    return n ? refuse(in, "setClock: this FMU has no clocks") : fmi3OK;
 }
 
 /* ------------------------------------------------------------------------------- state */
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_GET_STATE, "fmi3GetFMUState");
+    NEED(state, "fmi3GetFMUState", "the state pointer");
     return rf_fmu_save(&in->s, state) ? refuse(in, "getFMUState: out of memory") : fmi3OK;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state) {
-    Instance *in = c;
+    INSTANCE(c);
+    MAY(RF_C_SET_STATE, "fmi3SetFMUState");
     char msg[RF_MSG];
     if (!state) return refuse(in, "setFMUState: no state given");
     return rf_fmu_restore(&in->s, state, sizeof(rf_fmu_state), msg) ? refuse(in, msg) : fmi3OK;
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
-    (void)c;
+    INSTANCE(c);
     if (!state) return fmi3OK;
     free(*state);
     *state = NULL;
@@ -199,20 +252,24 @@ fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size) {
-    (void)c; (void)state;
+    (void)state;
+    INSTANCE(c);
+    NEED(size, "fmi3SerializedFMUStateSize", "the size pointer");
     *size = sizeof(rf_fmu_state);
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState state, fmi3Byte bytes[], size_t size) {
-    if (!state || !bytes) return refuse(c, "serializeFMUState: no state or no buffer given");
-    if (size < sizeof(rf_fmu_state)) return refuse(c, "serializeFMUState: the buffer is too small");
+    INSTANCE(c);
+    if (!state || !bytes) return refuse(in, "serializeFMUState: no state or no buffer given");
+    if (size < sizeof(rf_fmu_state)) return refuse(in, "serializeFMUState: the buffer is too small");
     memcpy(bytes, state, sizeof(rf_fmu_state));
     return fmi3OK;
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_t size, fmi3FMUState *state) {
-    Instance *in = c;
+    INSTANCE(c);
+    NEED(bytes && state, "fmi3DeserializeFMUState", "the byte array or the state pointer");
     char msg[RF_MSG];
     return rf_fmu_deserialize(bytes, size, state, msg) ? refuse(in, msg) : fmi3OK;
 }
@@ -220,9 +277,16 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_
 /* ------------------------------------------------------------------------ co-simulation */
 fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean no_set_prior, fmi3Boolean *event,
                       fmi3Boolean *terminate, fmi3Boolean *early, fmi3Float64 *last) {
-    Instance *in = c;
+    INSTANCE(c);
     char msg[RF_MSG];
     (void)no_set_prior;
+    if (rf_fmu_may(&in->s, RF_C_DO_STEP, "fmi3DoStep", msg)) {
+        if (event) *event = fmi3False;
+        if (terminate) *terminate = fmi3False;
+        if (early) *early = fmi3False;
+        if (last) *last = rf_fmu_time(&in->s);
+        return refuse(in, msg);
+    }
     int bad = rf_fmu_do_step(&in->s, t, h, msg);
     if (event) *event = fmi3False;
     if (terminate) *terminate = fmi3False;
@@ -234,14 +298,15 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Int32 orders[],
                                     fmi3Float64 v[], size_t nv) {
     (void)vr; (void)orders; (void)v; (void)nv;
-    return n ? refuse(c, "getOutputDerivatives is not provided (maxOutputDerivativeOrder=0)") : fmi3OK;
+    INSTANCE(c);
+    return n ? refuse(in, "getOutputDerivatives is not provided (maxOutputDerivativeOrder=0)") : fmi3OK;
 }
 
 /* Calls of other interface types and optional capabilities this FMU does not declare. */
 #define NOT_PROVIDED(fn, ...)                                                                                \
-    fmi3Status fn(fmi3Instance c, __VA_ARGS__) { return refuse(c, #fn " is not provided by this FMU"); }
+    fmi3Status fn(fmi3Instance c, __VA_ARGS__) { INSTANCE(c); return refuse(in, #fn " is not provided by this FMU"); }
 #define NOT_PROVIDED0(fn) \
-    fmi3Status fn(fmi3Instance c) { return refuse(c, #fn " is not provided by this FMU"); }
+    fmi3Status fn(fmi3Instance c) { INSTANCE(c); return refuse(in, #fn " is not provided by this FMU"); }
 NOT_PROVIDED0(fmi3EnterEventMode)
 NOT_PROVIDED(fmi3GetNumberOfVariableDependencies, fmi3ValueReference vr, size_t *n)
 NOT_PROVIDED(fmi3GetVariableDependencies, fmi3ValueReference d, size_t ed[], fmi3ValueReference i[], size_t ei[],

@@ -31,9 +31,55 @@ void rf_fmu_start(rf_fmu_state *s) {
         s->m.u[i] = RF_INPUT_START[i];
     rf_refresh(&s->m);
     s->refused_vr = -1;
+    s->mode = RF_INSTANTIATED;
 }
 
 void rf_fmu_set_start_time(rf_fmu_state *s, double t_start) { s->t_start = t_start; }
+
+/* ------------------------------------------------------------------------ the state machine */
+static const char *const MODE_NAME[RF_NMODES] = {"instantiated", "initialization mode", "step mode", "terminated",
+                                                 "error (a failed step or initialisation)"};
+
+/* ALLOWED[call]: bit m set if the call may be made in mode m (FMI 2.0 table 4.2.4 / FMI 3.0 figure 
+ * of co-simulation states, without event mode).  Getters stay open everywhere (reading values is
+ * harmless, and a master reads the final values after terminate); terminate is refused only twice. */
+#define M(m) (1 << (m))
+static const int ALLOWED[] = {
+    [RF_C_SETUP] = M(RF_INSTANTIATED),
+    [RF_C_ENTER_INIT] = M(RF_INSTANTIATED),
+    [RF_C_EXIT_INIT] = M(RF_INIT_MODE),
+    [RF_C_ENTER_STEP] = M(RF_STEP_MODE),
+    [RF_C_GET] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
+    [RF_C_SET] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE),
+    [RF_C_DO_STEP] = M(RF_STEP_MODE),
+    [RF_C_TERMINATE] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_ERROR),
+    [RF_C_GET_STATE] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
+    [RF_C_SET_STATE] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
+};
+static const char *const NEEDS[] = {
+    [RF_C_SETUP] = "only before initialisation (in instantiated mode)",
+    [RF_C_ENTER_INIT] = "only once after instantiate or reset",
+    [RF_C_EXIT_INIT] = "not in initialization mode",
+    [RF_C_ENTER_STEP] = "only in step mode (this FMU has no event mode)",
+    [RF_C_SET] = "a value can only be set before terminate (reset the instance first)",
+    [RF_C_DO_STEP] = "not in step mode",
+    [RF_C_TERMINATE] = "already terminated",
+};
+
+int rf_fmu_may(const rf_fmu_state *s, int call, const char *fn, char *msg) {
+    if (s->mode >= 0 && s->mode < RF_NMODES && (ALLOWED[call] & M(s->mode))) return 0;
+    if (s->mode == RF_ERROR && s->failed)
+        snprintf(msg, RF_MSG, "%s at t = %g s refused: the simulation already failed (%s); reset or free the instance",
+                 fn, rf_fmu_time(s), s->failure);
+    else
+        snprintf(msg, RF_MSG, "%s at t = %g s refused: %s (the instance is %s%s)", fn, rf_fmu_time(s),
+                 NEEDS[call] ? NEEDS[call] : "not allowed now", s->mode == RF_INSTANTIATED || s->mode == RF_TERMINATED ? "" : "in ",
+                 s->mode >= 0 && s->mode < RF_NMODES ? MODE_NAME[s->mode] : "in no valid state");
+    return 1;
+}
+
+void rf_fmu_enter_init(rf_fmu_state *s) { s->mode = RF_INIT_MODE; }
+void rf_fmu_terminate(rf_fmu_state *s) { s->mode = RF_TERMINATED; }
 
 /* The variable of value reference vr, if it exists and has the type the call is for. */
 static const rf_var *lookup(unsigned vr, int integer, char *msg) {
@@ -49,7 +95,7 @@ static const rf_var *lookup(unsigned vr, int integer, char *msg) {
     return d;
 }
 
-int rf_fmu_get(rf_fmu_state *s, unsigned vr, int integer, double *value, char *msg) {
+int rf_fmu_get(rf_fmu_state *s, unsigned vr, int integer, double *value, int *status, char *msg) {
     const rf_var *d = lookup(vr, integer, msg);
     if (!d) return 1;
     switch (d->kind) {
@@ -60,6 +106,7 @@ int rf_fmu_get(rf_fmu_state *s, unsigned vr, int integer, double *value, char *m
     case RF_K_POSE: *value = s->pose[d->index]; break;
     case RF_K_DT: *value = s->m.dt; break;
     case RF_K_SEED: *value = (double)s->m.seed; break;
+    case RF_K_STATUS: *value = *status; *status = 0; break;
     default: *value = rf_fmu_time(s); break;
     }
     return 0;
@@ -139,6 +186,11 @@ int rf_fmu_set(rf_fmu_state *s, unsigned vr, int integer, double v, char *msg) {
             snprintf(msg, RF_MSG, "dt = %g s is below %g s", v, d->min);
             return 1;
         }
+        if (v > d->max) {  /* beyond it the step tolerances (1e-9 dt) swallow whole communication steps */
+            snprintf(msg, RF_MSG, "dt = %g s is above %g s (a communication step shorter than dt is one RK4 step of its own length)",
+                     v, d->max);
+            return 1;
+        }
         s->m.dt = v;
         return 0;
     case RF_K_SEED:
@@ -151,7 +203,8 @@ int rf_fmu_set(rf_fmu_state *s, unsigned vr, int integer, double v, char *msg) {
         return 0;
     default:
         snprintf(msg, RF_MSG, "%s is %s: it cannot be set", d->name,
-                 d->kind == RF_K_OUTPUT ? "an output" : d->kind == RF_K_LOCAL ? "a local signal" : "the time");
+                 d->kind == RF_K_OUTPUT ? "an output" : d->kind == RF_K_LOCAL ? "a local signal" :
+                 d->kind == RF_K_STATUS ? "the FMU's status" : "the time");
         return 1;
     }
 }
@@ -186,11 +239,13 @@ int rf_fmu_exit_init(rf_fmu_state *s, char *msg) {
     rf_refresh(&s->m);
     s->dirty = 0;
     s->initialised = 1;
+    s->mode = RF_STEP_MODE;
     /* the sample hits due at the start time, as Simulator.advance_to does first: the held outputs a
      * master reads after initialisation already reflect them (the framework's sampling convention);
      * a block's own FMU (RF_EVENTS_AT_END 0) takes them in the first doStep, on the inputs set for it */
     if (RF_EVENTS_AT_END && rf_advance_to(&s->m, s->m.t)) {
         s->failed = 1;
+        s->mode = RF_ERROR;
         snprintf(s->failure, RF_MSG, "member 0 diverged at t = %.4f s (at the first sample hits)", s->m.fail_time);
         snprintf(msg, RF_MSG, "initialisation: %s", s->failure);
         return 1;
@@ -199,7 +254,12 @@ int rf_fmu_exit_init(rf_fmu_state *s, char *msg) {
 }
 
 int rf_fmu_do_step(rf_fmu_state *s, double t, double h, char *msg) {
-    double t_sim = t - s->t_start;
+    double t_sim = t - s->t_start, dt = s->m.dt;
+    if (!isfinite(t)) {
+        snprintf(msg, RF_MSG, "doStep: currentCommunicationPoint %g s is not a finite number (the FMU is at t = %g s)",
+                 t, rf_fmu_time(s));
+        return 1;
+    }
     if (s->refused_vr >= 0) {
         snprintf(msg, RF_MSG, "doStep at t = %g s refused: %s has a refused value (%s)", t,
                  RF_VARS[s->refused_vr].name, s->refused);
@@ -221,11 +281,20 @@ int rf_fmu_do_step(rf_fmu_state *s, double t, double h, char *msg) {
         snprintf(msg, RF_MSG, "doStep at t = %g s, but the FMU is at t = %g s", t, rf_fmu_time(s));
         return 1;
     }
+    if (h / dt >= RF_MAX_STEPS) {  /* the CLI's limit on a run (robofish.validate.MAX_STEPS) */
+        snprintf(msg, RF_MSG, "doStep at t = %g s by %g s at dt = %g s is %.3g RK4 steps, the limit is %.0e "
+                 "per doStep (shorten the communication step or raise dt)", t, h, dt, h / dt, RF_MAX_STEPS);
+        return 1;
+    }
     fresh(s);
-    if (rf_advance_to(&s->m, t_sim + h)) {
-        char cause[RF_MSG];
+    if (h < dt) s->m.dt = h;  /* a communication step shorter than dt is one RK4 step of its own length */
+    char cause[RF_MSG];
+    int failed = rf_advance_to(&s->m, t_sim + h);
+    if (failed) rf_failure_cause(&s->m, cause, RF_MSG);
+    s->m.dt = dt;
+    if (failed) {
         s->failed = 1;
-        rf_failure_cause(&s->m, cause, RF_MSG);
+        s->mode = RF_ERROR;
         snprintf(s->failure, RF_MSG, "member 0 diverged at t = %.4f s (first non-finite value in %s)",
                  s->m.fail_time, cause);
         snprintf(msg, RF_MSG, "doStep from t = %g s by %g s: %s", t, h, s->failure);
@@ -250,8 +319,62 @@ int rf_fmu_deserialize(const void *bytes, size_t size, void **state, char *msg) 
     return 0;
 }
 
+/* ------------------------------------------------------------------ a state from outside */
+#define BAD(...) do { snprintf(msg, RF_MSG, "setFMUstate: corrupt state: " __VA_ARGS__); return 1; } while (0)
+
+static int terminated_text(const char *text) { return memchr(text, 0, RF_MSG) != NULL; }
+
+int rf_fmu_check_state(const rf_fmu_state *s, char *msg) {
+    const rf_model *m = &s->m;
+    if (s->mode < 0 || s->mode >= RF_NMODES) BAD("mode %d is not one of 0..%d", s->mode, RF_NMODES - 1);
+    if ((s->initialised != 0 && s->initialised != 1) || (s->failed != 0 && s->failed != 1) ||
+        (s->dirty != 0 && s->dirty != 1) || (m->failed != 0 && m->failed != 1))
+        BAD("a flag is neither 0 nor 1");
+    if (s->initialised != (s->mode >= RF_STEP_MODE)) BAD("initialised = %d in %s", s->initialised, MODE_NAME[s->mode]);
+    if (s->failed != m->failed || (s->mode == RF_ERROR) > s->failed || (s->failed && s->mode < RF_TERMINATED))
+        BAD("failure flags disagree with the mode (%s)", MODE_NAME[s->mode]);
+    if (!terminated_text(s->refused) || !terminated_text(s->failure)) BAD("a message is not terminated");
+    if (s->refused_vr < -1 || s->refused_vr >= RF_NVARS || (s->refused_vr >= 0 && RF_VARS[s->refused_vr].kind != RF_K_INPUT))
+        BAD("refused value reference %d is not an input", s->refused_vr);
+    if (!isfinite(s->t_start)) BAD("start time %g is not finite", s->t_start);
+    if (!(isfinite(m->t) && m->t >= 0)) BAD("time %g s is not a finite number >= 0", m->t);
+    if (!s->initialised && m->t != 0) BAD("time %g s before initialisation", m->t);
+    if (m->failed && !isfinite(m->fail_time)) BAD("failure time %g is not finite", m->fail_time);
+    for (int k = 0; k < 12; k++)
+        if (!isfinite(s->pose[k])) BAD("initial pose element %d = %g is not finite", k, s->pose[k]);
+    char why[RF_MSG];
+    for (int vr = 0; vr < RF_NVARS; vr++) {  /* every value a setter would have refused */
+        const rf_var *d = &RF_VARS[vr];
+        if (d->kind == RF_K_PARAM && out_of_bounds(s, d, m->par[d->index], why)) BAD("%s", why);
+        if (d->kind == RF_K_INPUT && !(isfinite(m->u[d->index]) && m->u[d->index] >= d->min && m->u[d->index] <= d->max))
+            BAD("input %s = %g is outside [%g, %g]", d->name, m->u[d->index], d->min, d->max);
+        if (d->kind == RF_K_DT && !(isfinite(m->dt) && m->dt >= d->min && m->dt <= d->max))
+            BAD("dt = %g s is outside [%g, %g] s", m->dt, d->min, d->max);
+    }
+    if (!m->failed) {  /* a failed run keeps the non-finite values that stopped it */
+        for (int i = 0; i < RF_NX; i++)
+            if (!isfinite(m->x[i])) BAD("state x[%d] = %g is not finite", i, m->x[i]);
+        for (int i = 0; i < RF_NY; i++)
+            if (!isfinite(m->y[i])) BAD("signal y[%d] = %g is not finite", i, m->y[i]);
+    }
+    for (int k = 0; k < RF_NSAMPLERS; k++) {  /* the sample counters: due times around the state's time */
+        int64_t n = m->next_hit[k];
+        if (n < 0) BAD("sample index %lld of sampled block %d is negative", (long long)n, k);
+        if (k >= RF_NSAMPLE_TABLE || !(RF_SAMPLE_PERIOD[k] > 0)) continue;
+        double due = RF_SAMPLE_OFFSET[k] + (double)n * RF_SAMPLE_PERIOD[k];
+        if (due < m->t - RF_SAMPLE_PERIOD[k] || due > m->t + 2 * RF_SAMPLE_PERIOD[k] + RF_SAMPLE_OFFSET[k])
+            BAD("sample index %lld of sampled block %d is due at t = %g s, far from the state's t = %g s",
+                (long long)n, k, due, m->t);
+    }
+    return 0;
+}
+
 int rf_fmu_restore(rf_fmu_state *s, const void *data, size_t size, char *msg) {
     rf_fmu_state tmp;
+    if (!data) {
+        snprintf(msg, RF_MSG, "setFMUstate: no state given");
+        return 1;
+    }
     if (size != sizeof tmp) {
         snprintf(msg, RF_MSG, "setFMUstate: %zu bytes is not a state of this FMU (%zu)", size, sizeof tmp);
         return 1;
@@ -261,6 +384,7 @@ int rf_fmu_restore(rf_fmu_state *s, const void *data, size_t size, char *msg) {
         snprintf(msg, RF_MSG, "setFMUstate: not a state of this FMU");
         return 1;
     }
+    if (rf_fmu_check_state(&tmp, msg)) return 1;  /* the instance is left as it was */
     *s = tmp;
     return 0;
 }
