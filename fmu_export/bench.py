@@ -119,7 +119,7 @@ def bench_c_host(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inpu
     with tempfile.TemporaryDirectory(prefix="robofish_bench_") as tmp:
         tmp = Path(tmp)
         for name, text in fmi_headers(2).items():
-            (tmp / name).write_text(text)
+            (tmp / name).write_text(text, encoding="utf-8")
         host = tmp / "bench_host"
         proc = subprocess.run([cc, "-O2", "-std=c99", f"-I{tmp}", str(HERE / "bench_host.c"), "-o", str(host), "-ldl"],
                               capture_output=True, text=True)

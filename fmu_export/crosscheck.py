@@ -26,7 +26,7 @@ class CrossCheckError(RobofishError):
 
 
 def _write_rows(path: Path, header: list[str], rows) -> None:
-    with open(path, "w", newline="") as fh:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for r in rows:
@@ -61,20 +61,20 @@ def write_bundle(fmu: Path, directory: Path, layout, schedule=None, stop_time: f
     _write_rows(directory / f"{model}_ref.csv", ["time"] + names,
                 np.column_stack([res.t] + [res[n][:, 0] for n in names]))
     (directory / f"{model}_ref.opt").write_text(
-        f"StartTime,0.0\nStopTime,{stop_time!r}\nStepSize,{step_size!r}\nRelTol,{rel_tol!r}\n")
+        f"StartTime,0.0\nStopTime,{stop_time!r}\nStepSize,{step_size!r}\nRelTol,{rel_tol!r}\n", encoding='utf-8')
     (directory / "README.md").write_text(
         f"# {model}: FMI cross-check bundle (robofish export-fmu --crosscheck)\n\n"
         f"- `{model}.fmu`: FMI 2.0 co-simulation FMU\n- `{model}_in.csv`: input signals\n"
         f"- `{model}_ref.csv`: reference result of the native robofish simulator (dt = {dt:g} s)\n"
         f"- `{model}_ref.opt`: start/stop time, communication step, tolerance\n\n"
         f"Verify (fmpy signal-band comparison of every reference signal):\n\n"
-        f"    robofish export-fmu --verify {directory}\n")
+        f"    robofish export-fmu --verify {directory}\n", encoding='utf-8')
     return {"fmu": fmu, "inputs": inputs, "outputs": names}
 
 
 def read_options(path: Path) -> dict:
     opts = {}
-    for i, line in enumerate(path.read_text().splitlines(), 1):
+    for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
         if not line.strip():
             continue
         key, sep, val = line.partition(",")

@@ -483,7 +483,7 @@ def _compiled_glue(layout: Layout):
     path = cache_dir("glue") / f"glue_{key}.py"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(layout.source + integrators.compiled_entry_points())
+        tmp.write_text(layout.source + integrators.compiled_entry_points(), encoding="utf-8")
         os.replace(tmp, path)
     modname = f"robofish_glue_{key}"
     if modname in sys.modules:

@@ -19,7 +19,7 @@ def cache_dir(sub: str) -> Path:
     try:
         root.mkdir(parents=True, exist_ok=True)
         probe = root / f".probe.{os.getpid()}"
-        probe.write_text("")
+        probe.write_text("", encoding="utf-8")
         probe.unlink()
         return root
     except OSError:
@@ -141,7 +141,7 @@ def write_csv(path, columns: dict, fmt: str = "%.9g") -> None:
     names = list(columns)
     data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
     with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as fh:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
             fh.write(",".join(names) + "\n")
             np.savetxt(fh, data, delimiter=",", fmt=fmt)
 
@@ -163,7 +163,7 @@ def read_csv(path) -> dict:
     path = Path(path)
     from robofish.errors import RobofishError
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
     except OSError as e:
         raise RobofishError(f"{path}: cannot read ({e.strerror})") from None

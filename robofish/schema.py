@@ -74,7 +74,7 @@ def load(path, error=RobofishError, what: str = "file"):
     ``error`` naming the file (and the line)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise error(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
     loader = type("Loader", (_Loader,), {"error": error})(text)

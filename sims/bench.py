@@ -41,7 +41,7 @@ SCALING_N = (1, 10, 100, 1000, 10000, 100000)
 def machine() -> dict:
     cpu = platform.processor() or platform.machine()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break
@@ -69,7 +69,7 @@ class AnonMemory:
     @staticmethod
     def _now() -> int:
         try:
-            for line in Path("/proc/self/status").read_text().splitlines():
+            for line in Path("/proc/self/status").read_text(encoding="utf-8").splitlines():
                 if line.startswith("RssAnon:"):
                     return int(line.split()[1]) * 1024
         except OSError:
@@ -385,7 +385,7 @@ def run(args) -> int:
     with all_or_nothing():  # the JSON and the plots replace the old ones together, or none does
         if args.json:
             with atomic_path(args.json) as tmp:
-                Path(tmp).write_text(json.dumps(report, indent=2, default=float))
+                Path(tmp).write_text(json.dumps(report, indent=2, default=float), encoding="utf-8")
         if args.plot:
             plot(report, args.plot)
         if args.scaling_plot and "simd" in report:

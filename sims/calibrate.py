@@ -206,7 +206,7 @@ def write_yaml(chosen, path=OUT_YAML):
             lines.append(f"      {pname}: {value:.6g}{unit}".ljust(34) + f"# {note}")
     text = "\n".join(lines) + "\n"
     with atomic_path(path) as tmp:
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
 
 
 def plot_stages(summary: dict, path) -> None:
@@ -265,7 +265,7 @@ def main(argv=None) -> int:
     from robofish.io import atomic_path
 
     if args.from_json:
-        summary = json.loads(Path(args.json).read_text())
+        summary = json.loads(Path(args.json).read_text(encoding="utf-8"))
         INERTIAL = bool(summary.get("inertial_targets_fitted"))
         write_yaml(next(r for r in summary["stages"] if r["stage"] == summary["shipped_stage"]), Path(args.yaml))
         plot_stages(summary, args.plot)
@@ -304,7 +304,7 @@ def main(argv=None) -> int:
         "reproduce": "python -m robofish.sims.calibrate" + (" --inertial" if INERTIAL else ""),
     }
     with atomic_path(args.json) as tmp:
-        tmp.write_text(json.dumps(summary, indent=1))
+        tmp.write_text(json.dumps(summary, indent=1), encoding="utf-8")
     write_yaml(chosen, Path(args.yaml))
     if args.plot:
         plot_stages(summary, args.plot)

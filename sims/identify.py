@@ -761,7 +761,7 @@ def run(args) -> int:
     with all_or_nothing():  # the JSON and the plot replace the old ones together, or neither does
         if args.out:
             with atomic_path(args.out) as tmp:
-                tmp.write_text(json.dumps(report, indent=1))
+                tmp.write_text(json.dumps(report, indent=1), encoding="utf-8")
         if args.plot:
             plot_fit(problem, report, args.plot)
     if not args.quiet:

@@ -171,8 +171,8 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
         for pr in results[lab]["sweeps"]:
             write_csv(tmp / f"sweep-{pr.part.name}-{slug[lab]}.csv", W.table_csv(pr))
     rows = _claims_rows(scen, results)
-    (tmp / "claims.json").write_text(json.dumps(rows, indent=1) + "\n")
-    (tmp / "claims.md").write_text(claims_markdown(rows, labels))
+    (tmp / "claims.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
+    (tmp / "claims.md").write_text(claims_markdown(rows, labels), encoding="utf-8")
 
     def claims_table(filter_fig=None):
         sel = [r for r in rows if filter_fig is None or r["figure"] == filter_fig]
@@ -252,16 +252,16 @@ def write_report(tmp: Path, scen, results, quick: bool, wall: float) -> None:
         h.append(f"<figure><img src='{fn}'><figcaption>{m}: {METRICS[m][1]}</figcaption></figure>")
     h.append("<h2>Calibration</h2>")
     if CALIBRATION_DOC.is_file():
-        text = CALIBRATION_DOC.read_text()
+        text = CALIBRATION_DOC.read_text(encoding="utf-8")
         _copy_images(text, CALIBRATION_DOC.parent, tmp)
         h.append(_markdown(text))
     else:
         h.append("<p>No calibration write-up (<code>docs/calibration.md</code>) yet.</p>")
     if CALIBRATION_JSON.is_file():
         h.append(f"<details><summary>sims/calibration_result.json</summary><pre>"
-                 f"{html.escape(CALIBRATION_JSON.read_text())}</pre></details>")
+                 f"{html.escape(CALIBRATION_JSON.read_text(encoding='utf-8'))}</pre></details>")
     h.append("</body></html>")
-    (tmp / "index.html").write_text("\n".join(h))
+    (tmp / "index.html").write_text("\n".join(h), encoding="utf-8")
 
 
 # ------------------------------------------------------------------------------------- CLI
@@ -285,7 +285,7 @@ def run(args) -> int:
         write_report(tmp, scen, results, args.quick, time.perf_counter() - t0)
     wall = time.perf_counter() - t0
     if not args.quiet:
-        rows = json.loads((Path(args.out) / "claims.json").read_text())
+        rows = json.loads((Path(args.out) / "claims.json").read_text(encoding="utf-8"))
         for lab in results:
             n = sum(r[lab][1] == "reproduced" for r in rows)
             print(f"{lab}: {n} of {len(rows)} claims reproduced")

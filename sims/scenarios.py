@@ -323,7 +323,7 @@ def write_run(run: Run, out_dir: Path) -> list[Path]:
     with atomic_path(json_path) as tmp:
         tmp.write_text(json.dumps({"scenario": name, "assembly": run.label, "commands": run.scenario.commands,
                                    "metrics": run.metrics, "claims": run.claims}, indent=2,
-                                  default=float) + "\n")
+                                  default=float) + "\n", encoding="utf-8")
     return [csv_path, png_path, json_path]
 
 

@@ -502,7 +502,7 @@ def run(args) -> int:
         if claims:
             lines = [f"[{c['verdict']}] {c['figure']}: {c['claim']}: {c['shown']} (target {c['target']})"
                      for c in claims]
-            (tmp / "claims.txt").write_text("\n".join(lines) + "\n")
+            (tmp / "claims.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
     if not args.quiet:
         print(f"{n} members x {duration:g} s in one batch: {wall:.1f} s wall "
               f"({n * duration / wall:.0f} fish-s per wall-s)")

@@ -27,7 +27,7 @@ STEPS = (0.01, 0.01, 0.005, 0.0, -0.01, math.nan, math.inf, 1e-12)
 
 
 def rss_mib() -> float:
-    with open("/proc/self/statm") as fh:
+    with open("/proc/self/statm", encoding="utf-8") as fh:
         return int(fh.read().split()[1]) * 4096 / 2**20
 
 

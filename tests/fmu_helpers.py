@@ -164,7 +164,7 @@ def run_host(script: str, folder: Path, argv_prefix=(), env=None, timeout=240):
     import sys
 
     path = folder / "host.py"
-    path.write_text(script)
+    path.write_text(script, encoding="utf-8")
     proc = subprocess.run([*argv_prefix, sys.executable, str(path)], capture_output=True, text=True,
                           timeout=timeout, cwd=folder, env=env)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]

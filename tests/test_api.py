@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def python_blocks(doc: Path) -> list[str]:
-    return re.findall(r"```python\n(.*?)```", doc.read_text(), re.S)
+    return re.findall(r"```python\n(.*?)```", doc.read_text(encoding="utf-8"), re.S)
 
 
 def test_docs_api_examples_run_as_written(tmp_path, monkeypatch, capsys):
@@ -81,5 +81,5 @@ def test_nothing_in_the_repository_points_at_shared():
     files = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True).stdout.split()
     outside = "../" + "shared"  # spelled in two pieces so that this file itself does not match a grep
     hits = [f for f in files if not f.endswith((".png", ".fmu", ".so"))
-            and (REPO / f).is_file() and outside in (REPO / f).read_text(errors="ignore")]
+            and (REPO / f).is_file() and outside in (REPO / f).read_text(errors="ignore", encoding="utf-8")]
     assert hits == []

@@ -35,7 +35,7 @@ def test_simulate_writes_csv_and_plot(tmp_path, capsys):
 
 def test_schedule_and_set_and_init(tmp_path, capsys):
     sched = tmp_path / "s.yaml"
-    sched.write_text("- {t: 0, f: 1.0, P3: 15}\n- {t: 2, O3: 30}\n")
+    sched.write_text("- {t: 0, f: 1.0, P3: 15}\n- {t: 2, O3: 30}\n", encoding="utf-8")
     out = tmp_path / "run.csv"
     rc, io = cli("simulate", "robofish", "--schedule", sched, "--duration", "4", "--set", "hull.strike_model=0",
                  "--init", "Z=0.3", "yaw=90", "--out", out, "--quiet", capsys=capsys)
@@ -62,7 +62,7 @@ def test_main_job_as_subprocess_has_no_traceback(tmp_path):
 
 def variant(tmp_path, name, text):
     p = tmp_path / f"{name}.yaml"
-    p.write_text(f"extends: {BASE}\n" + textwrap.dedent(text))
+    p.write_text(f"extends: {BASE}\n" + textwrap.dedent(text), encoding="utf-8")
     return p
 
 
@@ -113,7 +113,7 @@ def test_algebraic_loop_names_the_cycle(tmp_path, capsys):
           b.F_y: c.y
           b.M_x: d.y
           b.M_y: d.y
-        """))
+        """), encoding="utf-8")
     rc, io = cli("graph", p, capsys=capsys)
     assert rc == 2
     assert "algebraic loop: a.F -> b.F_x -> b.F -> a.F_x -> a.F" in io.err
@@ -134,7 +134,7 @@ def test_bad_commands(tmp_path, capsys, cmd, expected):
 
 def test_bad_schedule_names_entry_and_time(tmp_path, capsys):
     s = tmp_path / "s.yaml"
-    s.write_text("- {t: 0, f: 1}\n- {t: 3.5, P3: 120}\n")
+    s.write_text("- {t: 0, f: 1}\n- {t: 3.5, P3: 120}\n", encoding="utf-8")
     rc, io = cli("simulate", "robofish", "--schedule", s, "--out", tmp_path / "o.csv", capsys=capsys)
     assert rc == 2 and "entry 2" in io.err and "P3 = 120 deg at t = 3.5 s" in io.err
 
@@ -151,11 +151,11 @@ def test_unwritable_output_and_existing_file_kept(tmp_path, capsys):
     rc, io = cli("simulate", "robofish", "--out", tmp_path / "missing" / "o.csv", capsys=capsys)
     assert rc == 2 and "missing" in io.err and "does not exist" in io.err
     existing = tmp_path / "keep.csv"
-    existing.write_text("precious\n")
+    existing.write_text("precious\n", encoding="utf-8")
     # the run fails (divergence) after the file was checked: the old content must survive intact
     rc, io = cli("simulate", "robofish", "--cmd", "f=2", "P3=60", "--set", "hydro3.c_D0=-1e6",
                  "--duration", "1", "--out", existing, "--quiet", capsys=capsys)
-    assert rc == 2 and existing.read_text() == "precious\n"
+    assert rc == 2 and existing.read_text(encoding="utf-8") == "precious\n"
     if os.geteuid() != 0:  # root can write anywhere
         ro = tmp_path / "ro"
         ro.mkdir()

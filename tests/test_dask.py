@@ -42,7 +42,7 @@ def test_a_chunk_whose_worker_dies_is_retried(client, local_result, tmp_path):
 
         def transition(self, key, start, finish, **kw):
             if finish == "executing" and not os.path.exists(marker):
-                open(marker, "w").close()
+                open(marker, "w", encoding="utf-8").close()
                 os._exit(1)
 
     client.register_plugin(KillFirstTask(), name="kill-first-task")

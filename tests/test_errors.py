@@ -28,10 +28,10 @@ def old(tmp_path):
     """Existing outputs that must survive a failed command."""
     files = {s: tmp_path / f"old.{s}" for s in ("csv", "png", "json")}
     for f in files.values():
-        f.write_text(OLD)
+        f.write_text(OLD, encoding="utf-8")
     yield files
     for f in files.values():
-        assert f.read_text() == OLD, f"{f} was changed by a failed command"
+        assert f.read_text(encoding="utf-8") == OLD, f"{f} was changed by a failed command"
 
 
 @pytest.mark.parametrize("value, words", [("-5", "must be > 0"), ("nan", "not a finite number"),
@@ -44,14 +44,14 @@ def test_duration_must_be_a_positive_finite_number(old, value, words):
 
 def test_empty_assembly_file(tmp_path, old):
     p = tmp_path / "empty.yaml"
-    p.write_text("# nothing yet\n")
+    p.write_text("# nothing yet\n", encoding="utf-8")
     assert error_of(["simulate", p, "--out", old["csv"], *FAST]) == f"robofish: error: {p}: the assembly file is empty"
 
 
 @pytest.mark.parametrize("key", ["min", "max", "start"])
 def test_system_input_limits_must_be_numbers(tmp_path, old, key):
     p = tmp_path / "v.yaml"
-    p.write_text(f"extends: {ROOT / 'assemblies' / 'robofish.yaml'}\ninputs:\n  f: {{to: cpg.f, {key}: lots}}\n")
+    p.write_text(f"extends: {ROOT / 'assemblies' / 'robofish.yaml'}\ninputs:\n  f: {{to: cpg.f, {key}: lots}}\n", encoding='utf-8')
     err = error_of(["simulate", p, "--out", old["csv"], *FAST])
     assert f"{p}:3: inputs.f.{key}: expected a" in err and "number, got the string 'lots'" in err
 
@@ -59,7 +59,7 @@ def test_system_input_limits_must_be_numbers(tmp_path, old, key):
 def test_unknown_key_names_the_line_and_the_keys_allowed(tmp_path, old):
     p = tmp_path / "v.yaml"
     p.write_text(f"extends: {ROOT / 'assemblies' / 'robofish.yaml'}\nblocks:\n  hull:\n"
-                 "    params: {C_D: 0.7}\n    parms: {rho: 1000}\n")
+                 "    params: {C_D: 0.7}\n    parms: {rho: 1000}\n", encoding='utf-8')
     err = error_of(["simulate", p, "--out", old["csv"], *FAST])
     assert f"{p}:5: blocks.hull.parms: unknown key 'parms' (keys: description, params, structure, type)" in err
 
@@ -114,14 +114,14 @@ def test_parameter_bounds_are_checked():
 ])
 def test_bad_schedules_name_the_entry(tmp_path, old, text, words):
     p = tmp_path / "s.yaml"
-    p.write_text(text)
+    p.write_text(text, encoding="utf-8")
     err = error_of(["simulate", "robofish", "--duration", "2", "--schedule", p, "--out", old["csv"], *FAST])
     assert f"{p}{words}" in err or (str(p) in err and words in err), err
 
 
 def test_schedule_at_zero_must_not_silently_override_cmd(tmp_path, old):
     p = tmp_path / "s.yaml"
-    p.write_text("- {t: 0, P3: 15}\n- {t: 0.5, P3: 20}\n")
+    p.write_text("- {t: 0, P3: 15}\n- {t: 0.5, P3: 20}\n", encoding="utf-8")
     err = error_of(["simulate", "robofish", "--duration", "1", "--cmd", "f=1", "P3=30", "--schedule", p,
                     "--out", old["csv"], *FAST])
     assert "--cmd P3=30" in err and "t = 0 entry" in err and "set it in one place" in err
@@ -159,17 +159,17 @@ def test_options_that_conflict_are_refused(tmp_path, old):
 
 def test_scenario_duration_shorter_than_its_schedule(tmp_path):
     p = tmp_path / "zig.yaml"
-    p.write_text("duration: 6\ncommands: {f: 1, P3: 15}\nschedule: [{t: 2, O3: 40}]\n")
+    p.write_text("duration: 6\ncommands: {f: 1, P3: 15}\nschedule: [{t: 2, O3: 40}]\n", encoding="utf-8")
     err = error_of(["scenario", p, "--duration", "1", "--out", tmp_path / "o"])
     assert "entry 1 (t = 2 s): is not inside the run" in err and not (tmp_path / "o").exists()
 
 
 def test_unknown_scenario_and_manifest_keys(tmp_path):
     p = tmp_path / "sc.yaml"
-    p.write_text("duration: 6\ncommands: {f: 1}\ncomands: {P3: 1}\n")
+    p.write_text("duration: 6\ncommands: {f: 1}\ncomands: {P3: 1}\n", encoding="utf-8")
     assert f"{p}:3: comands: unknown key 'comands'" in error_of(["scenario", p, "--out", tmp_path / "o"])
     m = tmp_path / "m.yaml"
-    m.write_text("runs:\n  - commands: {f: 1}\n    targets: {Vx: {value: 0.1, window: [1, 2], sigma: -1}}\n")
+    m.write_text("runs:\n  - commands: {f: 1}\n    targets: {Vx: {value: 0.1, window: [1, 2], sigma: -1}}\n", encoding="utf-8")
     err = error_of(["identify", "--group", "caudal", "--manifest", m])
     assert f"{m}:3: runs[0].targets.Vx.sigma: expected a finite number > 0, got the number -1" in err
 
@@ -187,27 +187,27 @@ def test_a_failing_plot_keeps_the_old_csv(old, monkeypatch):
 
 def test_outputs_are_replaced_together(tmp_path):
     a, b = tmp_path / "a.txt", tmp_path / "b.txt"
-    a.write_text("old a")
-    b.write_text("old b")
+    a.write_text("old a", encoding="utf-8")
+    b.write_text("old b", encoding="utf-8")
     with pytest.raises(RobofishError):
         with rio.all_or_nothing():
             with rio.atomic_path(a) as tmp:
-                tmp.write_text("new a")
-            assert a.read_text() == "old a"  # not yet: the group decides at its end
+                tmp.write_text("new a", encoding="utf-8")
+            assert a.read_text(encoding="utf-8") == "old a"  # not yet: the group decides at its end
             raise RobofishError("the second output failed")
-    assert a.read_text() == "old a" and b.read_text() == "old b"
+    assert a.read_text(encoding="utf-8") == "old a" and b.read_text(encoding="utf-8") == "old b"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]  # no temporary file left
     with rio.all_or_nothing():
         for p in (a, b):
             with rio.atomic_path(p) as tmp:
-                tmp.write_text(f"new {p.stem}")
-    assert a.read_text() == "new a" and b.read_text() == "new b"
+                tmp.write_text(f"new {p.stem}", encoding='utf-8')
+    assert a.read_text(encoding="utf-8") == "new a" and b.read_text(encoding="utf-8") == "new b"
 
 
 def test_a_rename_that_fails_midway_puts_the_old_files_back(tmp_path, monkeypatch):
     a, b = tmp_path / "a.txt", tmp_path / "b.txt"
-    a.write_text("old a")
-    b.write_text("old b")
+    a.write_text("old a", encoding="utf-8")
+    b.write_text("old b", encoding="utf-8")
     real = os.replace
 
     def flaky(src, dst):
@@ -219,6 +219,6 @@ def test_a_rename_that_fails_midway_puts_the_old_files_back(tmp_path, monkeypatc
         with rio.all_or_nothing():
             for p in (a, b):
                 with rio.atomic_path(p) as tmp:
-                    tmp.write_text(f"new {p.stem}")
-    assert a.read_text() == "old a" and b.read_text() == "old b"
+                    tmp.write_text(f"new {p.stem}", encoding='utf-8')
+    assert a.read_text(encoding="utf-8") == "old a" and b.read_text(encoding="utf-8") == "old b"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]

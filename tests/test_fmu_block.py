@@ -26,7 +26,7 @@ def tail(tmp_path_factory):
     folder = tmp_path_factory.mktemp("tail")
     yaw_controller.build(folder)
     (folder / "tail.yaml").write_text(yaw_controller.ASSEMBLY.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml")
-                                      .replace("kp: 3.0", "kp: 2.5"))  # differs from the FMU's own start value
+                                      .replace("kp: 3.0", "kp: 2.5"), encoding="utf-8")  # differs from the FMU's own start value
     return folder
 
 
@@ -59,7 +59,7 @@ def test_depth_hold_with_its_block_replaced_by_the_blocks_own_fmu_gives_the_same
                      *kind, "--dt", str(H), "--step-size", str(H)]) == 0
     assert "steps at its sample period 0.05 s" in capsys.readouterr().out
     (tmp_path / "v.yaml").write_text(f"extends: {ASSEMBLY_DIR / 'robofish-depth-hold.yaml'}\n"
-                                     "blocks:\n  depth: {type: FMU, structure: {path: DepthHold.fmu, step: 0.05}}\n")
+                                     "blocks:\n  depth: {type: FMU, structure: {path: DepthHold.fmu, step: 0.05}}\n", encoding='utf-8')
     layout = load_layout(tmp_path / "v.yaml")
     block, original = layout.blocks["depth"], load_layout("robofish-depth-hold").blocks["depth"]
     assert [(p.name, p.size, p.unit) for p in block.inputs] == [(p.name, p.size, p.unit) for p in original.inputs]
@@ -149,24 +149,24 @@ def test_bad_fmus_are_one_line_errors_naming_the_block(tail, tmp_path, capsys):
     fmu = tail / "YawPI.fmu"
     _rezip(fmu, tmp_path / "me.fmu", edit=lambda x: x.replace("<CoSimulation", "<ModelExchange"))
     _rezip(fmu, tmp_path / "nobin.fmu", drop=("binaries/linux64",))
-    (tmp_path / "junk.fmu").write_text("not a zip")
-    yaml = (tail / "tail.yaml").read_text()
+    (tmp_path / "junk.fmu").write_text("not a zip", encoding="utf-8")
+    yaml = (tail / "tail.yaml").read_text(encoding="utf-8")
     cases = {"missing.fmu": "no such FMU file", "me.fmu": "is a model-exchange FMU",
              "nobin.fmu": "has no binary for this platform (linux64; it has win64)", "junk.fmu": "is not a readable FMU"}
     for name, text in cases.items():
-        (tmp_path / f"{name}.yaml").write_text(yaml.replace("YawPI.fmu", name))
+        (tmp_path / f"{name}.yaml").write_text(yaml.replace("YawPI.fmu", name), encoding="utf-8")
         _one_line_error(capsys, ["simulate", str(tmp_path / f"{name}.yaml"), "--out", str(tmp_path / "x.csv")],
                         f"{name}.yaml:7: block 'ctrl' (FMU)", text)
 
 
 def test_an_fmu_that_returns_an_error_names_the_block_time_and_its_own_message(tail, tmp_path, capsys):
     out = tmp_path / "run.csv"
-    out.write_text("kept\n")
+    out.write_text("kept\n", encoding="utf-8")
     _one_line_error(capsys, ["simulate", str(tail / "tail.yaml"), "--duration", "2", "--out", str(out),
                              "--set", "ctrl.fail_at=0.5"],
                     "block 'ctrl' (FMU YawPI.fmu): doStep from t = 0.5 s by 0.05 s failed at t = 0.5 s",
                     "the FMU says: YawPI: deliberate failure at t = 0.5 s")
-    assert out.read_text() == "kept\n"  # nothing already written is lost
+    assert out.read_text(encoding="utf-8") == "kept\n"  # nothing already written is lost
 
 
 def test_an_fmu_that_cannot_start_names_the_block_and_its_own_message(tail, capsys, monkeypatch, tmp_path):

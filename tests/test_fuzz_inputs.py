@@ -62,16 +62,16 @@ def run_guarded(argv, timeout=60):
 def outputs(tmp_path):
     """An existing CSV and plot that a failed run must leave as they are."""
     csv, png = tmp_path / "old.csv", tmp_path / "old.png"
-    csv.write_text(SENTINEL)
-    png.write_text(SENTINEL)
+    csv.write_text(SENTINEL, encoding="utf-8")
+    png.write_text(SENTINEL, encoding="utf-8")
     return csv, png
 
 
 def check_simulate_outputs(rc, csv, png, argv):
     if rc == 2:
-        assert csv.read_text() == SENTINEL and png.read_text() == SENTINEL, f"{argv}: output changed"
+        assert csv.read_text(encoding="utf-8") == SENTINEL and png.read_text(encoding="utf-8") == SENTINEL, f"{argv}: output changed"
         return
-    head = csv.read_text().splitlines()
+    head = csv.read_text(encoding="utf-8").splitlines()
     assert head[0].startswith("t,") and len(head) >= 2, argv
     data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     assert np.all(np.diff(data[:, 0]) > 0), argv
@@ -86,9 +86,9 @@ def test_mutated_assemblies(tmp_path):
         for k in range(10):
             folder = tmp_path / f"{src.stem}-{k}"
             shutil.copytree(ROOT / "assemblies", folder, ignore=shutil.ignore_patterns("*.py", "__pycache__"))
-            kind, text = mutate(src.read_text(), rng)
+            kind, text = mutate(src.read_text(encoding="utf-8"), rng)
             target = folder / src.name
-            target.write_text(text)
+            target.write_text(text, encoding="utf-8")
             csv, png = outputs(folder)
             if k % 3 == 0:  # a short run in numpy (no compile): CSV and plot, both kept if anything fails
                 argv = ["simulate", target, "--backend", "numpy", "--duration", "0.02", "--record-dt", "0.01",
@@ -111,8 +111,8 @@ def test_mutated_scenarios(tmp_path, no_long_work):
     for src in SCENARIOS:
         for k in range(10):
             p = tmp_path / f"{src.stem}-{k}.yaml"
-            kind, text = mutate(src.read_text(), rng)
-            p.write_text(text)
+            kind, text = mutate(src.read_text(encoding="utf-8"), rng)
+            p.write_text(text, encoding="utf-8")
             argv = ["scenario", p, "--out", tmp_path / "out"]
             rc, _, err = run_guarded(argv)
             assert_clean(rc, err, argv)
@@ -128,15 +128,15 @@ def test_mutated_schedules(tmp_path):
     for k in range(20):
         p = tmp_path / f"s{k}.yaml"
         _, text = mutate(SCHEDULE, rng)
-        p.write_text(text)
+        p.write_text(text, encoding="utf-8")
         argv = ["simulate", "robofish", "--backend", "numpy", "--duration", "1", "--record-dt", "0.1",
                 "--dt", "0.01", "--schedule", p, "--out", csv, "--quiet"] + (["--plot", png] if k % 4 == 0 else [])
         rc, _, err = run(argv)
         assert_clean(rc, err, argv)
         check_simulate_outputs(rc, csv, png, argv)
         if rc == 0:  # restore for the next case
-            csv.write_text(SENTINEL)
-            png.write_text(SENTINEL)
+            csv.write_text(SENTINEL, encoding="utf-8")
+            png.write_text(SENTINEL, encoding="utf-8")
         codes.append(rc)
     assert 2 in codes and 0 in codes, codes
 
@@ -146,7 +146,7 @@ def test_mutated_manifests(tmp_path, no_long_work):
     for k in range(12):
         p = tmp_path / f"m{k}.yaml"
         _, text = mutate(MANIFEST, rng)
-        p.write_text(text)
+        p.write_text(text, encoding="utf-8")
         argv = ["identify", "--assembly", "robofish", "--params", "hydro3.c_L1", "--manifest", p,
                 "--quiet"]
         rc, _, err = run_guarded(argv)
@@ -199,7 +199,7 @@ def test_bad_numeric_options_are_refused_before_any_work(tmp_path, no_long_work,
         assert rc == 2 and "given twice" in err, (argv, err)
     for file in tmp_path.iterdir():
         assert file.name in ("old.csv", "old.png", "data.csv"), f"{command}: wrote {file}"
-        assert file.name == "data.csv" or file.read_text() == SENTINEL, f"{command}: {file} changed"
+        assert file.name == "data.csv" or file.read_text(encoding="utf-8") == SENTINEL, f"{command}: {file} changed"
 
 
 def _outputs_for(command, base, tmp_path):
@@ -209,7 +209,7 @@ def _outputs_for(command, base, tmp_path):
         return base + ["--out", csv, "--plot", png]
     if command == "identify":
         t = np.arange(0, 2.01, 0.02)
-        data.write_text("t,Vx\n" + "".join(f"{a:g},{0.01 * a:g}\n" for a in t))
+        data.write_text("t,Vx\n" + "".join(f"{a:g},{0.01 * a:g}\n" for a in t), encoding="utf-8")
         return base + ["--run", data, "f=1", "P3=15", "--out", tmp_path / "fit.json", "--plot", png]
     if command in ("sweep", "scenario"):
         return base + ["--out", tmp_path / "out"]
@@ -241,7 +241,7 @@ def test_bad_simulate_options(tmp_path, option, values):
         rc, _, err = run(argv)
         assert_clean(rc, err, argv)
         assert rc == 2, f"robofish {' '.join(map(str, argv))} was accepted"
-        assert csv.read_text() == SENTINEL and png.read_text() == SENTINEL
+        assert csv.read_text(encoding="utf-8") == SENTINEL and png.read_text(encoding="utf-8") == SENTINEL
 
 
 def test_random_simulate_command_lines(tmp_path):
@@ -266,8 +266,8 @@ def test_random_simulate_command_lines(tmp_path):
         if rc == 0:
             data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
             assert np.isfinite(data).all(), argv
-            csv.write_text(SENTINEL)
-            png.write_text(SENTINEL)
+            csv.write_text(SENTINEL, encoding="utf-8")
+            png.write_text(SENTINEL, encoding="utf-8")
         codes.append(rc)
     assert 0 in codes and 2 in codes
 
@@ -288,7 +288,7 @@ def test_bad_sweep_axes_are_refused_before_any_run(tmp_path, no_long_work, axis)
 def test_bad_identify_options_are_refused_before_any_simulation(tmp_path, no_long_work, extra):
     """(Commands of a run are checked by Problem itself, before its first simulation.)"""
     data = tmp_path / "data.csv"
-    data.write_text("t,Vx\n" + "".join(f"{0.02 * k:g},{0.001 * k:g}\n" for k in range(101)))
+    data.write_text("t,Vx\n" + "".join(f"{0.02 * k:g},{0.001 * k:g}\n" for k in range(101)), encoding="utf-8")
     argv = ["identify", "--params", "hydro3.c_L1", "--run", data, "f=1", "P3=15", "--quiet",
             *extra.format(d=data if "missing" not in extra else tmp_path).split()]
     if extra.startswith("--params"):

@@ -77,7 +77,7 @@ def test_cli_writes_json_with_fit_and_uncertainty(tmp_path, truth):
     rc = main(["identify", "--run", str(csv), "f=1", "P3=20", "O3=20", "--params", "hydro3.c_L1",
                "--set", "hydro3.c_D2=1.5", "--channels", "wz", "--starts", "1", "--out", str(out), "--quiet"])
     assert rc == 0
-    rep = json.loads(out.read_text())
+    rep = json.loads(out.read_text(encoding="utf-8"))
     (p,) = rep["params"]
     assert abs(p["value"] - 0.6) < 0.05 and p["std"] > 0
     assert p["table_ii"] == [-1.0, 1.0] and p["beyond_table_ii"] == 0.0
@@ -92,7 +92,7 @@ def _cli_error(capsys, argv):
 
 def test_csv_missing_column_is_one_clear_error(tmp_path, capsys):
     csv = tmp_path / "d.csv"
-    csv.write_text("t,yaw\n0,0\n0.02,0.1\n")
+    csv.write_text("t,yaw\n0,0\n0.02,0.1\n", encoding="utf-8")
     out = tmp_path / "fit.json"
     err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "P3=15", "--group", "caudal",
                               "--channels", "wz", "--out", str(out)])
@@ -102,18 +102,18 @@ def test_csv_missing_column_is_one_clear_error(tmp_path, capsys):
 
 def test_csv_without_time_or_with_text_is_one_clear_error(tmp_path, capsys):
     csv = tmp_path / "notime.csv"
-    csv.write_text("yaw,wz\n0,0\n1,1\n")
+    csv.write_text("yaw,wz\n0,0\n1,1\n", encoding="utf-8")
     err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "--group", "yaw"])
     assert "notime.csv" in err and "'t'" in err
     csv = tmp_path / "text.csv"
-    csv.write_text("t,yaw\n0,0\n0.02,abc\n")
+    csv.write_text("t,yaw\n0,0\n0.02,abc\n", encoding="utf-8")
     err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "--group", "yaw"])
     assert "text.csv:3" in err and "'yaw'" in err and "abc" in err
 
 
 def test_bounds_low_above_high_is_one_clear_error(tmp_path, capsys, layout):
     csv = tmp_path / "d.csv"
-    csv.write_text("t,yaw\n0,0\n0.02,0.1\n")
+    csv.write_text("t,yaw\n0,0\n0.02,0.1\n", encoding="utf-8")
     err = _cli_error(capsys, ["identify", "--run", str(csv), "f=1", "P3=15", "--params", "hydro3.c_L1",
                               "--bounds", "hydro3.c_L1=2:1"])
     assert "hydro3.c_L1" in err and "low 2 must be below high 1" in err
@@ -141,13 +141,13 @@ def test_groups_follow_the_paper(layout):
 def test_manifest_targets_and_errors(tmp_path, layout):
     m = tmp_path / "m.yaml"
     m.write_text("runs:\n  - name: fig9a\n    commands: {f: 1.5, P1: 15, P2: 15, O1: -45, O2: -45}\n"
-                 "    targets: {Vx: {value: 0.122, sigma: 0.01, window: [12, 20]}}\n")
+                 "    targets: {Vx: {value: 0.122, sigma: 0.01, window: [12, 20]}}\n", encoding="utf-8")
     (run,) = ident.load_manifest(m, layout)
     assert run.duration == 20 and run.targets["Vx"]["value"] == 0.122
-    m.write_text("runs:\n  - commands: {f: 1}\n    targets: {Vq: {value: 1, window: [0, 1]}}\n")
+    m.write_text("runs:\n  - commands: {f: 1}\n    targets: {Vq: {value: 1, window: [0, 1]}}\n", encoding="utf-8")
     with pytest.raises(ident.IdentifyError, match="m.yaml: run 1: target Vq: unknown channel"):
         ident.load_manifest(m, layout)
-    m.write_text("runs:\n  - commands: {f: 1}\n")
+    m.write_text("runs:\n  - commands: {f: 1}\n", encoding="utf-8")
     with pytest.raises(ident.IdentifyError, match="exactly one of 'csv'"):
         ident.load_manifest(m, layout)
 
@@ -162,7 +162,7 @@ def test_manifest_with_two_runs_fits_both(tmp_path, layout, truth):
     (tmp_path / "runs.yaml").write_text(
         "runs:\n"
         "  - {csv: turn.csv, commands: {f: 1, P3: 20, O3: 20}, channels: [wz, yaw]}\n"
-        "  - {csv: straight.csv, commands: {f: 1, P3: 20}, sigma: {wz: 0.5}}\n")
+        "  - {csv: straight.csv, commands: {f: 1, P3: 20}, sigma: {wz: 0.5}}\n", encoding="utf-8")
     runs = ident.load_manifest(tmp_path / "runs.yaml", layout)
     assert [r.name for r in runs] == ["turn", "straight"] and list(runs[1].data) == ["wz"]
     problem = ident.Problem("robofish", runs, ident.parse_params(["hydro3.c_L1", "hydro3.c_D2"], layout))

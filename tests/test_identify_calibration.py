@@ -11,11 +11,11 @@ from robofish.sims import calibrate
 from robofish.sims.runner import run_batch
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULT = json.loads((ROOT / "sims" / "calibration_result.json").read_text())
+RESULT = json.loads((ROOT / "sims" / "calibration_result.json").read_text(encoding="utf-8"))
 
 
 def test_variant_states_only_fitted_parameters_with_their_origin():
-    text = (ROOT / "assemblies" / "robofish-calibrated.yaml").read_text()
+    text = (ROOT / "assemblies" / "robofish-calibrated.yaml").read_text(encoding="utf-8")
     doc = yaml.safe_load(text)
     assert doc["extends"] == "robofish.yaml" and set(doc) <= {"name", "extends", "description", "blocks"}
     fitted = {s for p in RESULT["stages"] if p["stage"] == RESULT["shipped_stage"] for q in p["params"]

@@ -65,7 +65,7 @@ def test_c_source_matches_numpy(tmp_path):
     src = tmp_path / "rf_noise.c"
     src.write_text("#include <stdint.h>\n#include <math.h>\n" + noise.C_SOURCE
                    + "double rf_normal_export(uint64_t s, uint64_t b, uint64_t n, uint64_t k)"
-                     " { return rf_normal(s, b, n, k); }\n")
+                     " { return rf_normal(s, b, n, k); }\n", encoding="utf-8")
     lib = tmp_path / "rf_noise.so"
     subprocess.run([cc, "-O2", "-shared", "-fPIC", "-Wall", "-Werror", str(src), "-o", str(lib), "-lm"], check=True)
     f = ctypes.CDLL(str(lib)).rf_normal_export

@@ -17,7 +17,7 @@ def cli(capsys, *args):
 
 
 def write(path, text):
-    path.write_text(textwrap.dedent(text))
+    path.write_text(textwrap.dedent(text), encoding="utf-8")
     return path
 
 
@@ -88,7 +88,7 @@ def test_params_sources_values_and_the_graph_table(capsys):
     rows = {r["name"]: r for r in json.loads(io.out)}
     assert rows["hydro3.S"]["value"] == pytest.approx(0.006) and rows["hydro3.S"]["source"] == "--set hydro3.S=60 cm^2"
     shipped = load_layout("robofish").diagram.source
-    line = open(shipped).read().splitlines().index("      C_D: 0.672") + 1
+    line = open(shipped, encoding="utf-8").read().splitlines().index("      C_D: 0.672") + 1
     assert rows["hull.C_D"]["source"] == f"{shipped}:{line}" and rows["hull.C_D"]["min"] == 0
     assert rows["hydro3.delta"]["source"] == "default" and rows["hydro3.delta"]["value"] == pytest.approx(1e-3)
     rc, io = cli(capsys, "graph", "robofish")

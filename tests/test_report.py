@@ -10,7 +10,7 @@ from robofish.sims import scenarios as S
 def test_quick_report_has_every_figure_and_the_claims_table(tmp_path, capsys):
     out = tmp_path / "report"
     assert main(["report", "--quick", "--quiet", "--out", str(out), "--assembly", "robofish"]) == 0
-    page = (out / "index.html").read_text()
+    page = (out / "index.html").read_text(encoding="utf-8")
     for fig in ("Fig. 6", "Fig. 7", "Fig. 8", "Fig. 9 (a)", "Fig. 9 (b)", "Fig. 10", "Fig. 11"):
         assert fig in page
     for name in S.list_scenarios():
@@ -18,7 +18,7 @@ def test_quick_report_has_every_figure_and_the_claims_table(tmp_path, capsys):
     for fn in ("sweep-forward-Vx.png", "sweep-backward-Vx.png", "sweep-turning-turn_rate.png",
                "sweep-turning-turn_radius.png", "sweep-pitching-Vx.png", "sweep-pitching-Vz.png"):
         assert (out / fn).stat().st_size > 10_000 and fn in page
-    rows = json.loads((out / "claims.json").read_text())
+    rows = json.loads((out / "claims.json").read_text(encoding="utf-8"))
     assert len(rows) > 20 and page.count("reproduced</td>") >= len(rows)
     by = {r["claim"]: r["robofish"] for r in rows}
     # honest: the printed parameters swim far slower than Fig. 9(a) says (docs/model.md) ...
@@ -32,10 +32,10 @@ def test_quick_report_has_every_figure_and_the_claims_table(tmp_path, capsys):
 def test_report_refuses_to_overwrite_a_foreign_directory_and_unknown_sets(tmp_path, capsys):
     foreign = tmp_path / "mine"
     foreign.mkdir()
-    (foreign / "notes.txt").write_text("keep me")
+    (foreign / "notes.txt").write_text("keep me", encoding="utf-8")
     assert main(["report", "--quick", "--out", str(foreign)]) == 2
     assert "is not an earlier output" in capsys.readouterr().err
-    assert (foreign / "notes.txt").read_text() == "keep me"
+    assert (foreign / "notes.txt").read_text(encoding="utf-8") == "keep me"
     assert main(["report", "--quick", "--out", str(tmp_path / "r"), "--assembly", "nosuchfish"]) == 2
     assert "nosuchfish" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()

@@ -41,7 +41,7 @@ def test_forward_scenario_runs_and_writes_csv_figure_and_metrics(tmp_path, capsy
     assert csv["t"][-1] == pytest.approx(12.0)
     assert csv["X"][-1] > 0.1                              # it swims forward
     assert (tmp_path / "forward.png").stat().st_size > 20_000
-    m = json.loads((tmp_path / "forward.json").read_text())
+    m = json.loads((tmp_path / "forward.json").read_text(encoding="utf-8"))
     assert 0.015 < m["metrics"]["Vx"] < 0.04               # docs/model.md: ~0.025 m/s at f = 1, P3 = 15
     assert m["metrics"]["yaw_amp"] > 2                     # yaw oscillates about +-2.9 deg
     assert {c["verdict"] for c in m["claims"]} == {"reproduced"}
@@ -72,7 +72,7 @@ def test_unknown_scenario_is_one_clear_error(tmp_path, capsys):
 ])
 def test_bad_scenario_files_name_the_file_and_key(tmp_path, capsys, text, message):
     p = tmp_path / "bad.yaml"
-    p.write_text(text)
+    p.write_text(text, encoding="utf-8")
     assert main(["scenario", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert message in err and "bad.yaml" in err
@@ -82,7 +82,7 @@ def test_bad_scenario_files_name_the_file_and_key(tmp_path, capsys, text, messag
 def test_a_scenario_file_with_a_schedule(tmp_path):
     p = tmp_path / "zigzag.yaml"
     p.write_text("name: zigzag\nduration: 6\ncommands: {f: 1, P3: 15}\nschedule: [{t: 2, O3: 40}]\n"
-                 "initial: {yaw: 90}\npanels: [xy, yaw]\nmetrics: [turn_rate]\n")
+                 "initial: {yaw: 90}\npanels: [xy, yaw]\nmetrics: [turn_rate]\n", encoding="utf-8")
     r = S.run_scenario(S.load_scenario(p))
     t, yaw = r.cols["t"], r.cols["yaw"]
     assert yaw[0] == pytest.approx(90.0)

@@ -171,7 +171,7 @@ def test_sample_and_hold_is_exact_at_the_sample_hits():
 def test_bad_sampling_structure_is_a_one_line_error(tmp_path):
     f = tmp_path / "bad.yaml"
     f.write_text("extends: " + str(load_layout("robofish").diagram.source) + "\n"
-                 "blocks:\n  imu: {type: IMU, structure: {rate: 0}}\n")
+                 "blocks:\n  imu: {type: IMU, structure: {rate: 0}}\n", encoding="utf-8")
     with pytest.raises(AssemblyError, match=r"bad.yaml:3: block 'imu' \(IMU\).*rate must be positive"):
         load_layout(f)
 

@@ -34,7 +34,7 @@ def system(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ssp")
     yaw_controller.build(folder)
     (folder / "tail.yaml").write_text(yaw_controller.ASSEMBLY.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml")
-                                      .replace("kp: 3.0", "kp: 2.5"))
+                                      .replace("kp: 3.0", "kp: 2.5"), encoding="utf-8")
     ssp = folder / "Tail.ssp"
     assert cli_main(["export-ssp", str(folder / "tail.yaml"), "-o", str(ssp), "--stop-time", str(T),
                      "--set", "hydro3.c_L1=0.9"]) == 0
@@ -102,7 +102,7 @@ def test_ecos_runs_the_ssp_and_gives_robofishs_own_run(system, tmp_path):
     assert proc.returncode == 0 or aborted_at_exit, proc.stdout[-2000:] + proc.stderr[-2000:]
     if aborted_at_exit:
         warnings.warn(f"ecos aborted at exit after writing its results: {proc.stderr.strip()[-200:]}")
-    with open(tmp_path / "Tail.csv") as fh:
+    with open(tmp_path / "Tail.csv", encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
     head = [h.strip() for h in rows[0]]
     k = np.rint(np.array([float(r[head.index("time")]) for r in rows[1:]]) / H).astype(int)

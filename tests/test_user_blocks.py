@@ -30,10 +30,10 @@ TAU = M_YY / (0.5 * RHO * C_D * A_YY * V_INF)
 def doc_files(dest: Path) -> list[str]:
     """Write every fenced block of docs/blocks.md that starts with '# file: NAME' to dest/NAME."""
     names = []
-    for block in re.findall(r"```\w+\n(.*?)```", DOC.read_text(), re.S):
+    for block in re.findall(r"```\w+\n(.*?)```", DOC.read_text(encoding="utf-8"), re.S):
         m = re.match(r"# file: (\S+)\n", block)
         if m:
-            (dest / m[1]).write_text(block)
+            (dest / m[1]).write_text(block, encoding="utf-8")
             names.append(m[1])
     return names
 
@@ -149,14 +149,14 @@ def test_entry_point_packages_register_blocks(tmp_path, monkeypatch):
             def output(t, x, u, p, y):
                 for i in range(3):
                     y.y[i] = p.k * u.u[i]
-        """))
-    (site / "labgain-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: labgain\nVersion: 0.1\n")
-    (site / "labgain-0.1.dist-info" / "entry_points.txt").write_text("[robofish.blocks]\nlab = labgain\n")
+        """), encoding="utf-8")
+    (site / "labgain-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: labgain\nVersion: 0.1\n", encoding="utf-8")
+    (site / "labgain-0.1.dist-info" / "entry_points.txt").write_text("[robofish.blocks]\nlab = labgain\n", encoding="utf-8")
     monkeypatch.syspath_prepend(str(site))
     monkeypatch.setattr(plugins, "_entry_points_loaded", False)
     a = tmp_path / "a.yaml"
     a.write_text("blocks:\n  c: {type: Constant, structure: {size: 3, unit: N}, params: {value: [1, 2, 3]}}\n"
-                 "  g: {type: LabGain}\nconnections:\n  g.u: c.y\noutputs:\n  y1: {from: 'g.y[1]', unit: N}\n")
+                 "  g: {type: LabGain}\nconnections:\n  g.u: c.y\noutputs:\n  y1: {from: 'g.y[1]', unit: N}\n", encoding="utf-8")
     from robofish.simulator import Simulator
 
     sim = Simulator(load_layout(a), backend="numpy")
@@ -164,15 +164,15 @@ def test_entry_point_packages_register_blocks(tmp_path, monkeypatch):
 
 
 def test_import_errors_name_the_file_line_and_module(tmp_path):
-    (tmp_path / "broken.py").write_text("x = 1\ny = 1 / 0\n")
+    (tmp_path / "broken.py").write_text("x = 1\ny = 1 / 0\n", encoding="utf-8")
     a = tmp_path / "a.yaml"
-    a.write_text("extends: robofish\nimports: [broken]\n")
+    a.write_text("extends: robofish\nimports: [broken]\n", encoding="utf-8")
     with pytest.raises(AssemblyError, match=r"a\.yaml:2: imports: broken: ZeroDivisionError: division by zero \(broken\.py:2\)"):
         load_assembly(a)
-    a.write_text("extends: robofish\n\nimports: [no_such_module_here]\n")
+    a.write_text("extends: robofish\n\nimports: [no_such_module_here]\n", encoding="utf-8")
     with pytest.raises(AssemblyError, match=r"a\.yaml:3: imports: no module 'no_such_module_here' \(looked next to"):
         load_assembly(a)
-    a.write_text("extends: robofish\nblocks:\n  x: {type: NoSuchBlock}\n")
+    a.write_text("extends: robofish\nblocks:\n  x: {type: NoSuchBlock}\n", encoding="utf-8")
     with pytest.raises(AssemblyError, match=r"a\.yaml:3: block 'x': unknown block type 'NoSuchBlock'.*docs/blocks\.md"):
         load_assembly(a)
 
@@ -182,10 +182,10 @@ def test_two_folders_with_modules_of_one_name_both_load(tmp_path):
         d = tmp_path / name
         d.mkdir()
         doc_files(d)
-        text = (d / "my_blocks.py").read_text().replace("class CurrentForce", f"class CurrentForce{name.title()}")
-        (d / "my_blocks.py").write_text(text)
-        y = (d / "current.yaml").read_text().replace("type: CurrentForce", f"type: CurrentForce{name.title()}")
-        (d / "current.yaml").write_text(y.replace("5 cN", f"{force} N"))
+        text = (d / "my_blocks.py").read_text(encoding="utf-8").replace("class CurrentForce", f"class CurrentForce{name.title()}")
+        (d / "my_blocks.py").write_text(text, encoding="utf-8")
+        y = (d / "current.yaml").read_text(encoding="utf-8").replace("type: CurrentForce", f"type: CurrentForce{name.title()}")
+        (d / "current.yaml").write_text(y.replace("5 cN", f"{force} N"), encoding="utf-8")
     one, two = load_assembly(tmp_path / "one" / "current.yaml"), load_assembly(tmp_path / "two" / "current.yaml")
     assert type(one.blocks["current"]).__name__ == "CurrentForceOne"
     assert type(two.blocks["current"]).__name__ == "CurrentForceTwo"
@@ -203,7 +203,7 @@ def test_the_sampled_block_of_the_docs_holds_noisy_readings(tmp_path):
     a = tmp_path / "depth.yaml"
     a.write_text("extends: robofish\nimports: [my_sensors]\nblocks:\n  sensor: {type: NoisyDepth}\n"
                  "connections:\n  sensor.depth: 'body.position[2]'\n"
-                 "outputs:\n  depth_meas: {from: 'sensor.depth[0]', unit: m}\ninitial:\n  body.position: [0 m, 0 m, 0.3 m]\n")
+                 "outputs:\n  depth_meas: {from: 'sensor.depth[0]', unit: m}\ninitial:\n  body.position: [0 m, 0 m, 0.3 m]\n", encoding="utf-8")
     backend = "c" if "c" in BACKENDS else "numpy"   # C: a second or two to build, numpy: ~5 s per simulated s
     res = Simulator(load_layout(a), backend=backend, seed=3).simulate(2.0, record_dt=0.01)
     z = res["depth_meas"][:, 0]
@@ -230,11 +230,11 @@ def test_a_kernel_that_breaks_the_rules_is_named_by_its_line(tmp_path, capsys):
                 for i in range(3):
                     if u.u[i] > 0:
                         y.y[i] = u.u[i]
-        """))
+        """), encoding="utf-8")
     a = tmp_path / "bad.yaml"
     a.write_text("imports: [badblk]\nblocks:\n  c: {type: Constant, structure: {size: 3, unit: N}, "
                  "params: {value: [1, -2, 3]}}\n  b: {type: HalfWave}\nconnections:\n  b.u: c.y\n"
-                 "outputs:\n  y0: {from: 'b.y[0]', unit: N}\n")
+                 "outputs:\n  y0: {from: 'b.y[0]', unit: N}\n", encoding="utf-8")
     assert main(["simulate", str(a), "--backend", "numpy", "--duration", "0.01", "--out", str(tmp_path / "o.csv")]) == 0
     assert "final y0=1" in capsys.readouterr().out   # a diagram without the fish's channels
     if "c" not in BACKENDS:
@@ -248,18 +248,18 @@ def test_a_package_next_to_the_file_and_its_fmu_copy(tmp_path):
     from robofish.fmu_export.builder import write_assembly
 
     (tmp_path / "lab").mkdir()
-    (tmp_path / "lab" / "__init__.py").write_text("")
+    (tmp_path / "lab" / "__init__.py").write_text("", encoding="utf-8")
     doc_files(tmp_path)
-    (tmp_path / "lab" / "fins.py").write_text((tmp_path / "my_blocks.py").read_text().replace(
-        "class CurrentForce", "class LabCurrent"))
-    y = (tmp_path / "current.yaml").read_text().replace("[my_blocks]", "[lab.fins]").replace("CurrentForce", "LabCurrent")
-    (tmp_path / "lab.yaml").write_text(y)
+    (tmp_path / "lab" / "fins.py").write_text((tmp_path / "my_blocks.py").read_text(encoding="utf-8").replace(
+        "class CurrentForce", "class LabCurrent"), encoding="utf-8")
+    y = (tmp_path / "current.yaml").read_text(encoding="utf-8").replace("[my_blocks]", "[lab.fins]").replace("CurrentForce", "LabCurrent")
+    (tmp_path / "lab.yaml").write_text(y, encoding="utf-8")
     assert type(load_assembly(tmp_path / "lab.yaml").blocks["current"]).__name__ == "LabCurrent"
     dest = tmp_path / "fmu"
     assert write_assembly(tmp_path / "lab.yaml", dest, "robofish_fmu_x") == "lab.yaml"
     assert sorted(p.name for p in dest.rglob("*") if p.is_file()) == ["__init__.py", "fins.py", "lab.yaml", "robofish.yaml"]
-    assert "from robofish_fmu_x import Block" in (dest / "lab" / "fins.py").read_text()
-    assert re.search(r"^extends: robofish\.yaml +# the shipped prototype", (dest / "lab.yaml").read_text(), re.M)
+    assert "from robofish_fmu_x import Block" in (dest / "lab" / "fins.py").read_text(encoding="utf-8")
+    assert re.search(r"^extends: robofish\.yaml +# the shipped prototype", (dest / "lab.yaml").read_text(encoding="utf-8"), re.M)
 
 
 @pytest.mark.fmu

@@ -146,7 +146,7 @@ def test_replay_reads_simulate_csv(tmp_path):
     assert min(rep.frame_at(1.5).position[1], rep.frame_at(1.51).position[1]) <= mid.position[1] <= \
         max(rep.frame_at(1.5).position[1], rep.frame_at(1.51).position[1])
     bad = tmp_path / "bad.csv"
-    bad.write_text("t,X,Y\n0,0,0\n1,0,0\n")
+    bad.write_text("t,X,Y\n0,0,0\n1,0,0\n", encoding="utf-8")
     with pytest.raises(RobofishError, match="bad.csv: replay needs a 'Z' column"):
         Replay(bad, fish_geometry(layout))
 

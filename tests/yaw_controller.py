@@ -77,7 +77,7 @@ def build(dest: Path) -> Path:
     dest.mkdir(parents=True, exist_ok=True)
     src = dest / "src"
     src.mkdir(exist_ok=True)
-    (src / "YawPI.py").write_text(SOURCE)
+    (src / "YawPI.py").write_text(SOURCE, encoding="utf-8")
     return Path(FmuBuilder.build_FMU(src / "YawPI.py", dest=dest, canGetAndSetFMUstate=True,
                                      canSerializeFMUstate=True))
 

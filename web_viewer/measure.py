@@ -42,7 +42,7 @@ def _cpu_seconds(pids) -> float:
     total = 0.0
     for pid in pids:
         try:
-            with open(f"/proc/{pid}/stat") as fh:
+            with open(f"/proc/{pid}/stat", encoding='utf-8') as fh:
                 fields = fh.read().rsplit(")", 1)[1].split()
             total += (int(fields[11]) + int(fields[12])) / TICK  # utime + stime
         except (OSError, IndexError, ValueError):

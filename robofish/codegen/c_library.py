@@ -32,7 +32,7 @@ def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -
         return out
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in files.items():
-            Path(tmp, name).write_text(text)
+            Path(tmp, name).write_text(text, encoding="utf-8")
         cc = os.environ.get("CC", "cc")
         srcs = [str(Path(tmp, n)) for n in files if n.endswith(".c")]
         lib = Path(tmp, "lib.so")
