@@ -75,7 +75,7 @@ class Linearization:
 
     def _write(self, path: Path):
         if path.suffix == ".json":
-            path.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+            path.write_text(json.dumps(self.to_dict(), indent=1) + "\n", encoding="utf-8")
         else:
             np.savez(path, A=self.A, B=self.B, C=self.C, D=self.D, t=self.t, x0=self.x, u0=self.u,
                      xdot0=self.xdot, y0=self.y, states=np.array(self.states, dtype=str),

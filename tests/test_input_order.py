@@ -30,7 +30,7 @@ def _input_spec(si, start):
 
 
 def _write(path, doc):
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
     return path
 
 

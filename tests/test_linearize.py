@@ -143,7 +143,7 @@ def test_cli_writes_json_and_npz(tmp_path, capsys):
     assert main(["linearize", "robofish", "--cmd", "f=1", "P3=15", "--at", "0.4", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "eigenvalues" in printed and f"wrote {out}" in printed
-    d = json.loads(out.read_text())
+    d = json.loads(out.read_text(encoding="utf-8"))
     assert d["t"] == 0.4 and "held fixed" in d["note"]
     A, B = np.array(d["A"]), np.array(d["B"])
     assert A.shape == (len(d["states"]),) * 2 and B.shape == (len(d["states"]), len(d["inputs"]))
@@ -167,12 +167,12 @@ def test_cli_writes_json_and_npz(tmp_path, capsys):
 def test_cli_errors_are_one_line(tmp_path, capsys, monkeypatch, argv, message):
     monkeypatch.chdir(tmp_path)
     keep = tmp_path / "lin.json"
-    keep.write_text("old")
+    keep.write_text("old", encoding="utf-8")
     assert main(["linearize", "robofish", "--out", str(keep), *argv] if "--out" not in argv
                 else ["linearize", "robofish", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("robofish: error:") and message in err and "\n" not in err
-    assert keep.read_text() == "old"
+    assert keep.read_text(encoding="utf-8") == "old"
 
 
 @pytest.mark.slow
