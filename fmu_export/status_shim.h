@@ -65,6 +65,10 @@ static void start_python(void) {
         }
     }
     if (!getenv("PYTHONHOME") && RF_PYTHON_HOME[0]) setenv("PYTHONHOME", RF_PYTHON_HOME, 1);
+    /* numba's TBB threading layer tears down at host exit while pythonfmu's worker thread is still
+     * finalising the interpreter ("pure virtual method called", SIGABRT in fmusim); an FMU instance
+     * runs one member, so the plain workqueue layer loses nothing */
+    setenv("NUMBA_THREADING_LAYER", "workqueue", 0);
     const char *path = getenv("PYTHONPATH");
     if (RF_PYTHON_PATH[0] && (!path || !strstr(path, RF_PYTHON_PATH))) {
         static char joined[8192];

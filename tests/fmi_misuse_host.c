@@ -570,8 +570,8 @@ int main(int argc, char **argv) {
             alarm(cs->timeout);
             int bad = cs->run[fmi == 3]();
             dprintf(pipefd[1], "%s%s", bad ? "FAIL " : "ok", bad ? why : "");
-            fflush(stdout);
-            _exit(0);
+            close(pipefd[1]);
+            exit(0);  /* a normal exit: a crash in the FMU's teardown at host exit is a failure too */
         }
         close(pipefd[1]);
         char verdict[sizeof why + 8] = {0};
@@ -580,7 +580,10 @@ int main(int argc, char **argv) {
         close(pipefd[0]);
         int status = 0;
         waitpid(pid, &status, 0);
-        if (WIFSIGNALED(status)) {
+        if (WIFSIGNALED(status) && got && !strncmp(verdict, "ok", 2)) {
+            printf("%s: CRASH at exit: signal %d (%s)\n", cs->name, WTERMSIG(status), strsignal(WTERMSIG(status)));
+            failed++;
+        } else if (WIFSIGNALED(status)) {
             printf("%s: CRASH signal %d (%s)\n", cs->name, WTERMSIG(status), strsignal(WTERMSIG(status)));
             failed++;
         } else if (!got || WEXITSTATUS(status)) {
