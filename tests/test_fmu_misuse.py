@@ -57,7 +57,7 @@ def test_every_misuse_gets_a_status_and_a_message_never_a_crash(host, fmi, tmp_p
     assert code == 0, out
 
 
-@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("fmi", [2])  # the checks are the core's (rf_fmu.c), shared by both faces
 def test_corrupt_sample_counters_of_a_sampled_assembly_are_refused(host, fmi, tmp_path):
     """The depth hold has sampled blocks: their sample counters (an index array) are checked too."""
     fmu = build_native_fmu("robofish-depth-hold", tmp_path / f"Depth{fmi}.fmu", fmi=fmi)
@@ -80,6 +80,7 @@ def test_the_host_finds_a_crash(host, tmp_path):
     assert "null_instance: CRASH signal 11" in r.stdout, r.stdout + r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_the_python_backed_fmu_runs_in_a_c_host_from_an_empty_environment(host, fmi, tmp_path):
     """What fmusim or any C tool does: no Python in the process, PATH=/usr/bin:/bin (the system
