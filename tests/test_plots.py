@@ -175,7 +175,7 @@ def test_block_diagram_layout_reads_left_to_right(tmp_path):
     variant.write_text("extends: " + str(base.diagram.source) + "\ninputs:\n" + "".join(f"  {n}: null\n" for n in si)
                        + "".join(f"  {n}_: {{to: \"{si[n].to.block}.{si[n].to.port}"
                                  f"{'' if si[n].to.start is None else f'[{si[n].to.start}]'}\", unit: {si[n].unit}, "
-                                 f"start: {si[n].start}, min: {si[n].min}, max: {si[n].max}}}\n" for n in order))
+                                 f"start: {si[n].start}, min: {si[n].min}, max: {si[n].max}}}\n" for n in order), encoding="utf-8")
     layout = load_layout(variant)
     assert list(layout.diagram.inputs) == [n + "_" for n in order]
     pl = layered_positions(layout)
@@ -239,7 +239,7 @@ def test_scenario_title_names_the_assembly_not_its_file(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "run_batch", lambda *a, **k: batch(*a, **{**k, "backend": "numpy"}))
 
     variant = tmp_path / "thruster-fish.yaml"
-    variant.write_text(f"extends: {load_layout('robofish').diagram.source}\nname: my-fish\n")
+    variant.write_text(f"extends: {load_layout('robofish').diagram.source}\nname: my-fish\n", encoding='utf-8')
     run = run_scenario(load_scenario("forward"), str(variant), duration=0.2)
     title = scenario_figure([run])._suptitle.get_text()
     assert "my-fish" in title and "thruster-fish" not in title and "f = 1 Hz" in title.replace("f = 1.0 Hz", "f = 1 Hz")

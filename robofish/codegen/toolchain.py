@@ -67,7 +67,7 @@ def _probe(name: str) -> Compiler | None:
         return comp
     with tempfile.TemporaryDirectory() as tmp:
         src, lib = Path(tmp, "probe.c"), Path(tmp, "probe.so")
-        src.write_text(_PROBE_SOURCE)
+        src.write_text(_PROBE_SOURCE, encoding="utf-8")
         try:
             res = subprocess.run([path, *CFLAGS, "-shared", "-o", str(lib), str(src)], capture_output=True,
                                  text=True, timeout=60)
@@ -75,14 +75,14 @@ def _probe(name: str) -> Compiler | None:
             return None
         if res.returncode or not lib.exists():
             return None
-    ok.write_text(comp.identity + "\n")
+    ok.write_text(comp.identity + "\n", encoding="utf-8")
     return comp
 
 
 def cpu_flags() -> set:
     """The CPU's feature flags (Linux /proc/cpuinfo; empty elsewhere)."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
             if line.startswith("flags"):
                 return set(line.split(":", 1)[1].split())
     except OSError:
@@ -113,7 +113,7 @@ def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -
         return out
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in files.items():
-            Path(tmp, name).write_text(text)
+            Path(tmp, name).write_text(text, encoding="utf-8")
         srcs = [str(Path(tmp, n)) for n in files if n.endswith(".c")]
         lib = Path(tmp, "lib.so")
         res = subprocess.run([cc.path, *flags, "-shared", "-o", str(lib), *srcs, *libs], capture_output=True, text=True)
