@@ -179,7 +179,7 @@ def test_any_assembly_is_the_plant(tmp_path):
     env.reset(seed=2, options={"depth_ref": 0.5, "start": [0, 0, 0.3], "yaw": 0.0})
     assert env.core.plant.sim.inputs()["depth_ref"][0] == 0.5
     variant = tmp_path / "two-tails.yaml"
-    variant.write_text("name: heavy\nextends: robofish.yaml\nblocks:\n  weight:\n    params: {m: 3.2 kg}\n")
+    variant.write_text("name: heavy\nextends: robofish.yaml\nblocks:\n  weight:\n    params: {m: 3.2 kg}\n", encoding="utf-8")
     env = make(str(variant), task="PoseControl")
     env.reset(seed=0)
     assert env.core.plant.sim.get_param("weight.m")[0, 0] == 3.2

@@ -230,7 +230,7 @@ def main(argv=None) -> int:
               f"autopilot {auto}, CEM linear policy {r['cem']:.2f} after {args.generations} generations "
               f"({r['train_wall_s']:.0f} s of training, {r['curve'][-1]['env_steps']:,} env-steps in the last)")
     if args.json:
-        with open(args.json, "w") as f:
+        with open(args.json, "w", encoding="utf-8") as f:
             json.dump(results, f, indent=1)
     if args.plot:
         plot(results, args.plot)
