@@ -70,13 +70,13 @@ def _run_hidden(tmp_path, hide_numba: bool):
     if hide_numba:
         site = tmp_path / "site"
         site.mkdir()
-        (site / "sitecustomize.py").write_text(textwrap.dedent(_BLOCK_NUMBA))
+        (site / "sitecustomize.py").write_text(textwrap.dedent(_BLOCK_NUMBA), encoding="utf-8")
         env["PYTHONPATH"] = str(site)
     out = tmp_path / "o.csv"
     res = subprocess.run([sys.executable, "-c", _SCRIPT, str(out)], env=env, capture_output=True, text=True,
                          timeout=400)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert out.exists() and len(out.read_text().splitlines()) == 7  # header + 6 rows
+    assert out.exists() and len(out.read_text(encoding="utf-8").splitlines()) == 7  # header + 6 rows
     return res
 
 

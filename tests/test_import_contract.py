@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="module")
 def mirror(tmp_path_factory):
     """A folder holding ``robofish`` laid out as installed (symlinks to the working tree)."""
-    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
     dirs = cfg["tool"]["setuptools"]["package-dir"]
     top = tmp_path_factory.mktemp("layout")
     pkg = top / "robofish"
