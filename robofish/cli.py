@@ -2,6 +2,7 @@
 ``add_arguments(parser)`` and ``run(args) -> int``; modules are imported only when used."""
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 
@@ -43,9 +44,21 @@ def _version() -> str:
         return "(not installed)"
 
 
+class _Version(argparse.Action):
+    """--version, looked up only when asked (importlib.metadata costs ~50 ms, a third of --help)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="show program's version number and exit"):
+        super().__init__(option_strings, dest, nargs=0, default=default, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"robofish {_version()}")
+        parser.exit()
+
+
 def build_parser(argv=None) -> Parser:
     parser = Parser(prog="robofish", description=DESCRIPTION)
-    parser.add_argument("--version", action="version", version=f"robofish {_version()}")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = None
     if argv:

@@ -32,7 +32,8 @@ def test_the_cli_and_a_simulate_run_import_none_of_the_heavy_libraries(tmp_path)
             f" '--backend', {backend!r}, '--cmd', 'f=1', 'P3=15']) == 0\n")
     assert _imported_after(code) == []
     assert (tmp_path / "o.csv").stat().st_size > 0
-    assert _imported_after("import robofish.cli\nrobofish.cli.build_parser([]).format_help()") == []
+    assert _imported_after("import robofish.cli\nrobofish.cli.build_parser([]).format_help()\n"
+                           "import sys\nassert 'importlib.metadata' not in sys.modules  # --version's, when asked") == []
 
 
 def test_a_batch_on_the_c_backends_imports_none_of_the_heavy_libraries():
