@@ -2,6 +2,7 @@
 buoyancy (eqs. 12-13)."""
 import numpy as np
 
+from robofish.blocks.quaternion import gravity_in_body
 from robofish.framework import Block, Param, Port, kernel_helper, register, where
 
 STRIKE_OFF, STRIKE_REGULARISED, STRIKE_LITERAL = 0.0, 1.0, 2.0
@@ -76,11 +77,7 @@ class GravityBuoyancy(Block):
 
     @staticmethod
     def output(t, x, u, p, y):
-        q0, q1, q2, q3 = u.q[0], u.q[1], u.q[2], u.q[3]
-        # Rᵀg: g times the third row of C(q) (eq. 23; equal to eq. 12)
-        gx = p.g * 2.0 * (q1 * q3 - q0 * q2)
-        gy = p.g * 2.0 * (q0 * q1 + q2 * q3)
-        gz = p.g * (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
+        gx, gy, gz = gravity_in_body(u.q, p.g)  # Rᵀg (eq. 23; equal to eq. 12)
         net = p.m * (1.0 - p.buoyancy)  # F_g + F_b = m Rᵀg - B m Rᵀg
         y.F[0], y.F[1], y.F[2] = net * gx, net * gy, net * gz
         Fb = p.buoyancy * p.m  # (13): M_g = r_b × F_b = B m Rᵀg × r_b

@@ -1,6 +1,5 @@
 """6-DOF rigid body with added mass (eqs. 17-18) and quaternion kinematics (eqs. 19-24)."""
-import numpy as np
-
+from robofish.blocks.quaternion import euler_from_q
 from robofish.framework import Block, Param, Port, State, register
 
 
@@ -33,18 +32,13 @@ class RigidBody(Block):
 
     @staticmethod
     def output(t, x, u, p, y):
-        q0, q1, q2, q3 = x.q[0], x.q[1], x.q[2], x.q[3]
         for i in range(3):
             y.position[i] = x.position[i]
             y.V[i] = x.V[i]
             y.omega[i] = x.omega[i]
         for i in range(4):
             y.q[i] = x.q[i]
-        y.euler[0] = np.arctan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))  # (20)
-        # (21) in the standard sense, nose up positive (see docs/model.md)
-        s = 2.0 * (q0 * q2 - q1 * q3)
-        y.euler[1] = np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0))
-        y.euler[2] = np.arctan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))  # (22)
+        y.euler[0], y.euler[1], y.euler[2] = euler_from_q(x.q)  # (20)-(22)
 
     @staticmethod
     def derivative(t, x, u, p, dx):

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.framework import Block, Param, Port, State, clip, register, where
+from robofish.blocks.quaternion import euler_from_q, gravity_in_body  # noqa: F401  (also read from here)
+from robofish.framework import Block, Param, Port, State, register, where
 
 DEG = np.pi / 180.0
 
@@ -35,25 +36,9 @@ def wrap_angle(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def euler_from_q(q):
-    """(roll, pitch (nose up +), yaw) of a scalar-first quaternion, as the RigidBody reports them."""
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    roll = np.arctan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
-    pitch = np.arcsin(clip(2.0 * (q0 * q2 - q1 * q3), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
-    return roll, pitch, yaw
-
-
 def _cross(a, b):
     """a × b of two 3-vectors given by components."""
     return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
-
-
-def gravity_in_body(q, g):
-    """Rᵀ [0, 0, g]: gravity (inertial Z down) in body coordinates."""
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    return (2.0 * (q1 * q3 - q0 * q2) * g, 2.0 * (q2 * q3 + q0 * q1) * g,
-            (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * g)
 
 
 class Sampled(Block):

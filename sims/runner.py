@@ -251,7 +251,6 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
     if not (duration > 0 and math.isfinite(duration)):
         raise RobofishError(f"duration must be a positive number of seconds, got {duration}")
     n = len(members)
-    backend = resolve_backend(backend, n)  # once for the whole batch: every chunk runs the same code
     size = int(chunk_size) if chunk_size else default_chunk_size(n)
     if size < 1:
         raise RobofishError(f"chunk_size must be >= 1, got {chunk_size}")
@@ -259,6 +258,7 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
     overrides = tuple(overrides)
     # fail fast on bad input here, not on a remote worker
     layout = _layout(assembly, overrides)
+    backend = resolve_backend(backend, n, layout)  # once for the whole batch: every chunk runs the same code
     names = list(layout.channels) if channels is None else list(channels)
     sched = None if schedule is None else tuple((float(t), tuple(dict(c).items())) for t, c in schedule)
     every = record_dt / dt

@@ -131,3 +131,16 @@ def test_every_shipped_assembly_runs_the_same_on_every_backend(assembly):
     for key, data in runs.items():
         err = np.abs(data - ref) / scale
         assert err.max() <= 1e-10, (key, float(err.max()))
+
+
+def test_auto_runs_a_diagram_with_python_blocks_off_c_and_says_why(capsys, monkeypatch):
+    """A block whose update is Python (an FMU's calls: native = False) cannot be generated as C."""
+    layout = load_layout("robofish")
+    layout.blocks["hull"].native = False  # this instance only
+    monkeypatch.setattr(backends, "_SAID", set())
+    monkeypatch.setattr(backends, "has_numba", lambda: True)
+    assert backends.resolve("auto", 3, layout) == "numba"
+    assert backends.resolve("auto", 1, layout) == "numba"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["robofish: block hull (BodyHydrodynamics) runs Python code that C cannot call: using numba"]
+    assert backends.resolve("c", 1, layout) == "c"  # forced: the C build itself then says what fails

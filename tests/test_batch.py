@@ -1,4 +1,5 @@
-"""Batched runs: compiled vs pure-numpy path, batch vs single runs, divergence isolation, streaming."""
+"""Batched runs: compiled vs pure-numpy path, batch vs single runs, divergence isolation, streaming.
+Bit-for-bit comparisons pin one backend (numba): auto runs a batch and one member on different C code."""
 import numpy as np
 import pytest
 
@@ -38,7 +39,7 @@ def test_compiled_and_numpy_paths_give_the_same_trajectories(layout):
 
 
 def test_a_batch_gives_each_member_its_single_run(layout):
-    res = run_batch("robofish", MEMBERS, 2.0, record_dt=0.01, chunk_size=3, progress=False)
+    res = run_batch("robofish", MEMBERS, 2.0, record_dt=0.01, chunk_size=3, progress=False, backend="compiled")
     assert not res.failures
     for i, m in enumerate(MEMBERS):
         one = _single(layout, m, 2.0)
@@ -49,7 +50,7 @@ def test_a_batch_gives_each_member_its_single_run(layout):
 
 def test_a_diverging_member_is_reported_and_spares_the_others(layout):
     members = MEMBERS[:2] + [{"f": 1.0, "P3": 15.0, "hydro3.c_L1": 1e12}] + MEMBERS[2:]
-    res = run_batch("robofish", members, 1.0, record_dt=0.01, chunk_size=2, progress=False)
+    res = run_batch("robofish", members, 1.0, record_dt=0.01, chunk_size=2, progress=False, backend="compiled")
     assert [f.member for f in res.failures] == [2]
     bad = res.failures[0]
     assert 0.0 <= bad.time < 1.0 and bad.block
@@ -63,8 +64,9 @@ def test_a_diverging_member_is_reported_and_spares_the_others(layout):
 def test_schedule_and_initial_state_apply_to_every_member(layout):
     sched = [(0.5, {"O3": 30.0})]
     init = {"body.V": [0.05, 0.0, 0.0]}
-    res = run_batch("robofish", MEMBERS[:2], 1.0, record_dt=0.01, schedule=sched, init=init, progress=False)
-    sim = Simulator(layout, batch=1)
+    res = run_batch("robofish", MEMBERS[:2], 1.0, record_dt=0.01, schedule=sched, init=init, progress=False,
+                    backend="compiled")
+    sim = Simulator(layout, batch=1, backend="compiled")
     sim.set_initial("body.V", [0.05, 0.0, 0.0])
     sim.set_inputs(f=1.0, P3=15.0)
     one = sim.simulate(1.0, record_dt=0.01, schedule=sched)

@@ -147,9 +147,19 @@ def _say(line: str) -> None:
         print(f"robofish: {line}", file=sys.stderr)
 
 
-def resolve(name: str = "auto", batch: int = 1) -> str:
+def _without_c(reason: str) -> str:
+    """auto's choice when the C backends cannot run: numba, else numpy, said in one line."""
+    if has_numba():
+        _say(f"{reason}: using numba")
+        return "numba"
+    _say(f"{reason} and numba is not installed: using numpy")
+    return "numpy"
+
+
+def resolve(name: str = "auto", batch: int = 1, layout=None) -> str:
     """The backend ``name`` stands for: a forced one as given (``compiled`` -> ``numba``), ``auto`` by
-    what this machine has (saying so in one line when it falls back)."""
+    what this machine has and what ``layout`` allows (a block that runs Python code, an FMU's calls,
+    cannot be generated as C), saying so in one line when it falls back."""
     name = ALIASES.get(name, name)
     if name not in NAMES:
         raise RobofishError(f"unknown backend '{name}' (choose from {', '.join(NAMES)})")
@@ -158,14 +168,14 @@ def resolve(name: str = "auto", batch: int = 1) -> str:
                             "choose auto, c, simd or numpy")
     if name != "auto":
         return name
+    python = [f"{n} ({type(b).__name__})" for n, b in (layout.blocks.items() if layout is not None else ())
+              if getattr(b, "native", True) is False]
+    if python:
+        return _without_c(f"block {python[0]} runs Python code that C cannot call")
     from robofish.codegen.toolchain import c_compiler, missing_reason
     if c_compiler() is not None:
         return "c" if batch == 1 else "simd"
-    if has_numba():
-        _say(f"{missing_reason()}: using numba")
-        return "numba"
-    _say(f"{missing_reason()} and numba is not installed: using numpy")
-    return "numpy"
+    return _without_c(missing_reason())
 
 
 _PREPARED: dict = {}
@@ -173,9 +183,17 @@ _PREPARED: dict = {}
 
 def prepare(layout, name: str = "auto", batch: int = 1) -> Backend:
     """The backend ``name`` of ``layout``, built (once per layout and backend in this process)."""
-    kind = resolve(name, batch)
+    kind = resolve(name, batch, layout)
     key = (id(layout), kind)
     hit = _PREPARED.get(key)
     if hit is None or hit[0] is not layout:
-        hit = _PREPARED[key] = (layout, _KINDS[kind](layout).prepare())
+        try:
+            backend = _KINDS[kind](layout).prepare()
+        except RobofishError as e:  # a kernel the C generator cannot translate: auto says why
+            from robofish.codegen import CodegenError
+            if ALIASES.get(name, name) != "auto" or kind not in ("c", "simd") or not isinstance(e, CodegenError):
+                raise
+            kind = _without_c(str(e).split(": cannot be translated")[0] + " cannot be generated as C")
+            backend = _KINDS[kind](layout).prepare()
+        hit = _PREPARED[key] = (layout, backend)
     return hit[1]

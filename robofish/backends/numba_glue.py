@@ -12,9 +12,13 @@ from robofish.framework import jit_kernel
 
 
 def _kernel_fingerprint(layout) -> str:
+    """The glue's source and every file its kernels may come from: the blocks' modules and the other
+    modules of their folders (shared kernel helpers), the framework and the integrators."""
     h = hashlib.sha256(layout.source.encode())
-    for mod in sorted({sys.modules[type(b).__module__].__file__ for b in layout.blocks.values()}
-                      | {sys.modules[m].__file__ for m in ("robofish.framework", "robofish.integrators", __name__)}):
+    homes = {Path(sys.modules[type(b).__module__].__file__) for b in layout.blocks.values()}
+    files = {f for home in homes for f in home.parent.glob("*.py")} | homes
+    files |= {Path(sys.modules[m].__file__) for m in ("robofish.framework", "robofish.integrators", __name__)}
+    for mod in sorted(files):
         h.update(Path(mod).read_bytes())
     return h.hexdigest()[:20]
 
