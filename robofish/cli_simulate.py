@@ -7,14 +7,42 @@ from robofish.assembly import load_layout
 from robofish.commands import check_commands, load_schedule, parse_assignments
 from robofish.io import write_csv
 from robofish.plots import plot_run
+from robofish.kernel_rules import check_kernel_rules
 from robofish.pose import apply_pose
 from robofish import backends
 from robofish.simulator import INTEGRATORS, Simulator
 from robofish import validate as V
 
-CSV_COLUMNS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz",
-               "zeta1", "zeta2", "zeta3")
+from robofish.run_csv import CSV_COLUMNS, run_columns  # noqa: F401  (the CSV lives below the CLI)
 PLOT_CHANNELS = CSV_COLUMNS[:12]
+
+
+#: what a backend builds before its first step (numpy builds nothing)
+BUILDS = {"numba": "compiling the diagram with numba, or loading it from the cache (compiled once)",
+          "c": "building the C model, or loading it from the cache (built once)",
+          "simd": "building the vector C model, or loading it from the cache (built once)"}
+
+
+def build_simulator(layout, *, announce: bool, **kw):
+    """A Simulator whose backend has built its code before the run (numba compiles on the first call:
+    one step, then a reset), so that a run's progress and wall time are the simulation's alone.
+    ``announce``: say so on stderr when the build takes more than half a second.  Returns
+    (simulator, build seconds, what was built or None)."""
+    import threading
+
+    t0 = time.perf_counter()
+    label = BUILDS.get(backends.resolve(kw.get("backend", "auto"), kw.get("batch", 1)))
+    note = threading.Timer(0.5, lambda: print(f"{label} ...", file=sys.stderr, flush=True))
+    if announce and label:
+        note.start()
+    try:
+        sim = Simulator(layout, **kw)
+        if sim.backend == "numba":
+            sim.simulate(sim.dt, record_dt=sim.dt)
+            sim.reset()
+    finally:
+        note.cancel()
+    return sim, time.perf_counter() - t0, label
 
 
 def add_arguments(p):
@@ -47,26 +75,24 @@ def run(args) -> int:
     init = parse_assignments(args.init, "--init")
     V.finite_values(init, "--init")
     layout = load_layout(args.assembly, args.set)
+    check_kernel_rules(layout)  # the rules every backend needs, named before anything else is checked
     check_commands(cmds, layout.diagram.inputs)
     missing = [c for c in PLOT_CHANNELS if c not in layout.channels] if args.plot else []
     if missing:
         raise V.UsageError(f"--plot: assembly {layout.diagram.name} has no output channel '{missing[0]}' to plot")
     schedule = load_schedule(args.schedule, layout.diagram.inputs, args.duration, args.dt) if args.schedule else []
     V.commands_vs_schedule(cmds, schedule)
-    sim = Simulator(layout, dt=args.dt, integrator=args.integrator, backend=args.backend, seed=args.seed)
+    progress = not args.quiet and (sys.stderr.isatty() or args.duration >= 30)
+    sim, build, built = build_simulator(layout, announce=progress, dt=args.dt, integrator=args.integrator,
+                                 backend=args.backend, seed=args.seed)
     apply_pose(sim, init)
     sim.set_inputs(**cmds)
     t0 = time.perf_counter()
-    result = sim.simulate(args.duration, record_dt=args.record_dt, schedule=schedule,
-                          progress=not args.quiet and sys.stderr.isatty() or (not args.quiet and args.duration >= 30))
+    result = sim.simulate(args.duration, record_dt=args.record_dt, schedule=schedule, progress=progress)
     wall = time.perf_counter() - t0
     result.raise_for_failures()
-    cols = {"t": result.t}
-    names = [c for c in CSV_COLUMNS if c in result.names] + [c for c in result.names if c not in CSV_COLUMNS]
-    for n in names:
-        cols[n] = result[n][:, 0]
     with all_or_nothing():  # the CSV and the plot replace the old ones together, or neither does
-        write_csv(args.out, cols)
+        write_csv(args.out, run_columns(result))
         if args.plot:
             plot_run(result, args.plot, layout=layout, assembly=layout.diagram.name, commands=cmds, schedule=schedule)
     if not args.quiet:
@@ -77,6 +103,7 @@ def run(args) -> int:
                      f"mean Vx over the last quarter {r['Vx'][-n:].mean():.4f} m/s")
         else:  # a diagram of one's own, without the fish's channels
             final = "final " + " ".join(f"{k}={v[-1]:.4g}" for k, v in list(r.items())[1:6])
-        print(f"{layout.diagram.name}: {args.duration:g} s simulated in {wall:.2f} s wall; {final}")
+        built = f" (+ {build:.1f} s {built.split(' (')[0]})" if built and build >= 0.5 else ""
+        print(f"{layout.diagram.name}: {args.duration:g} s simulated in {wall:.2f} s wall{built}; {final}")
         print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
