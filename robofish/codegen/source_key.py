@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+_PACKAGE_ROOT = Path(__file__).resolve().parents[1]  # robofish/, without importing it
 _PACKAGE: dict = {}  # package folder -> digest of its .py files (read once per process)
 
 
@@ -37,8 +38,6 @@ def compiler_identity() -> str:
 
 def source_key(layout, *options) -> str:
     """The key of the code generated from ``layout`` with ``options`` (flags, widths, kinds...)."""
-    import robofish
-
     h = hashlib.sha256(repr(options).encode())
     h.update(compiler_identity().encode())
     h.update(layout.source.encode())
@@ -52,7 +51,7 @@ def source_key(layout, *options) -> str:
     # the block classes and the classes they inherit kernels from, wherever their files live
     classes = {c for b in layout.blocks.values() for c in type(b).__mro__ if c is not object}
     files = sorted({f for c in classes if (f := getattr(sys.modules.get(c.__module__), "__file__", None))})
-    for root in sorted({Path(robofish.__file__).parent} | {Path(f).parent for f in files}):
+    for root in sorted({_PACKAGE_ROOT} | {Path(f).parent for f in files}):
         h.update(_tree_digest(root))
     for f in files:
         h.update(Path(f).read_bytes())
