@@ -15,19 +15,12 @@ blocks:
   hydro4:
     type: FinHydrodynamics
     params: {rho: 1000 kg/m^3, S: 0.003 m^2, c_L1: 0.8, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}
-  sum:
-    structure: {terms: [fin1, fin2, fin3, fin4, hull, weight]}
 
 connections:
-  fin4.zeta: cpg.zeta[3]
-  fin4.zeta_dot: cpg.zeta_dot[3]
-  fin4.V: body.V
-  fin4.omega: body.omega
-  hydro4.r: fin4.r
-  hydro4.v: fin4.v
-  hydro4.n: fin4.n
-  sum.F_fin4: hydro4.F
-  sum.M_fin4: hydro4.M
+  fin4.drive: cpg.drive[3]
+  fin4.motion: body.motion
+  hydro4.fin: fin4.fin
+  body.wrench: [hydro1.wrench, hydro2.wrench, hydro3.wrench, hydro4.wrench, hull.wrench, weight.wrench]
 
 inputs:
   P4: {to: "cpg.P[3]", unit: deg, start: 0, min: -90, max: 90, description: dorsal amplitude}

@@ -33,7 +33,7 @@ connections:
   imu.q: body.q
   imu.omega: body.omega
   imu.V: body.V
-  imu.F: sum.F
+  imu.F: body.F                                  # an input as a source: the sum that feeds it
   pressure.depth: "body.position[2]"
   camera.xy: "body.position[0:2]"
   kalman.xy: camera.xy

@@ -11,12 +11,9 @@ blocks:
   cpg:
     structure: {n: 1}
     params: {kappa: [3 1/s], nu: [3 1/s], mu: [0 1/s], phi: [0]}
-  sum:
-    structure: {terms: [fin3, hull, weight]}
 
-connections:
-  fin3.zeta: cpg.zeta[0]
-  fin3.zeta_dot: cpg.zeta_dot[0]
+connections:                 # the removed fins' wrenches leave the body's sum with them
+  fin3.drive: cpg.drive[0]
 
 inputs:
   P1: null

@@ -26,6 +26,7 @@ class BodyHydrodynamics(Block):
         Port("F", 3, "N", "body drag F_D"),
         Port("M", 3, "N*m", "body moment M_b = M_w + M_v"),
     )
+    connectors = {"motion": ("V", "omega"), "wrench": ("F", "M")}
     params = (
         Param("rho", 1000.0, "kg/m^3", "water density ρ", (0.0, None)),
         Param("C_D", 0.672, "1", "body drag coefficient", (0.0, None)),
@@ -67,6 +68,7 @@ class GravityBuoyancy(Block):
         Port("F", 3, "N", "F_g + F_b (body frame)"),
         Port("M", 3, "N*m", "restoring moment M_g (eq. 13)"),
     )
+    connectors = {"wrench": ("F", "M")}
     params = (
         Param("m", 3.093, "kg", "dry mass m", (0.0, None)),
         Param("g", 9.8, "m/s^2", "gravitational acceleration", (0.0, None)),

@@ -20,6 +20,7 @@ def _rates(x, u, p, i):
 @register
 class CPG(Block):
     summary = "Central pattern generator, eq. 1 (n coupled oscillators, common frequency)"
+    connectors = {"drive": ("zeta", "zeta_dot")}  # cpg.drive[i]: oscillator i's angle and rate
 
     def __init__(self, n: int = 3):
         n = int(n)

@@ -39,6 +39,7 @@ class PectoralFin(Block):
     inputs = _BODY_MOTION
     outputs = _FIN_GEOMETRY
     feedthrough = _KINEMATICS_FEEDTHROUGH
+    connectors = {"drive": ("zeta", "zeta_dot"), "motion": ("V", "omega"), "fin": ("r", "v", "n")}
     params = (
         Param("a", 0.06, "m", "fin-frame origin, x (a_l / a_r)"),
         Param("b", 0.05, "m", "fin-frame origin, |y| (b_l / b_r)", (0.0, None)),
@@ -69,6 +70,7 @@ class CaudalFin(Block):
     inputs = _BODY_MOTION
     outputs = _FIN_GEOMETRY
     feedthrough = _KINEMATICS_FEEDTHROUGH
+    connectors = {"drive": ("zeta", "zeta_dot"), "motion": ("V", "omega"), "fin": ("r", "v", "n")}
     params = (
         Param("a", 0.10, "m", "fin-frame origin is at x = -a (a_c, the table's a_t)"),
         Param("b", 0.0, "m", "fin-frame origin, y (b_c)"),
@@ -93,6 +95,7 @@ class CaudalFin(Block):
 class FinHydrodynamics(Block):
     summary = "Quasi-steady fin lift and drag with the 3D angle of attack, eqs. 5-7 and 9-11"
     inputs = _FIN_GEOMETRY
+    connectors = {"fin": ("r", "v", "n"), "wrench": ("F", "M")}
     outputs = (
         Port("F", 3, "N", "fin lift + drag (body frame)"),
         Port("M", 3, "N*m", "moment of the fin force about the body C.M. (eq. 11)"),

@@ -18,6 +18,7 @@ class RigidBody(Block):
         Port("V", 3, "m/s", "body linear velocity Vx, Vy, Vz"),
         Port("omega", 3, "rad/s", "body angular velocity ωx, ωy, ωz"),
     )
+    connectors = {"wrench": ("F", "M"), "motion": ("V", "omega")}
     feedthrough = {}  # every output is a function of the state
     states = (
         State("position", 3, "m", "inertial position"),

@@ -83,7 +83,7 @@ class IMU(Sampled):
         Port("q", 4, "1", "attitude quaternion (body to inertial)"),
         Port("omega", 3, "rad/s", "body angular velocity"),
         Port("V", 3, "m/s", "body linear velocity"),
-        Port("F", 3, "N", "total force on the body (body frame), e.g. sum.F"),
+        Port("F", 3, "N", "total force on the body (body frame), e.g. body.F (what feeds it)"),
     )
     outputs = (
         Port("attitude", 3, "rad", "measured roll, pitch, yaw"),

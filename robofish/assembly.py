@@ -41,8 +41,9 @@ from robofish.errors import AssemblyError
 from robofish.graph import Diagram, Ref, SystemInput, SystemOutput
 
 ASSEMBLY_DIR = Path(__file__).resolve().parent.parent / "assemblies"
-_SECTIONS = {"name", "description", "extends", "imports", "blocks", "connections", "inputs", "outputs", "initial"}
-_BLOCK_KEYS = {"type", "structure", "params", "description"}
+_SECTIONS = {"name", "description", "extends", "imports", "blocks", "connections", "inputs", "outputs", "initial",
+             "parameters", "init"}
+_BLOCK_KEYS = {"type", "structure", "params", "description", "replaceable", "replace"}
 
 
 # ------------------------------------------------------------------------- finding assemblies
@@ -123,7 +124,8 @@ def _merge_files(path: Path, seen=()) -> dict:
         merged = _merge_files(base, seen + (path,))
     else:
         merged = {"name": (path.stem, ""), "description": ("", ""), "blocks": {}, "connections": {},
-                  "inputs": {}, "outputs": {}, "initial": {}, "imports": [], "removed": {}, "files": []}
+                  "inputs": {}, "outputs": {}, "initial": {}, "parameters": {}, "init": {}, "imports": [],
+                  "removed": {}, "files": []}
     merged["files"].append(path)
     merged["imports"] += _imports(raw, path)
     src = _Src(path, raw)
@@ -132,7 +134,7 @@ def _merge_files(path: Path, seen=()) -> dict:
             merged[key] = (str(raw[key]), src.at(key))
     if "extends" in raw and "name" not in raw:
         merged["name"] = (path.stem, "")
-    for section in ("connections", "inputs", "outputs", "initial"):
+    for section in ("connections", "inputs", "outputs", "initial", "parameters", "init"):
         if section not in raw:
             continue
         items = raw[section]
@@ -140,10 +142,11 @@ def _merge_files(path: Path, seen=()) -> dict:
             raise AssemblyError(f"{src.at(section)}'{section}' must be a mapping")
         isrc = _Src(path, items)
         for k, v in items.items():
-            if v is None:
-                merged[section].pop(str(k), None)
-            else:
-                merged[section][str(k)] = (v, isrc.at(k))
+            for name, value in _element_names(section, str(k), v, isrc.at(k)):
+                if value is None:
+                    merged[section].pop(name, None)
+                else:
+                    merged[section][name] = (value, isrc.at(k))
     if "blocks" in raw:
         blocks = raw["blocks"]
         if not isinstance(blocks, dict):
@@ -167,9 +170,11 @@ def _merge_files(path: Path, seen=()) -> dict:
             if old is None or ("type" in spec and spec["type"] != old["type"][0]):
                 if "type" not in spec:
                     raise AssemblyError(f"{bsrc.at(name)}block '{name}' has no 'type'")
-                old = {"type": (spec["type"], ssrc.at("type")), "structure": {}, "params": {},
-                       "where": bsrc.at(name), "folder": path.parent}
-            for part in ("structure", "params"):
+                old = {"type": (spec["type"], ssrc.at("type")), "structure": {}, "params": {}, "replace": {},
+                       "where": bsrc.at(name), "folder": path.parent, "type_folder": path.parent}
+            if "replaceable" in spec:
+                old["replaceable"] = (bool(spec["replaceable"]), ssrc.at("replaceable"))
+            for part in ("structure", "params", "replace"):
                 if part in spec:
                     vals = spec[part]
                     if not isinstance(vals, dict):
@@ -180,6 +185,22 @@ def _merge_files(path: Path, seen=()) -> dict:
                         old[part][str(k)] = (v, vsrc.at(k))
             merged["blocks"][name] = old
     return merged
+
+
+def _element_names(section: str, key: str, value, where: str):
+    """``X Y Z: {from: body.position, ...}``: one input or output per element of the port, in
+    order (``X`` is ``body.position[0]``); any other key is itself."""
+    names = key.split()
+    if section not in ("inputs", "outputs") or len(names) < 2:
+        return [(key, value)]
+    if value is None:
+        return [(n, None) for n in names]
+    ref = value.get("to" if section == "inputs" else "from") if isinstance(value, dict) else None
+    if not isinstance(ref, str) or "[" in ref:
+        raise AssemblyError(f"{where}'{key}': several names take one whole port, one element each "
+                            f"({'to' if section == 'inputs' else 'from'}: block.port, no [i])")
+    field = "to" if section == "inputs" else "from"
+    return [(n, type(value)(value, **{field: f"{ref.strip()}[{i}]"})) for i, n in enumerate(names)]
 
 
 def _imports(raw, path: Path) -> list:
@@ -234,9 +255,10 @@ def load_assembly(name: str | Path) -> Diagram:
     (checked on compile); parameter bindings (``mass: = body.mass``) are applied."""
     from robofish.plugins import block_type, import_modules
 
+    from robofish import compose
+
     path = find_assembly(name)
-    m = _merge_files(path)
-    import_modules(m["imports"])
+    m = compose.flatten(path)
     d = Diagram(name=m["name"][0], source=str(path))
     d.files = list(m["files"])
     d.imports = list(m["imports"])
@@ -254,33 +276,60 @@ def load_assembly(name: str | Path) -> Diagram:
             w = next(iter(spec["structure"].values()), (None, spec["where"]))[1]
             raise AssemblyError(f"{w}block '{bname}' ({tname}): bad structure {structure}: {e}") from None
         block = _drop_inputs_of_removed(bname, block, lost.get(bname, []))
+        if "constraint" in spec:
+            compose.check_replacement(block, spec)
         d.where[bname] = spec["where"]
         d.add(bname, block)
-        for pname, (raw, where) in spec["params"].items():
+        elements = []
+        for key, (raw, where) in spec["params"].items():
+            pname, _, index = key.partition("[")
+            pname = pname.strip()
             decl = block.param(pname)
             if decl is None:
                 raise AssemblyError(f"{where}{bname}: unknown parameter '{pname}' "
                                     f"(has {', '.join(p.name for p in block.params) or 'none'})")
+            if index:
+                elements.append((pname, index, raw, where, decl))
+                continue
             if is_binding(raw):
                 d.bindings[(bname, pname)] = (_binding_ref(raw, where), where)
                 continue
             d.set_param(bname, pname, _value(raw, decl.unit, where, f"{bname}.{pname}"), where)
             d.where[f"{bname}.{pname}"] = where
+        for pname, index, raw, where, decl in elements:  # body.mass[0]: 3 kg, after the whole values
+            _set_element(d, bname, pname, index, raw, where, decl)
 
     def alive(ref_text, where):
         ref = Ref.parse(ref_text, where)
         return ref.block in d.blocks, ref
 
+    deferred = []
     for dest, (src, where) in m["connections"].items():
+        sources = src if isinstance(src, list) else [src]
         ok_d, _ = alive(dest, where)
-        ok_s, _ = alive(str(src), where)
-        if not (ok_d and ok_s):
-            # wiring of removed blocks disappears with them; truly unknown names are errors
-            missing = [r for r, ok in ((dest, ok_d), (str(src), ok_s)) if not ok]
-            if all(Ref.parse(r).block in removed for r in missing):
-                continue
-            d._block(Ref.parse(missing[0]).block, where)
-        d.connect(str(src), dest, where)
+        ok_s = [alive(str(s), where)[0] for s in sources]
+        # wiring of removed blocks disappears with them; truly unknown names are errors
+        missing = [r for r, ok in [(dest, ok_d)] + list(zip(map(str, sources), ok_s)) if not ok]
+        for r in missing:
+            if Ref.parse(r).block not in removed:
+                d._block(Ref.parse(r).block, where)
+        if not ok_d:
+            continue
+        sources = [s for s, ok in zip(sources, ok_s) if ok]
+        if not sources:
+            if isinstance(src, list):
+                raise AssemblyError(f"{where}{dest}: every source in the list was removed "
+                                    f"({', '.join(map(str, src))}); give it another source")
+            continue
+        if not compose.connect(d, dest, sources if isinstance(src, list) else sources[0], where):
+            deferred.append((dest, sources if isinstance(src, list) else sources[0], where))
+    while deferred:  # sources that are inputs, read once what feeds them is wired
+        left = [c for c in deferred if not compose.connect(d, *c)]
+        if len(left) == len(deferred):
+            dest, src, where = left[0]
+            raise AssemblyError(f"{where}{dest}: {src} is an input that no connection feeds (an input used as "
+                                f"a source reads the signal wired to it)")
+        deferred = left
     for iname, (spec, where) in m["inputs"].items():
         if not isinstance(spec, dict) or "to" not in spec:
             raise AssemblyError(f"{where}input '{iname}' needs at least 'to: block.port'")
@@ -309,7 +358,7 @@ def load_assembly(name: str | Path) -> Diagram:
     for key, (raw, where) in m["initial"].items():
         if "." not in key:
             raise AssemblyError(f"{where}initial '{key}' must be written block.state")
-        bname, sname = key.split(".", 1)
+        bname, sname = key.rsplit(".", 1)
         if bname in removed and bname not in d.blocks:
             continue
         b = d._block(bname, where)
@@ -317,12 +366,38 @@ def load_assembly(name: str | Path) -> Diagram:
         if decl is None:
             raise AssemblyError(f"{where}{bname}: unknown state '{sname}'")
         d.set_initial(bname, sname, _value(raw, decl.unit, where, key), where)
+    for prefix, pose in m["poses"].items():
+        from robofish.pose import pose_initial_values
+        pose_initial_values(d, prefix, pose)
+    d.strict_bindings = dict(m["strict"])
     for (bname, pname), (ref, where) in d.bindings.items():
         if ref.block in removed and ref.block not in d.blocks:
             raise AssemblyError(f"{where}{bname}.{pname} is bound to {ref} but block '{ref.block}' was removed "
                                 f"({removed[ref.block].rstrip(': ')}): give {bname}.{pname} a value instead")
     apply_bindings(d)
     return d
+
+
+def _set_element(d: Diagram, bname: str, pname: str, index: str, raw, where: str, decl) -> None:
+    """``mass[0]: 3 kg``: one element of a vector parameter (a component's modifier)."""
+    key = f"{bname}.{pname}[{index}"
+    try:
+        i = int(index.rstrip().rstrip("]"))
+    except ValueError:
+        raise AssemblyError(f"{where}{key}: expected {bname}.{pname}[i] with an integer i") from None
+    if not -decl.size <= i < decl.size:
+        raise AssemblyError(f"{where}{key}: {bname}.{pname} has {decl.size} element(s) "
+                            f"({bname}.{pname}[0]..[{decl.size - 1}])")
+    if (bname, pname) in d.bindings:
+        ref = d.bindings[(bname, pname)][0]
+        raise AssemblyError(f"{where}{key}: {bname}.{pname} is bound (= {ref}): set what it follows instead")
+    value = _value(raw, decl.unit, where, key)
+    if value.size != 1:
+        raise AssemblyError(f"{where}{key} takes one number, got {value.size}")
+    full = np.asarray(d.param_values.get((bname, pname), decl.default), dtype=float).reshape(-1).copy()
+    full[i] = float(value.reshape(-1)[0])
+    d.set_param(bname, pname, full, where)
+    d.where[f"{bname}.{pname}"] = where
 
 
 # ---------------------------------------------------------------- removing blocks (set to null)
@@ -385,10 +460,10 @@ def apply_bindings(d: Diagram) -> None:
         order = list(nx.topological_sort(g))
     except nx.NetworkXUnfeasible:
         cycle = [u for u, _ in nx.find_cycle(g)]
-        where = d.bindings[tuple(cycle[0].split(".", 1))][1]
+        where = d.bindings[tuple(cycle[0].rsplit(".", 1))][1]
         raise AssemblyError(f"{where}parameter bindings form a cycle: {' = '.join(cycle + cycle[:1])}") from None
     for key in order:
-        target = tuple(key.split(".", 1))
+        target = tuple(key.rsplit(".", 1))
         if target not in d.bindings:
             continue
         ref, where = d.bindings[target]
@@ -444,6 +519,10 @@ def apply_overrides(d: Diagram, overrides=()) -> None:
             full = bound_value(d, Ref(ref.block, ref.port), where).copy()
             full[ref.start] = float(value.reshape(-1)[0])
             value = full
+        strict = getattr(d, "strict_bindings", {}).get(f"{ref.block}.{ref.port}")
+        if strict is not None and (ref.block, ref.port) in d.bindings:
+            raise AssemblyError(f"{where}{ref.block}.{ref.port} follows the component parameter {strict} "
+                                f"(= {strict.rsplit('.', 1)[1]}): set {strict} instead")
         d.bindings.pop((ref.block, ref.port), None)
         d.set_param(ref.block, ref.port, value, where)
         d.where[f"{ref.block}.{ref.port}"] = f"--set {item}"

@@ -181,6 +181,9 @@ class Block:
     params: tuple[Param, ...] = ()
     #: output name -> names of the inputs it depends on directly; ALL (default) means every input
     feedthrough: Mapping[str, Sequence[str]] | object = ALL
+    #: named groups of ports that travel together (Modelica connectors), ``{"motion": ("V", "omega")}``:
+    #: all inputs or all outputs of this block; ``a.motion: b.motion`` connects them by port name
+    connectors: Mapping[str, Sequence[str]] = {}
     #: (period, offset) in seconds for sampled blocks; updates happen at offset + k*period (k >= 0),
     #: *before* outputs are read at that instant, so the held output at t = offset already reflects it
     sample: tuple[float, float] | None = None
@@ -242,6 +245,20 @@ class Block:
             if p.name == name:
                 return p
         return None
+
+    def connector(self, name: str) -> tuple[str, tuple[Port, ...]] | None:
+        """(``"input"`` or ``"output"``, its ports) of the connector ``name``, None if there is none;
+        a ValueError if the declaration names a port the block lacks or mixes inputs and outputs."""
+        if name not in self.connectors:
+            return None
+        names = tuple(self.connectors[name])
+        for kind in ("input", "output"):
+            ports = tuple(self.port(kind, n) for n in names)
+            if names and all(ports):
+                return kind, ports
+        missing = [n for n in names if self.port("input", n) is None and self.port("output", n) is None]
+        raise ValueError(f"{type(self).__name__}: connector '{name}' = ({', '.join(names)}) "
+                         + (f"names no port '{missing[0]}'" if missing else "mixes inputs and outputs"))
 
     def param(self, name: str) -> Param | None:
         for p in self.params:

@@ -29,14 +29,16 @@ from robofish.framework import Block, jit_kernel
 
 @dataclass(frozen=True)
 class Ref:
-    """``block.port`` with an optional element slice ``[start:stop]``."""
+    """``block.port`` with an optional element slice ``[start:stop]``.  A block inside a component
+    has a dotted name (``fish2.hydro3``): the last segment is always the port (or parameter, or
+    state), everything before it the block."""
 
     block: str
     port: str
     start: int | None = None
     stop: int | None = None
 
-    _RX = re.compile(r"^\s*([A-Za-z_]\w*)\.([A-Za-z_]\w*)\s*(?:\[\s*(-?\d+)?\s*(:)?\s*(-?\d+)?\s*\])?\s*$")
+    _RX = re.compile(r"^\s*([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)\.([A-Za-z_]\w*)\s*(?:\[\s*(-?\d+)?\s*(:)?\s*(-?\d+)?\s*\])?\s*$")
 
     @classmethod
     def parse(cls, text: str, where: str = "") -> "Ref":
@@ -353,7 +355,7 @@ class Layout:
 
     @staticmethod
     def _tname(bname: str, kind: str) -> str:
-        return f"_{bname}_{kind}"
+        return f"_{bname.replace('.', '__')}_{kind}"  # a component's blocks: fish2.body -> fish2__body
 
     def _glue_source(self) -> str:
         out, der = [], []
@@ -423,7 +425,7 @@ class Layout:
         """'block.param' -> (offset, Param), raising a message that names the key."""
         if "." not in key:
             raise AssemblyError(f"parameter '{key}' must be written block.param")
-        bname, pname = key.split(".", 1)
+        bname, pname = key.rsplit(".", 1)
         b = self.diagram._block(bname)
         decl = b.param(pname)
         if decl is None:
@@ -432,7 +434,7 @@ class Layout:
         return self.par_offset[(bname, pname)], decl
 
     def state_decl(self, key: str):
-        bname, sname = key.split(".", 1) if "." in key else (key, "")
+        bname, sname = key.rsplit(".", 1) if "." in key else (key, "")
         b = self.diagram._block(bname)
         for s in tuple(b.states) + tuple(b.discrete_states):
             if s.name == sname:

@@ -117,6 +117,13 @@ class Null(Spec):
         return None if value is None else self.name
 
 
+class Bool(Spec):
+    name = "true or false"
+
+    def errors(self, value):
+        return None if isinstance(value, bool) else self.name
+
+
 class Str(Spec):
     name = "a string"
 
@@ -268,12 +275,21 @@ def check(data, spec: Spec, path, error=RobofishError) -> None:
 #: a parameter or initial-state value: a number, "value unit", a binding ("= body.mass"), or a list
 QUANTITY = OneOf(Num(), Str(), List(OneOf(Num(), Str()), min_len=1))
 
+_REPLACEMENT = Map({"type": Str(), "description": Str(), "structure": Map(extra=Any()), "params": Map(extra=QUANTITY)},
+                   required=("type",), name="a replacement {type: T, params: {...}}")
 ASSEMBLY = Map({
     "name": Str(), "description": Str(), "extends": Str(), "imports": List(Str()),
     "blocks": Map(extra=OneOf(Null(), Map({"type": Str(), "description": Str(),
                                            "structure": Map(extra=Any()),
-                                           "params": Map(extra=QUANTITY)}, name="a block mapping"))),
-    "connections": Map(extra=OneOf(Null(), Str())),
+                                           "params": Map(extra=QUANTITY), "replaceable": Bool(),
+                                           "replace": Map(extra=_REPLACEMENT)}, name="a block mapping"))),
+    # destination: source, or a list of sources that add up (the flow rule)
+    "connections": Map(extra=OneOf(Null(), Str(), List(Str(), min_len=1))),
+    "parameters": Map(extra=OneOf(Null(), QUANTITY, Map({"value": QUANTITY, "unit": Str(), "description": Str(),
+                                                         "min": Num(finite=False), "max": Num(finite=False)},
+                                                        required=("value",), name="a parameter mapping"))),
+    # initial poses of components: {fish2: {Y: 0.3, yaw: 10}} (m, deg, m/s, deg/s)
+    "init": Map(extra=OneOf(Num(), Map(extra=Num(), name="a pose mapping {X: m, yaw: deg, ...}"))),
     "inputs": Map(extra=OneOf(Null(), Map({"to": Str(), "unit": Str(), "description": Str(), "start": Num(),
                                            "min": Num(finite=False), "max": Num(finite=False)},
                                           required=("to",), name="an input mapping"))),

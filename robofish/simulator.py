@@ -227,10 +227,10 @@ class Simulator:
         off, decl = self.layout.param_decl(key)
         arr = np.asarray(value, dtype=float)
         if arr.ndim <= 1 and arr.size in (1, decl.size) and not (arr.ndim == 1 and arr.size == self.N != decl.size):
-            rows = decl.check(arr, f"{key.split('.')[0]}.")[None, :]
+            rows = decl.check(arr, f"{key.rsplit('.', 1)[0]}.")[None, :]
         else:
             arr = arr.reshape(self.N, -1)
-            rows = np.stack([decl.check(r, f"{key.split('.')[0]}.") for r in arr])
+            rows = np.stack([decl.check(r, f"{key.rsplit('.', 1)[0]}.") for r in arr])
         self.PAR[:, off:off + decl.size] = rows
         for (bname, pname), (ref, _) in self.layout.diagram.bindings.items():
             if f"{ref.block}.{ref.port}" == key:  # bound parameters follow (mass: = body.mass)
