@@ -28,12 +28,12 @@ connections:                           # destination: source; connectors join th
   body.wrench: [hydro1.wrench, hydro2.wrench, hydro3.wrench, hull.wrench, weight.wrench]   # (F, M), summed
 inputs:                                # the CPG commands, as the paper states them; several names: one per element
   f: {to: cpg.f, unit: Hz, start: 0, min: 0, max: 5, description: beat frequency}
-  P1 P2 P3: {to: cpg.P, unit: deg, start: 0, min: -90, max: 90, description: "fin amplitude: left, right pectoral, caudal"}
-  O1 O2 O3: {to: cpg.O, unit: deg, start: 0, min: -90, max: 90, description: "fin offset: left, right pectoral, caudal"}
+  P1 P2 P3: {to: cpg.P, unit: deg, start: 0, min: -90, max: 90, description: [left pectoral amplitude, right pectoral amplitude, caudal amplitude]}
+  O1 O2 O3: {to: cpg.O, unit: deg, start: 0, min: -90, max: 90, description: [left pectoral offset, right pectoral offset, caudal offset]}
 outputs:                               # SI units, angles in degrees
-  X Y Z: {from: body.position, unit: m, description: "inertial position; Z is depth, down positive"}
-  q0 q1 q2 q3: {from: body.q, description: attitude quaternion (scalar first)}
-  roll pitch yaw: {from: body.euler, unit: deg, description: Z-Y-X Euler angles (pitch nose up positive)}
-  Vx Vy Vz: {from: body.V, unit: m/s, description: body-frame velocity}
-  wx wy wz: {from: body.omega, unit: deg/s, description: body-frame angular velocity}
-  zeta1 zeta2 zeta3: {from: cpg.zeta, unit: deg, description: "fin angle: left, right pectoral, caudal"}
+  X Y Z: {from: body.position, unit: m, description: [inertial X, inertial Y, "inertial Z (depth, down positive)"]}
+  q0 q1 q2 q3: {from: body.q, description: [attitude quaternion (scalar), "", "", ""]}
+  roll pitch yaw: {from: body.euler, unit: deg, description: ["", nose up positive, ""]}
+  Vx Vy Vz: {from: body.V, unit: m/s, description: [body-frame velocity, "", ""]}
+  wx wy wz: {from: body.omega, unit: deg/s, description: [body-frame angular velocity, "", ""]}
+  zeta1 zeta2 zeta3: {from: cpg.zeta, unit: deg, description: [left pectoral fin angle, right pectoral fin angle, caudal fin angle]}

@@ -125,7 +125,7 @@ def _merge_files(path: Path, seen=()) -> dict:
     else:
         merged = {"name": (path.stem, ""), "description": ("", ""), "blocks": {}, "connections": {},
                   "inputs": {}, "outputs": {}, "initial": {}, "parameters": {}, "init": {}, "imports": [],
-                  "removed": {}, "files": []}
+                  "removed": {}, "cut": {}, "files": []}
     merged["files"].append(path)
     merged["imports"] += _imports(raw, path)
     src = _Src(path, raw)
@@ -143,7 +143,9 @@ def _merge_files(path: Path, seen=()) -> dict:
         isrc = _Src(path, items)
         for k, v in items.items():
             for name, value in _element_names(section, str(k), v, isrc.at(k)):
-                if value is None:
+                if value is None and section == "connections" and name not in merged[section]:
+                    merged["cut"][name] = isrc.at(k)  # one port of a connector's connection: cut it
+                elif value is None:
                     merged[section].pop(name, None)
                 else:
                     merged[section][name] = (value, isrc.at(k))
@@ -200,7 +202,12 @@ def _element_names(section: str, key: str, value, where: str):
         raise AssemblyError(f"{where}'{key}': several names take one whole port, one element each "
                             f"({'to' if section == 'inputs' else 'from'}: block.port, no [i])")
     field = "to" if section == "inputs" else "from"
-    return [(n, type(value)(value, **{field: f"{ref.strip()}[{i}]"})) for i, n in enumerate(names)]
+    desc = value.get("description", "")
+    if isinstance(desc, list) and len(desc) != len(names):
+        raise AssemblyError(f"{where}'{key}': {len(names)} names but {len(desc)} descriptions")
+    return [(n, dict(value, **{field: f"{ref.strip()}[{i}]"},
+                     **({"description": desc[i]} if isinstance(desc, list) else {})))
+            for i, n in enumerate(names)]
 
 
 def _imports(raw, path: Path) -> list:
@@ -321,8 +328,8 @@ def load_assembly(name: str | Path) -> Diagram:
                 raise AssemblyError(f"{where}{dest}: every source in the list was removed "
                                     f"({', '.join(map(str, src))}); give it another source")
             continue
-        if not compose.connect(d, dest, sources if isinstance(src, list) else sources[0], where):
-            deferred.append((dest, sources if isinstance(src, list) else sources[0], where))
+        if not compose.connect(d, dest, sources if isinstance(src, list) else sources[0], where, m["cut"]):
+            deferred.append((dest, sources if isinstance(src, list) else sources[0], where, m["cut"]))
     while deferred:  # sources that are inputs, read once what feeds them is wired
         left = [c for c in deferred if not compose.connect(d, *c)]
         if len(left) == len(deferred):
@@ -419,6 +426,7 @@ def _drop_inputs_of_removed(bname: str, block, lost: list):
     """The block without the inputs whose source was removed, if its type knows how to drop them
     (``drop_inputs(ports) -> structure``, e.g. WrenchSum drops a term); otherwise a message that names
     the line of the removal and what else to change."""
+    lost = [(n, s, w) for p, s, w in lost for n in (block.connectors.get(p, ()) or [p])]  # a connector: its ports
     ports = [item for item in lost if block.port("input", item[0]) is not None]
     if not ports:
         return block

@@ -52,7 +52,7 @@ def flatten(path: Path) -> dict:
     import_modules(m["imports"])
     out = {"name": m["name"], "description": m["description"], "blocks": {}, "connections": {},
            "inputs": {}, "outputs": {}, "initial": {}, "removed": dict(m["removed"]), "imports": list(m["imports"]),
-           "files": list(m["files"]), "poses": {}, "strict": {}}
+           "files": list(m["files"]), "poses": {}, "strict": {}, "cut": {}}
     interfaces: dict = {}
     _expand(m, "", (Path(path).resolve(),), out, interfaces, top=True)
     return out
@@ -77,8 +77,16 @@ def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top
             continue
         # a modifier '= rho' follows a parameter of *this* assembly: resolved here, before going in
         spec = dict(spec, params=params)
-        cpath = resolve_assembly(tname, spec["type_folder"], f"{twhere}block '{hname}': type ")
-        cpath = cpath.resolve()
+        try:
+            cpath = resolve_assembly(tname, spec["type_folder"], "").resolve()
+        except AssemblyError:
+            from robofish.plugins import block_type
+            try:
+                block_type(str(tname), f"{twhere}block '{hname}': ")
+            except AssemblyError as e:
+                raise AssemblyError(f"{e}; nor is it an assembly to use as a component (a path relative to "
+                                    f"the file, a shipped name or a file in ROBOFISH_PATH)") from None
+            raise
         if cpath in chain:
             loop = " -> ".join(str(p) for p in chain[chain.index(cpath):]) + f" -> {cpath}"
             raise AssemblyError(f"{twhere}component cycle: block '{hname}' (type {tname}) uses an assembly "
@@ -101,6 +109,8 @@ def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top
         consumed.add(d)
         s = [resolve.source(x, where) for x in src] if isinstance(src, list) else resolve.source(src, where)
         out["connections"][d] = (s, where)
+    for key, where in m.get("cut", {}).items():
+        out["cut"][prefix + key] = where
     for key, (raw, where) in m["initial"].items():
         out["initial"][prefix + key] = (raw, where)
     for key, (pose, where) in m.get("init", {}).items():
@@ -292,7 +302,7 @@ def _ports(block, ref, kind: str, where: str, text: str):
     if conn is None or conn[0] != kind:
         names = [p.name for p in (block.inputs if kind == "input" else block.outputs)]
         conns = [n for n in block.connectors if block.connector(n)[0] == kind]
-        raise AssemblyError(f"{where}{text}: {ref.block} ({type(block).__name__}) has no {kind} port or connector "
+        raise AssemblyError(f"{where}{ref.block} ({type(block).__name__}) has no {kind} port "
                             f"'{ref.port}' ({kind}s: {', '.join(names) or 'none'}"
                             + (f"; connectors: {', '.join(conns)}" if conns else "") + ")")
     return ref.port, [p.name for p in conn[1]]
@@ -314,11 +324,12 @@ def _fed_by(d, ref):
     return None
 
 
-def connect(d, dest: str, src, where: str) -> bool:
+def connect(d, dest: str, src, where: str, cut=()) -> bool:
     """Wire ``dest: src`` into diagram ``d``: ports or connectors (matched by port name; an element
     selection on a source connector selects in each of its ports); a list of sources is summed in
     its order by a :class:`Sum` block (the flow rule), ``<block>_<port>_sum``.  An input port as a
-    source reads what feeds it; False when that is not wired yet (call again later)."""
+    source reads what feeds it; False when that is not wired yet (call again later).  ``cut``: the
+    ``block.port`` names a variant disconnected (``hull.V: null``) out of a connector's connection."""
     from robofish.graph import Ref
     from robofish import units
 
@@ -358,6 +369,8 @@ def connect(d, dest: str, src, where: str) -> bool:
         for n in dnames:
             per_port[n].append(Ref(sref.block, n if dconn is not None else sref.port, sref.start, sref.stop))
     for n, refs in per_port.items():
+        if f"{dref.block}.{n}" in cut:
+            continue
         target = Ref(dref.block, n, dref.start, dref.stop)
         if len(refs) == 1:
             d.connect(refs[0], target, where)

@@ -275,6 +275,7 @@ def check(data, spec: Spec, path, error=RobofishError) -> None:
 #: a parameter or initial-state value: a number, "value unit", a binding ("= body.mass"), or a list
 QUANTITY = OneOf(Num(), Str(), List(OneOf(Num(), Str()), min_len=1))
 
+_DESCRIPTION = OneOf(Str(), List(Str()))
 _REPLACEMENT = Map({"type": Str(), "description": Str(), "structure": Map(extra=Any()), "params": Map(extra=QUANTITY)},
                    required=("type",), name="a replacement {type: T, params: {...}}")
 ASSEMBLY = Map({
@@ -290,10 +291,11 @@ ASSEMBLY = Map({
                                                         required=("value",), name="a parameter mapping"))),
     # initial poses of components: {fish2: {Y: 0.3, yaw: 10}} (m, deg, m/s, deg/s)
     "init": Map(extra=OneOf(Num(), Map(extra=Num(), name="a pose mapping {X: m, yaw: deg, ...}"))),
-    "inputs": Map(extra=OneOf(Null(), Map({"to": Str(), "unit": Str(), "description": Str(), "start": Num(),
+    # several names ("P1 P2 P3") take one element each of the port, and a description each if a list
+    "inputs": Map(extra=OneOf(Null(), Map({"to": Str(), "unit": Str(), "description": _DESCRIPTION, "start": Num(),
                                            "min": Num(finite=False), "max": Num(finite=False)},
                                           required=("to",), name="an input mapping"))),
-    "outputs": Map(extra=OneOf(Null(), Map({"from": Str(), "unit": Str(), "description": Str()},
+    "outputs": Map(extra=OneOf(Null(), Map({"from": Str(), "unit": Str(), "description": _DESCRIPTION},
                                            required=("from",), name="an output mapping"))),
     "initial": Map(extra=OneOf(Null(), QUANTITY)),
 }, name="an assembly mapping (name, blocks, connections, inputs, outputs, ...)", noun="section")

@@ -44,6 +44,11 @@ def _write(folder: Path, name: str, text: str) -> Path:
 def test_rewritten_assembly_gives_the_trajectories_of_the_flat_one(name):
     new, old = load_layout(name), load_layout(BEFORE / f"{name}.yaml")
     assert list(new.channels) == list(old.channels) and list(new.diagram.inputs) == list(old.diagram.inputs)
+    for section in ("inputs", "outputs"):  # the same names, units, ranges and descriptions
+        for k, v in getattr(old.diagram, section).items():
+            w = getattr(new.diagram, section)[k]
+            assert (str(w.to if section == "inputs" else w.source), w.unit, w.description) == \
+                (str(v.to if section == "inputs" else v.source), v.unit, v.description), k
     assert not any(type(b).__name__ == "WrenchSum" for b in new.blocks.values())
     a, b = _run(new), _run(old)
     assert np.abs(b["X"]).max() > 1e-4          # it swam

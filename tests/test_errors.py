@@ -61,7 +61,7 @@ def test_unknown_key_names_the_line_and_the_keys_allowed(tmp_path, old):
     p.write_text(f"extends: {ROOT / 'assemblies' / 'robofish.yaml'}\nblocks:\n  hull:\n"
                  "    params: {C_D: 0.7}\n    parms: {rho: 1000}\n")
     err = error_of(["simulate", p, "--out", old["csv"], *FAST])
-    assert f"{p}:5: blocks.hull.parms: unknown key 'parms' (keys: description, params, structure, type)" in err
+    assert f"{p}:5: blocks.hull.parms: unknown key 'parms' (keys: description, params, replace, replaceable, structure, type)" in err
 
 
 def test_shipped_prototype_keeps_its_whole_description():

@@ -49,13 +49,15 @@ def test_a_removed_block_takes_its_sum_terms_with_it(tmp_path):
           fin1: null
           hydro1: null
         """)
-    L = load_layout(v)
-    assert L.blocks["sum"].structure["terms"] == ["fin2", "fin3", "hull", "weight"]
+    L = load_layout(v)  # the body's wrench is a list of sources (issue 19): the removed one leaves it
+    assert L.blocks["body_M_sum"].structure["n"] == 4
+    assert [c.source.block for c in L.diagram.connections if c.dest.block == "body_M_sum"] == \
+        ["hydro2", "hydro3", "hull", "weight"]
     assert "zeta1" in L.channels and "P1" in L.diagram.inputs  # the CPG keeps three oscillators; the fin is gone
     sim = Simulator(L, backend="numpy")
     sim.set_inputs(f=1.0, P2=30.0)
     sim.advance_to(0.5)  # the right pectoral alone pushes with a moment, nothing is left unconnected
-    assert abs(sim.output("sum.M")[0]).max() > 0
+    assert abs(sim.output("body_M_sum.y")[0]).max() > 0
 
 
 def test_a_removal_that_leaves_an_input_open_points_at_the_null_line(tmp_path, capsys):
@@ -88,7 +90,7 @@ def test_params_sources_values_and_the_graph_table(capsys):
     rows = {r["name"]: r for r in json.loads(io.out)}
     assert rows["hydro3.S"]["value"] == pytest.approx(0.006) and rows["hydro3.S"]["source"] == "--set hydro3.S=60 cm^2"
     shipped = load_layout("robofish").diagram.source
-    line = open(shipped).read().splitlines().index("      C_D: 0.672") + 1
+    line = next(i for i, t in enumerate(open(shipped).read().splitlines(), 1) if "C_D: 0.672" in t)
     assert rows["hull.C_D"]["source"] == f"{shipped}:{line}" and rows["hull.C_D"]["min"] == 0
     assert rows["hydro3.delta"]["source"] == "default" and rows["hydro3.delta"]["value"] == pytest.approx(1e-3)
     rc, io = cli(capsys, "graph", "robofish")

@@ -100,8 +100,11 @@ def test_params_lists_the_user_block_with_its_source(outside):
     rows = {p["name"]: p for p in json.loads(r.stdout)}
     assert rows["current.force"]["value"] == pytest.approx([0, 0.05, 0]) and rows["current.force"]["unit"] == "N"
     assert rows["current.force"]["source"] == f"{outside / 'current.yaml'}:10"
-    assert rows["hull.strike_model"]["source"].endswith("current.yaml:14")
-    assert rows["body.mass"]["source"].endswith("assemblies/robofish.yaml:56")
+    def line(path, text):
+        return next(i for i, t in enumerate(Path(path).read_text().splitlines(), 1) if text in t)
+    assert rows["hull.strike_model"]["source"].endswith(f"current.yaml:{line(outside / 'current.yaml', 'strike_model')}")
+    shipped = REPO / "assemblies" / "robofish.yaml"
+    assert rows["body.mass"]["source"].endswith(f"assemblies/robofish.yaml:{line(shipped, 'mass: [2.517 kg')}")
 
 
 @pytest.mark.fmu
