@@ -6,9 +6,9 @@ blocks:
   fin1: {type: PectoralFin, params: {side: -1, a: 0.06 m, b: 0.05 m, c: 0.0 m, r_x: 0.03 m, r_y: 0.05 m, z_sign: -1}}
   fin2: {type: PectoralFin, params: {side: 1, a: 0.06 m, b: 0.05 m, c: 0.0 m, r_x: 0.03 m, r_y: 0.05 m, z_sign: -1}}
   fin3: {type: CaudalFin, params: {a: 0.10 m, b: 0.0 m, c: 0.0 m, r_c: 0.14 m}}
-  hydro1: {type: FinHydrodynamics, params: {rho: 1000 kg/m^3, S: 0.0056 m^2, c_L1: 0.5, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
-  hydro2: {type: FinHydrodynamics, params: {rho: 1000 kg/m^3, S: 0.0056 m^2, c_L1: 0.5, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
-  hydro3: {type: FinHydrodynamics, params: {rho: 1000 kg/m^3, S: 0.00875 m^2, c_L1: 0.8, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
+  hydro1: {type: FinHydrodynamics, replaceable: true, params: {rho: 1000 kg/m^3, S: 0.0056 m^2, c_L1: 0.5, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
+  hydro2: {type: FinHydrodynamics, replaceable: true, params: {rho: 1000 kg/m^3, S: 0.0056 m^2, c_L1: 0.5, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
+  hydro3: {type: FinHydrodynamics, replaceable: true, params: {rho: 1000 kg/m^3, S: 0.00875 m^2, c_L1: 0.8, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
   hull: {type: BodyHydrodynamics, params: {rho: 1000 kg/m^3, C_D: 0.672, A: [0.030 m^2, 0.050 m^2, 0.050 m^2], C_w: [0.015 N*m*s, 0.010 N*m*s, 0.020 N*m*s],
     C_v: [0.025 m, 0.050 m, 0.050 m], strike_model: 1, eps: 0.01 m/s}}  # eqs. 14-16; strike_model 0 off, 1 canonical, 2 literal
   weight: {type: GravityBuoyancy, params: {m: 3.093 kg, g: 9.8 m/s^2, r_b: [0 m, 0 m, -0.005 m], buoyancy: 1.0}}  # eqs. 12-13

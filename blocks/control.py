@@ -130,6 +130,21 @@ def _unwrapped(a):
 
 
 @register
+class Pursuit(Block):
+    """Pure pursuit: the heading set-point that points from one's own planar position towards a
+    target's, ψ_ref = atan2(Y_t − Y, X_t − X) (inertial frame, yaw positive from X towards Y)."""
+
+    summary = "Pursuit: heading set-point towards another's position (a follower of a leader)"
+    inputs = (Port("target", 2, "m", "target's inertial X, Y (e.g. the leader's body.position[0:2])"),
+              Port("own", 2, "m", "own inertial X, Y"))
+    outputs = (Port("yaw_ref", 1, "rad", "heading from own position towards the target"),)
+
+    @staticmethod
+    def output(t, x, u, p, y):
+        y.yaw_ref[0] = np.arctan2(u.target[1] - u.own[1], u.target[0] - u.own[0])
+
+
+@register
 class DepthHold(PIDController):
     """Depth autopilot through the pectoral offsets: connect ``offset`` to both O1 and O2 (the
     pectorals must flap, f > 0 and P1 = P2 > 0, for the offset to act)."""

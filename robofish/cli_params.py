@@ -18,8 +18,12 @@ def add_arguments(p):
 
 def parameter_table(layout) -> list[dict]:
     """One record per parameter, in block order: name, block type, value (list), unit, bounds,
-    description, source ("file:line", "file:line (= body.mass)", "--set ...", or "default")."""
+    description, source ("file:line", "file:line (= body.mass)", "--set ...", or "default") and
+    drives: the parameters bound to it (a component parameter's ``rho`` -> ``fish1.hull.rho``, ...)."""
     d = layout.diagram
+    drives: dict = {}
+    for (bname, pname), (ref, _) in d.bindings.items():
+        drives.setdefault(f"{ref.block}.{ref.port}", []).append(f"{bname}.{pname}")
     par = layout.default_params()
     rows = []
     for bname, b in d.blocks.items():
@@ -32,6 +36,7 @@ def parameter_table(layout) -> list[dict]:
                 "unit": decl.unit, "min": decl.bounds[0], "max": decl.bounds[1],
                 "description": decl.description,
                 "source": d.where.get(f"{bname}.{decl.name}", "default").rstrip(": ") or "default",
+                "drives": drives.get(f"{bname}.{decl.name}", []),
             })
     return rows
 
@@ -47,7 +52,8 @@ def format_table(rows) -> str:
         hi = "inf" if r["max"] is None else f"{r['max']:g}"
         return f"[{lo}, {hi}]"
 
-    cells = [(r["name"], fmt(r["value"]), r["unit"], bounds(r), r["source"], r["description"]) for r in rows]
+    cells = [(r["name"], fmt(r["value"]), r["unit"], bounds(r), r["source"],
+              r["description"] + (f" (drives {', '.join(r['drives'])})" if r.get("drives") else "")) for r in rows]
     head = ("parameter", "value", "unit", "bounds", "set at", "description")
     widths = [max(len(c[i]) for c in cells + [head]) for i in range(5)]
     lines = []

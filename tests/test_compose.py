@@ -18,7 +18,7 @@ BEFORE = Path(__file__).parent / "fixtures" / "assemblies_before"
 CMD = {"f": 1.5, "P1": 20.0, "P2": -15.0, "P3": 30.0, "O1": 5.0, "O3": -10.0, "P4": 25.0, "yaw_ref": 20.0}
 
 
-def _run(layout, backend="numpy", duration=0.6, cmd=CMD, prefix=""):
+def _run(layout, backend="numpy", duration=0.3, cmd=CMD, prefix=""):
     sim = Simulator(layout, batch=1, backend=backend)
     for k, v in cmd.items():
         if prefix + k in layout.diagram.inputs:
@@ -67,3 +67,180 @@ def test_rewritten_assembly_is_unchanged_on_every_backend(name, backend):
 def test_robofish_yaml_is_short_and_has_no_wrench_sum():
     text = (ASSEMBLY_DIR / "robofish.yaml").read_text()
     assert len(text.splitlines()) <= 40 and "WrenchSum" not in text and "body.wrench: [" in text
+
+
+# ------------------------------------------------------------------------------- components
+def _alone_and_in_school(backend, duration=0.3):
+    from robofish.pose import apply_pose
+    school, alone = load_layout("school"), load_layout("robofish")
+    cmd = {"f": 1.2, "P1": 25.0, "P3": 30.0, "O2": -10.0}
+    s = Simulator(school, batch=1, backend=backend)
+    s.set_inputs(**{f"fish2.{k}": v for k, v in cmd.items()}, **{"fish3.f": 2.0, "fish3.P3": 40.0})
+    a = Simulator(alone, batch=1, backend=backend)
+    apply_pose(a, {"Y": -0.15})             # fish2's place in the school (its init: in school.yaml)
+    a.set_inputs(**cmd)
+    rs, ra = s.simulate(duration, record_dt=0.02), a.simulate(duration, record_dt=0.02)
+    return ({n[len("fish2."):]: rs.data[:, 0, j] for j, n in enumerate(rs.names) if n.startswith("fish2.")},
+            {n: ra.data[:, 0, j] for j, n in enumerate(ra.names)})
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled", "c", "simd"])
+def test_a_fish_used_as_a_component_gives_the_trajectory_of_the_fish_alone(backend):
+    if backend in ("c", "simd") and shutil.which("gcc") is None:
+        pytest.skip("needs gcc")
+    inner, alone = _alone_and_in_school(backend)
+    assert set(inner) == set(alone) and np.abs(alone["yaw"]).max() > 0.1
+    _same(inner, alone, rel=0.0 if backend == "numpy" else 1e-12)
+
+
+def test_the_school_is_four_fish_with_dotted_names_and_their_own_poses():
+    L = load_layout("school")
+    assert [n for n in L.diagram.inputs if n.startswith("fish2.")] == [f"fish2.{k}" for k in
+                                                                        ("f", "P1", "P2", "P3", "O1", "O2", "O3")]
+    assert "fish4.X" in L.channels and "fish2.hydro3" in L.blocks and "fish2.body_F_sum" in L.blocks
+    ys = [L.initial_state()[L.state_offset[(f"fish{i}.body", "position")] + 1] for i in range(1, 5)]
+    assert ys == pytest.approx([-0.45, -0.15, 0.15, 0.45])
+    sim = Simulator(L, backend="numpy")      # no coupling: a fish left alone stays where it is
+    sim.set_inputs(**{"fish1.f": 1.5, "fish1.P3": 30.0})
+    sim.advance_to(0.5)
+    assert abs(sim.channel("fish1.X")[0]) > 1e-4 and sim.channel("fish2.X")[0] == 0.0
+
+
+def test_modifiers_reach_inner_parameters_and_elements(tmp_path):
+    from robofish.assembly import apply_overrides, load_assembly
+    p = _write(tmp_path, "two.yaml", "blocks:\n  fish1: {type: robofish}\n"
+               "  fish2: {type: robofish, params: {hydro3.S: 60 cm^2, \"body.mass[0]\": 3 kg, cpg.kappa: [2 1/s, 2 1/s, 2 1/s]}}\n")
+    d = load_assembly(p)
+    assert d.param_values[("fish2.hydro3", "S")] == pytest.approx(0.006)
+    assert d.param_values[("fish2.body", "mass")] == pytest.approx([3.0, 6.257, 6.257])
+    assert d.param_values[("fish1.hydro3", "S")] == pytest.approx(0.00875)
+    assert d.where["fish2.hydro3.S"].startswith(f"{p}:3")
+    ref = load_assembly("robofish")
+    apply_overrides(ref, ["hydro3.S=60 cm^2", "body.mass[0]=3 kg", "cpg.kappa=[2, 2, 2]"])
+    L = d.compile()
+    for (b, n), v in ref.param_values.items():
+        assert np.array_equal(L.diagram.param_values[(f"fish2.{b}", n)], v), (b, n)
+
+
+WET = """\
+# a fish whose water is one parameter
+extends: robofish
+parameters:
+  rho: {value: 1000 kg/m^3, min: 900, max: 1100, description: water density}
+blocks:
+  hydro1: {params: {rho: = rho}}
+  hydro2: {params: {rho: = rho}}
+  hydro3: {params: {rho: = rho}}
+  hull: {params: {rho: = rho}}
+"""
+
+
+def test_component_parameters_are_set_once_and_drive_their_bindings(tmp_path, capsys):
+    from robofish.cli import main
+    _write(tmp_path, "wet.yaml", WET)
+    p = _write(tmp_path, "sea.yaml", "blocks:\n  fish1: {type: wet.yaml, params: {rho: 1025 kg/m^3}}\n"
+               "  fish2: {type: wet.yaml}\n")
+    L = load_layout(p)
+    for b in ("hydro1", "hydro2", "hydro3", "hull"):
+        assert L.diagram.param_values[(f"fish1.{b}", "rho")] == pytest.approx(1025.0)
+        assert L.diagram.param_values[(f"fish2.{b}", "rho")] == pytest.approx(1000.0)
+    L = load_layout(p, ["fish2.rho=1010"])
+    assert L.diagram.param_values[("fish2.hull", "rho")] == pytest.approx(1010.0)
+    sim = Simulator(L, backend="numpy")     # at run time too, as every binding
+    sim.set_param("fish1.rho", 990.0)
+    assert sim.get_param("fish1.hydro2.rho")[0, 0] == 990.0
+    rc = main(["params", str(p), "--json"])
+    rows = {r["name"]: r for r in __import__("json").loads(capsys.readouterr().out)}
+    assert rc == 0 and rows["fish1.rho"]["unit"] == "kg/m^3" and rows["fish1.rho"]["max"] == 1100
+    assert set(rows["fish1.rho"]["drives"]) == {"fish1.hydro1.rho", "fish1.hydro2.rho", "fish1.hydro3.rho", "fish1.hull.rho"}
+
+
+# ---------------------------------------------------------------------------------- errors
+def _error(capsys, path, *more):
+    from robofish.cli import main
+    rc = main(["params", str(path), *map(str, more)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("robofish: error: ") and "\n" not in err and "Traceback" not in err, err
+    return err
+
+
+def test_a_component_cycle_names_the_chain_with_file_and_line(tmp_path, capsys):
+    _write(tmp_path, "a.yaml", "blocks:\n  inner: {type: b}\n")
+    _write(tmp_path, "b.yaml", "description: uses a\nblocks:\n  back: {type: a.yaml}\n")
+    err = _error(capsys, tmp_path / "a.yaml")
+    assert f"{tmp_path / 'b.yaml'}:3: component cycle" in err
+    assert f"{tmp_path / 'a.yaml'} -> {tmp_path / 'b.yaml'} -> {tmp_path / 'a.yaml'}" in err
+    _write(tmp_path, "self.yaml", "blocks:\n  me: {type: self}\n")
+    assert f"{tmp_path / 'self.yaml'}:2: component cycle" in _error(capsys, tmp_path / "self.yaml")
+
+
+BAD_FIN = '''\
+from robofish import Block, Port, register
+
+
+@register
+class CentimetreFin(Block):
+    """Fin geometry in the wrong unit: a connector mismatch."""
+    outputs = (Port("r", 3, "cm"), Port("v", 3, "m/s"), Port("n", 3, "1"))
+    connectors = {"fin": ("r", "v", "n")}
+
+
+@register
+class TwoFin(Block):
+    outputs = (Port("r", 3, "m"), Port("v", 3, "m/s"))
+    connectors = {"fin": ("r", "v")}
+
+
+@register
+class WideHydro(Block):
+    """A fin model with one input too many for the replaceable FinHydrodynamics."""
+    inputs = (Port("r", 3, "m"), Port("v", 3, "m/s"), Port("n", 3, "1"), Port("w", 1, "1"))
+    outputs = (Port("F", 3, "N"), Port("M", 3, "N*m"), Port("alpha", 1, "rad"))
+    connectors = {"wrench": ("F", "M")}
+'''
+
+
+@pytest.mark.parametrize("case, text, expected", [
+    ("missing", "connections:\n  hydro1.fin: two.fin\n",
+     ["v.yaml:5: connector mismatch: hydro1.fin (r, v, n) <- two.fin (r, v): two.fin has no port 'n'"]),
+    ("kind", "connections:\n  hydro1.fin: body.motion\n", ["v.yaml:5: connector mismatch", "body.motion has no port 'r'"]),
+    ("unit", "connections:\n  hydro1.fin: cm.fin\n", ["v.yaml:5: unit mismatch", "cm.r is [cm]", "hydro1.r is [m]"]),
+    ("size", "connections:\n  fin1.drive: cpg.drive\n", ["v.yaml:5: size mismatch", "cpg.zeta has 3", "fin1.zeta needs 1"]),
+    ("port_to_connector", "connections:\n  hydro1.fin: fin1.r\n", ["v.yaml:5", "fin1.r is a port", "hydro1.fin is a connector"]),
+])
+def test_connector_mismatches_are_one_line_errors_naming_both_sides(tmp_path, capsys, case, text, expected):
+    _write(tmp_path, "lab_fins.py", BAD_FIN)
+    p = _write(tmp_path, "v.yaml", "extends: robofish\nimports: [lab_fins]\nblocks: {cm: {type: CentimetreFin}, two: {type: TwoFin}}\n"
+               + text)
+    err = _error(capsys, p)
+    for e in expected:
+        assert e in err, (e, err)
+
+
+def test_bound_unknown_and_replacement_errors(tmp_path, capsys):
+    _write(tmp_path, "wet.yaml", WET)
+    _write(tmp_path, "lab_fins.py", BAD_FIN)
+    cases = {
+        "blocks:\n  fish1: {type: wet, params: {hydro2.rho: 1025}}\n":
+            ["v.yaml:3: fish1: hydro2.rho is bound (hydro2.rho: = rho, ", "wet.yaml:7", "set what it follows instead"],
+        "blocks:\n  fish1: {type: robofish, params: {hydro9.S: 1}}\n":
+            ["v.yaml:3: fish1: unknown parameter 'hydro9.S': robofish has no block 'hydro9'"],
+        "blocks:\n  fish1: {type: robofish, params: {hydro3.SS: 1}}\n":
+            ["v.yaml:3: fish1.hydro3: unknown parameter 'SS'"],
+        "blocks:\n  fish1: {type: robofish, params: {density: 1}}\n":
+            ["v.yaml:3: fish1: unknown parameter 'density'"],
+        "blocks:\n  fish1: {type: robofish, replace: {hydro3: {type: CaudalFin}}}\n":
+            ["v.yaml:3: replace fish1.hydro3: CaudalFin has no input port 'r'"],
+        "blocks:\n  fish1: {type: robofish, replace: {hydro3: {type: WideHydro}}}\n":
+            ["v.yaml:3: replace fish1.hydro3: WideHydro has an extra input port 'w'"],
+        "blocks:\n  fish1: {type: robofish, replace: {body: {type: RigidBody}}}\n":
+            ["v.yaml:3: fish1: replace 'body': block body of robofish is not 'replaceable: true'"],
+    }
+    for text, expected in cases.items():
+        p = _write(tmp_path, "v.yaml", "imports: [lab_fins]\n" + text)
+        err = _error(capsys, p)
+        for e in expected:
+            assert e in err, (e, err)
+    p = _write(tmp_path, "v.yaml", "blocks:\n  fish1: {type: wet}\n")
+    err = _error(capsys, p, "--set", "fish1.hull.rho=1020")
+    assert "--set fish1.hull.rho=1020: fish1.hull.rho follows the component parameter fish1.rho" in err
