@@ -170,9 +170,12 @@ def _apply_init(sim, init: dict) -> None:
     if not isinstance(init, dict):
         raise RobofishError(f"init= takes a dict (pose keys {', '.join(POSE_KEYS)} or block.state), "
                             f"got {type(init).__name__}")
-    apply_pose(sim, {k: float(v) for k, v in init.items() if "." not in k})
+    def pose(k):  # "Y", or "fish2.Y" for one fish of several (the last segment names the key)
+        return k.rpartition(".")[2] in POSE_KEYS
+
+    apply_pose(sim, {k: float(v) for k, v in init.items() if pose(k)})
     for k, v in init.items():
-        if "." in k:
+        if not pose(k):
             sim.set_initial(k, v)
 
 

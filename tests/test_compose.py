@@ -244,3 +244,42 @@ def test_bound_unknown_and_replacement_errors(tmp_path, capsys):
     p = _write(tmp_path, "v.yaml", "blocks:\n  fish1: {type: wet}\n")
     err = _error(capsys, p, "--set", "fish1.hull.rho=1020")
     assert "--set fish1.hull.rho=1020: fish1.hull.rho follows the component parameter fish1.rho" in err
+
+
+# ---------------------------------------------------------------------------- several fish
+def test_a_school_runs_from_the_cli_with_prefixed_commands_poses_and_columns(tmp_path, capsys):
+    from robofish.cli import main
+    from robofish.io import read_csv
+    out = tmp_path / "school.csv"
+    rc = main(["simulate", "school", "--cmd", "fish1.f=1.5", "fish1.P3=30", "fish2.P3=20", "--init", "fish2.Y=0.3",
+               "fish2.yaw=10", "--duration", "0.2", "--backend", "numpy", "--out", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    cols = read_csv(out)
+    assert {"fish1.X", "fish2.yaw", "fish4.zeta3"} <= set(cols) and "X" not in cols
+    assert cols["fish2.Y"][0] == pytest.approx(0.3) and cols["fish2.yaw"][0] == pytest.approx(10.0)
+    assert cols["fish3.Y"][0] == pytest.approx(0.15)          # the others keep school.yaml's init:
+    assert abs(cols["fish1.X"][-1]) > 1e-5 and cols["fish4.X"][-1] == 0.0   # only fish1 beats its tail
+    rc = main(["simulate", "school", "--init", "Y=1", "--duration", "0.1", "--out", str(out), "--backend", "numpy"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "found 4 (fish1.body, fish2.body, fish3.body, fish4.body)" in err and "fish2.Y" in err
+
+
+def test_a_school_runs_from_the_api():
+    import robofish
+    run = robofish.load("school").simulate(0.1, cmd={"fish3.f": 2.0, "fish3.P3": 30.0}, init={"fish4.X": 0.5},
+                                           backend="numpy")
+    assert run["fish4.X"][0] == pytest.approx(0.5) and abs(run["fish3.zeta3"]).max() > 0.5
+    assert np.all(run["fish1.zeta3"] == 0.0)
+
+
+@pytest.mark.slow
+def test_the_follower_turns_after_the_leader():
+    L = load_layout("leader-follower")
+    assert "fish2.yaw_ref" not in L.diagram.inputs and "fish2.f" in L.diagram.inputs  # the set-point is wired
+    sim = Simulator(L, backend="numpy")
+    sim.set_inputs(**{"fish1.f": 1.0, "fish1.P3": 20.0, "fish1.O3": 10.0})
+    res = sim.simulate(6.0, record_dt=0.5)
+    r = {n: res.data[:, 0, j] for j, n in enumerate(res.names)}
+    bearing = np.degrees(np.arctan2(r["fish1.Y"] - r["fish2.Y"], r["fish1.X"] - r["fish2.X"]))
+    assert bearing[0] == pytest.approx(26.57, abs=0.01)       # fish1 at (0, 0.5), fish2 at (-1, 0)
+    assert r["fish2.yaw"][-1] > 15 and abs(r["fish2.yaw"][-1] - bearing[-1]) < 8
