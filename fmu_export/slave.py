@@ -284,6 +284,7 @@ class FmiFace(FishModel):
         calculated (no start), bounds on every type, a variable communication step, and the true
         ModelStructure (output dependencies and initial unknowns from the feedthrough graph)."""
         root.find("CoSimulation").set("canHandleVariableCommunicationStepSize", "true")
+        root.set("variableNamingConvention", "structured")  # fish2.X, fish2.hydro3.S, body.mass[0]
         specs = {v.name: v for v in self.fish_specs}
         variables = root.find("ModelVariables")
         for el in variables:

@@ -53,8 +53,11 @@ def draw(layout, path):
     for name, si in layout.diagram.inputs.items():
         g.add_node(f"[{name}]", layer=0)
         g.add_edge(f"[{name}]", si.to.block)
-    pos = nx.multipartite_layout(g, subset_key="layer")
-    fig, ax = plt.subplots(figsize=(14, 7))
+    clusters = component_clusters(layout, g.nodes)
+    pos = clustered_positions(g, clusters) if len(clusters) > 1 else nx.multipartite_layout(g, subset_key="layer")
+    fig, ax = plt.subplots(figsize=(14, 7 if len(clusters) <= 1 else 3.5 * len(clusters)))
+    if len(clusters) > 1:
+        _draw_clusters(ax, pos, clusters)
     blocks = [n for n in g.nodes if n in layout.blocks]
     nx.draw_networkx_nodes(g, pos, ax=ax, nodelist=blocks, node_color="#cde", node_size=1800)
     nx.draw_networkx_nodes(g, pos, ax=ax, nodelist=[n for n in g.nodes if n not in layout.blocks],
@@ -67,3 +70,42 @@ def draw(layout, path):
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
+
+
+# ----------------------------------------------------------------- components drawn as clusters
+def component_clusters(layout, nodes) -> dict:
+    """Nodes by the component they belong to (the first segment of a dotted name: ``fish2.body`` and
+    the input ``[fish2.f]`` are ``fish2``); blocks of the top level under ""."""
+    heads = {n.split(".")[0] for n in layout.blocks if "." in n}
+    out: dict = {}
+    for n in nodes:
+        name = n.strip("[]")
+        if n.startswith("["):  # a system input: the component of the block it feeds
+            name = layout.diagram.inputs[name].to.block
+        head = name.split(".")[0]
+        out.setdefault(head if head in heads else "", []).append(n)
+    return out
+
+
+def clustered_positions(g, clusters: dict) -> dict:
+    """Each component laid out in layers on its own, the components stacked in bands."""
+    import networkx as nx
+
+    pos = {}
+    for i, (_, nodes) in enumerate(sorted(clusters.items())):
+        sub = nx.multipartite_layout(g.subgraph(nodes), subset_key="layer") if len(nodes) > 1 else {nodes[0]: (0.0, 0.0)}
+        for n, (x, y) in sub.items():
+            pos[n] = (x, y - 2.5 * i)
+    return pos
+
+
+def _draw_clusters(ax, pos, clusters: dict) -> None:
+    from matplotlib.patches import FancyBboxPatch
+
+    for name, nodes in clusters.items():
+        xs, ys = [pos[n][0] for n in nodes], [pos[n][1] for n in nodes]
+        pad = 0.12
+        ax.add_patch(FancyBboxPatch((min(xs) - pad, min(ys) - pad), max(xs) - min(xs) + 2 * pad,
+                                    max(ys) - min(ys) + 2 * pad, boxstyle="round,pad=0.02", fc="#f4f4f4",
+                                    ec="#999", zorder=0))
+        ax.text(min(xs) - pad, max(ys) + pad + 0.03, name or "(top level)", fontsize=10, weight="bold")

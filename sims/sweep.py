@@ -175,7 +175,9 @@ def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.
         spans.append((len(members), len(members) + len(ms)))
         members.extend(ms)
     n = len(members)
-    res = run_batch(assembly, members, duration, record_dt=record_dt, channels=CHANNELS,
+    prefixes = sorted({m.rpartition(".")[0] for p in parts for m in p.metrics})  # "" or fish2, fish1, ...
+    channels = [f"{q}.{c}" if q else c for q in prefixes for c in CHANNELS]
+    res = run_batch(assembly, members, duration, record_dt=record_dt, channels=channels,
                     overrides=tuple(overrides), progress=progress, chunk_size=max(16, math.ceil(n / 20)),
                     scheduler=scheduler, backend=backend)
     failed = {f.member for f in res.failures}
@@ -191,12 +193,27 @@ def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.
             if i in failed:
                 table["failed"][j] = 1
                 continue
-            cols = res.member(i)
-            f = members[i].get("f", 0.0)
-            s = summarize(cols, f, p.metrics)
+            s = _summarize(res.member(i), members[i], p.metrics)
             for m in p.metrics + ["t_steady"]:
                 table[m][j] = s[m]
         out.append(PartResult(p, rows, table))
+    return out
+
+
+def _summarize(cols: dict, member: dict, metrics: list) -> dict:
+    """The metrics of one member; ``fish2.Vx`` is the metric Vx of component fish2's channels
+    (``fish2.X``, ...) and its beat frequency ``fish2.f`` (several fish in one assembly)."""
+    groups: dict = {}
+    for m in metrics:
+        prefix, _, base = m.rpartition(".")
+        groups.setdefault(prefix, []).append(base)
+    out: dict = {}
+    for prefix, names in groups.items():
+        sub = cols if not prefix else {"t": cols["t"], **{k[len(prefix) + 1:]: v for k, v in cols.items()
+                                                          if k.startswith(prefix + ".")}}
+        s = summarize(sub, member.get(f"{prefix}.f" if prefix else "f", 0.0), names)
+        out.setdefault("t_steady", s["t_steady"])
+        out.update({(f"{prefix}.{k}" if prefix else k): v for k, v in s.items() if k != "t_steady"})
     return out
 
 
@@ -294,7 +311,7 @@ def part_figure(prs, metric: str, labels=None, assembly: str | None = None):
     if part.x in vary:
         vary.remove(part.x)
         vary.insert(0, part.x)
-    unit = METRICS[metric][0]
+    unit = METRICS[metric.rpartition(".")[2]][0]
     heat = len(prs) == 1 and len(vary) == 2
     ncol = len(prs) + (1 if heat else 0)
     fig = new_figure((5.2 * ncol, 4.3))
@@ -467,7 +484,7 @@ def run(args) -> int:
         raise SweepError(f"the grid has {total} members (at most {MAX_MEMBERS}); use coarser steps or fewer axes")
     for p in parts:
         for m in p.metrics:
-            if m not in METRICS:
+            if m.rpartition(".")[2] not in METRICS:  # fish2.Vx: the metric of one fish of several
                 raise SweepError(f"--metric: unknown metric '{m}' (metrics: {', '.join(METRICS)})")
     duration = args.duration or DURATION[bool(args.quick)]
     from robofish.validate import run_times

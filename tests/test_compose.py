@@ -283,3 +283,96 @@ def test_the_follower_turns_after_the_leader():
     bearing = np.degrees(np.arctan2(r["fish1.Y"] - r["fish2.Y"], r["fish1.X"] - r["fish2.X"]))
     assert bearing[0] == pytest.approx(26.57, abs=0.01)       # fish1 at (0, 0.5), fish2 at (-1, 0)
     assert r["fish2.yaw"][-1] > 15 and abs(r["fish2.yaw"][-1] - bearing[-1]) < 8
+
+
+# ------------------------------------------------------------- the worked example of docs/blocks.md
+def _doc_components(dest: Path) -> list[str]:
+    """Write every fenced block of docs/blocks.md that starts with '# component file: NAME'."""
+    import re
+    names = []
+    doc = Path(__file__).resolve().parent.parent / "docs" / "blocks.md"
+    for block in re.findall(r"```\w+\n(.*?)```", doc.read_text(), re.S):
+        m = re.match(r"# component file: (\S+)\n", block)
+        if m:
+            (dest / m[1]).write_text(block)
+            names.append(m[1])
+    return names
+
+
+def test_the_users_two_fin_component_and_replacement_work_outside_the_clone(tmp_path):
+    import os
+    assert _doc_components(tmp_path) == ["my_fins.py", "twofin.yaml", "pair.yaml"]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    cmd = [sys.executable, "-m", "robofish.cli", "simulate", "pair.yaml", "--cmd", "a.f=1", "a.P1=30", "a.P2=30",
+           "b.f=1", "b.P1=30", "b.P2=30", "--duration", "1.5", "--out", "pair.csv", "--quiet", "--backend", "numpy"]
+    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    code = ("import json, robofish; m = robofish.load('pair.yaml'); "
+            "run = m.simulate(1.5, cmd={'a.f': 1, 'a.P1': 30, 'a.P2': 30, 'b.f': 1, 'b.P1': 30, 'b.P2': 30}, backend='numpy'); "
+            "rows = {p['name']: p for p in m.params()}; "
+            "print(json.dumps([float(run['a.yaw'][-1]), float(run['b.yaw'][-1]), float(run['a.X'][-1]), "
+            "float(run['b.Y'][0]), rows['b.rho']['value'], sorted(rows['b.rho']['drives']), "
+            "rows['b.hright.S']['value'], rows['a.hright.rho']['value']]))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    import json
+    a_yaw, b_yaw, a_x, b_y0, b_rho, drives, b_S, a_rho = json.loads(r.stdout.strip().splitlines()[-1])
+    from robofish.io import read_csv
+    cols = read_csv(tmp_path / "pair.csv")
+    assert cols["b.yaw"][-1] == pytest.approx(b_yaw, rel=1e-9)        # the CLI and the API agree
+    assert abs(a_yaw) < 1e-9 and abs(a_x) > 1e-4, (a_yaw, a_x)         # symmetric: straight ahead
+    assert abs(b_yaw) > 1e-2 and b_y0 == pytest.approx(0.5), b_yaw     # the drag-only right fin turns b
+    assert b_rho == 1025 and drives == ["b.hleft.rho", "b.hull.rho"] and b_S == pytest.approx(0.006) and a_rho == 1000
+
+
+# ------------------------------------------------------------------------------- downstream
+@pytest.mark.fmu
+@pytest.mark.slow
+def test_native_fmu_of_a_school_uses_structured_names_validates_and_matches_the_fish_alone(tmp_path):
+    if shutil.which("gcc") is None:
+        pytest.skip("needs gcc")
+    import xml.etree.ElementTree as ET
+    import zipfile
+    import fmpy
+    from fmpy.validation import validate_fmu
+    from robofish.fmu_export.native.builder import build_native_fmu
+
+    school = build_native_fmu("school", tmp_path / "School.fmu", fmi=2)
+    alone = build_native_fmu("robofish", tmp_path / "Fish.fmu", fmi=2)
+    assert validate_fmu(str(school)) == []
+    root = ET.fromstring(zipfile.ZipFile(school).read("modelDescription.xml"))
+    names = {v.get("name") for v in root.iter("ScalarVariable")}
+    assert root.get("variableNamingConvention") == "structured"
+    assert {"fish2.X", "fish2.f", "fish2.hydro3.S", "fish4.body.mass[0]"} <= names
+    cmd = {"f": 1.2, "P1": 20.0, "P3": 30.0}
+    kw = dict(stop_time=0.3, output_interval=0.01)
+    a = fmpy.simulate_fmu(str(school), start_values={**{f"fish2.{k}": v for k, v in cmd.items()},
+                                                     "fish2.hydro3.S": 0.006, "fish3.f": 2.0}, **kw,
+                          output=["fish2.X", "fish2.Y", "fish2.yaw", "fish2.Vx", "fish3.X"])
+    b = fmpy.simulate_fmu(str(alone), start_values={**cmd, "hydro3.S": 0.006, "initial.Y": -0.15}, **kw,
+                          output=["X", "Y", "yaw", "Vx"])
+    for n in ("X", "Y", "yaw", "Vx"):
+        assert np.abs(a[f"fish2.{n}"] - b[n]).max() <= 1e-12 * max(np.abs(b[n]).max(), 1e-300), n
+    assert np.abs(b["yaw"]).max() > 0.1
+
+
+def test_graph_draws_a_school_clustered_by_component(tmp_path):
+    from robofish.cli_graph import component_clusters, draw
+    L = load_layout("school")
+    clusters = component_clusters(L, list(L.blocks) + [f"[{n}]" for n in L.diagram.inputs])
+    assert sorted(clusters) == ["fish1", "fish2", "fish3", "fish4"]
+    assert "fish2.body_F_sum" in clusters["fish2"] and "[fish2.P3]" in clusters["fish2"]
+    draw(L, tmp_path / "school.png")
+    assert (tmp_path / "school.png").stat().st_size > 10_000
+
+
+def test_a_sweep_over_an_inner_parameter_of_one_fish(tmp_path, capsys):
+    from robofish.cli import main
+    out = tmp_path / "sweep"
+    rc = main(["sweep", "school", "fish2.hydro3.S=0.004,0.012", "fish2.f=1.5", "fish2.P3=30", "--duration", "0.4",
+               "--backend", "numpy", "--metric", "fish2.Vx", "fish1.Vx", "--out", str(out)])
+    io = capsys.readouterr()
+    assert rc == 0, io.err
+    import csv
+    rows = list(csv.DictReader(open(next(out.glob("*.csv")))))
+    assert {r.get("fish2.hydro3.S") for r in rows} >= {"0.004", "0.012"}, rows[0]
