@@ -9,15 +9,22 @@ from robofish.errors import RobofishError
 POSE_KEYS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz")
 
 
+def with_role(layout, role: str) -> list[str]:
+    """The blocks that declare ``role`` (Block.roles), in diagram order."""
+    return [n for n, b in layout.blocks.items() if role in getattr(b, "roles", ())]
+
+
 def rigid_body_name(layout, prefix: str = "") -> str:
-    """The one block of type RigidBody (inside component ``prefix``, e.g. ``fish2``, if given)."""
-    names = [n for n, b in layout.blocks.items() if type(b).__name__ == "RigidBody"
-             and (not prefix or n.startswith(prefix + "."))]
+    """The (single) block with the role ``body``: the rigid body whose states are the pose (inside
+    component ``prefix``, e.g. ``fish2``, if given)."""
+    names = [n for n in with_role(layout, "body") if not prefix or n.startswith(prefix + ".")]
     if len(names) != 1:
         where = f" in component '{prefix}'" if prefix else ""
         hint = (f" ({', '.join(names)}): prefix the pose keys with the component, e.g. "
-                f"{names[1].rsplit('.', 1)[0]}.Y" if len(names) > 1 and "." in names[1] else "")
-        raise RobofishError(f"expected exactly one RigidBody block{where}, found {len(names)}{hint}")
+                f"{names[1].rsplit('.', 1)[0]}.Y" if len(names) > 1 and "." in names[1]
+                else (f": {', '.join(names)}" if names else ""))
+        raise RobofishError(f"expected exactly one block with the role 'body' (a RigidBody){where}, "
+                            f"found {len(names)}{hint}")
     return names[0]
 
 
