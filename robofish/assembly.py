@@ -16,6 +16,14 @@ Layout of a file (every section optional in a variant)::
       roll: {from: body.euler[0], unit: deg}
     initial:                        # initial states
       body.position: [0 m, 0 m, 0.3 m]
+    parameters:                     # the assembly's own, bound with '= rho' (a component's modifiers set them)
+      rho: {value: 1000 kg/m^3, min: 900, max: 1100}
+    init:                           # initial poses of components (m, deg): {fish2: {Y: 0.3, yaw: 10}}
+
+Connectors (``hydro1.fin: fin1.fin``), lists of sources that add up (``body.wrench: [a.wrench,
+b.wrench]``), several names for the elements of one port (``X Y Z: {from: body.position}``) and
+components (a block ``type`` naming an assembly, with ``params`` modifiers, ``replace`` of
+``replaceable: true`` blocks) are described in :mod:`robofish.compose` and docs/blocks.md.
 
 A parameter may follow another (a binding, as Modelica's ``parameter Real m = body.m``):
 ``imu: {params: {mass: "= body.mass"}}`` or, in block style, ``mass: = body.mass`` (quote it inside
@@ -40,9 +48,6 @@ from robofish.errors import AssemblyError
 from robofish.diagram import Diagram, Ref, SystemInput, SystemOutput
 
 ASSEMBLY_DIR = Path(__file__).resolve().parent.parent / "assemblies"
-_SECTIONS = {"name", "description", "extends", "imports", "blocks", "connections", "inputs", "outputs", "initial",
-             "parameters", "init"}
-_BLOCK_KEYS = {"type", "structure", "params", "description", "replaceable", "replace"}
 
 
 # ------------------------------------------------------------------------- finding assemblies
@@ -113,11 +118,7 @@ def _merge_files(path: Path, seen=()) -> dict:
     path = path.resolve()
     if path in seen:
         raise AssemblyError(f"{path}: 'extends' loops back to itself")
-    raw = _read(path)
-    for key in raw:
-        if key not in _SECTIONS:
-            raise AssemblyError(f"{_Src(path, raw).at(key)}unknown section '{key}' "
-                                f"(sections: {', '.join(sorted(_SECTIONS))})")
+    raw = _read(path)  # the shapes (sections, keys, mappings) are the schema's: checked once, there
     if "extends" in raw:
         base = resolve_assembly(raw["extends"], path.parent, f"{_Src(path, raw).at('extends')}extends: ")
         merged = _merge_files(base, seen + (path,))
@@ -137,8 +138,6 @@ def _merge_files(path: Path, seen=()) -> dict:
         if section not in raw:
             continue
         items = raw[section]
-        if not isinstance(items, dict):
-            raise AssemblyError(f"{src.at(section)}'{section}' must be a mapping")
         isrc = _Src(path, items)
         for k, v in items.items():
             for name, value in _element_names(section, str(k), v, isrc.at(k)):
@@ -150,8 +149,6 @@ def _merge_files(path: Path, seen=()) -> dict:
                     merged[section][name] = (value, isrc.at(k))
     if "blocks" in raw:
         blocks = raw["blocks"]
-        if not isinstance(blocks, dict):
-            raise AssemblyError(f"{src.at('blocks')}'blocks' must be a mapping of name: block")
         bsrc = _Src(path, blocks)
         for name, spec in blocks.items():
             name = str(name)
@@ -160,12 +157,6 @@ def _merge_files(path: Path, seen=()) -> dict:
                 merged["removed"][name] = bsrc.at(name)
                 continue
             merged["removed"].pop(name, None)
-            if not isinstance(spec, dict):
-                raise AssemblyError(f"{bsrc.at(name)}block '{name}' must be a mapping with a 'type'")
-            for k in spec:
-                if k not in _BLOCK_KEYS:
-                    raise AssemblyError(f"{_Src(path, spec).at(k)}block '{name}': unknown key '{k}' "
-                                        f"(keys: {', '.join(sorted(_BLOCK_KEYS))})")
             old = merged["blocks"].get(name)
             ssrc = _Src(path, spec)
             if old is None or ("type" in spec and spec["type"] != old["type"][0]):
@@ -178,8 +169,6 @@ def _merge_files(path: Path, seen=()) -> dict:
             for part in ("structure", "params", "replace"):
                 if part in spec:
                     vals = spec[part]
-                    if not isinstance(vals, dict):
-                        raise AssemblyError(f"{ssrc.at(part)}block '{name}': '{part}' must be a mapping")
                     vsrc = _Src(path, vals)
                     old["folder"] = path.parent if part == "structure" else old["folder"]
                     for k, v in vals.items():
@@ -336,12 +325,7 @@ def load_assembly(name: str | Path) -> Diagram:
             raise AssemblyError(f"{where}{dest}: {src} is an input that no connection feeds (an input used as "
                                 f"a source reads the signal wired to it)")
         deferred = left
-    for iname, (spec, where) in m["inputs"].items():
-        if not isinstance(spec, dict) or "to" not in spec:
-            raise AssemblyError(f"{where}input '{iname}' needs at least 'to: block.port'")
-        unknown = set(spec) - {"to", "unit", "start", "min", "max", "description"}
-        if unknown:
-            raise AssemblyError(f"{where}input '{iname}': unknown key '{sorted(unknown)[0]}'")
+    for iname, (spec, where) in m["inputs"].items():  # shapes and keys: checked by the schema
         ok, ref = alive(spec["to"], where)
         if not ok:
             if ref.block in removed:
@@ -353,8 +337,6 @@ def load_assembly(name: str | Path) -> Diagram:
         if not d.inputs[iname].min <= d.inputs[iname].start <= d.inputs[iname].max:
             raise AssemblyError(f"{where}input '{iname}': start is outside [min, max]")
     for oname, (spec, where) in m["outputs"].items():
-        if not isinstance(spec, dict) or "from" not in spec:
-            raise AssemblyError(f"{where}output '{oname}' needs at least 'from: block.port[i]'")
         ok, ref = alive(spec["from"], where)
         if not ok:
             if ref.block in removed:
