@@ -48,7 +48,9 @@ def run(args) -> int:
     V.finite_values(init, "--init")
     layout = load_layout(args.assembly, args.set)
     check_commands(cmds, layout.diagram.inputs)
-    missing = [c for c in PLOT_CHANNELS if c not in layout.channels] if args.plot else []
+    from robofish.plots import fish_prefixes, plot_school
+    school = fish_prefixes(layout.channels) if args.plot else []   # several fish: overlaid
+    missing = [c for c in PLOT_CHANNELS if c not in layout.channels] if args.plot and not school else []
     if missing:
         raise V.UsageError(f"--plot: assembly {layout.diagram.name} has no output channel '{missing[0]}' to plot")
     schedule = load_schedule(args.schedule, layout.diagram.inputs, args.duration, args.dt) if args.schedule else []
@@ -68,7 +70,11 @@ def run(args) -> int:
     with all_or_nothing():  # the CSV and the plot replace the old ones together, or neither does
         write_csv(args.out, cols)
         if args.plot:
-            plot_run(result, args.plot, layout=layout, assembly=layout.diagram.name, commands=cmds, schedule=schedule)
+            if school:
+                plot_school(result, args.plot, school, f"{layout.diagram.name}: {len(school)} fish")
+            else:
+                plot_run(result, args.plot, layout=layout, assembly=layout.diagram.name, commands=cmds,
+                         schedule=schedule)
     if not args.quiet:
         r = result.member(0)
         n = max(1, len(r["t"]) // 4)

@@ -257,3 +257,37 @@ def plot_run(result, path, title: str = "", *, layout=None, assembly=None, comma
     """Save :func:`run_figure` of member 0 to ``path`` (atomically)."""
     fig = run_figure(result, layout, assembly=assembly, commands=commands, schedule=schedule, title=title or None)
     save_figure(fig, path, dpi=100)
+
+
+# ------------------------------------------------------------------------ several fish (issue 19)
+def fish_prefixes(channels) -> list[str]:
+    """The components that carry a fish's channels (``fish1.X`` ... ``fish1.yaw``): ["fish1", ...]."""
+    names = set(channels)
+    heads = sorted({n.rsplit(".", 1)[0] for n in names if "." in n})
+    return [h for h in heads if all(f"{h}.{c}" in names for c in ("X", "Y", "Z", "yaw", "Vx"))]
+
+
+def plot_school(result, path, prefixes, title: str = "") -> None:
+    """Several fish overlaid: top and side views, heading and forward speed, one colour per fish
+    (each fish feels only itself: there is no hydrodynamic coupling between them)."""
+    cols = result.member(0) if hasattr(result, "member") else dict(result)
+    t = np.asarray(cols["t"])
+    fig = new_figure((12, 8))
+    axes = fig.subplots(2, 2)
+    for p in prefixes:
+        X, Y, Z = cols[f"{p}.X"], cols[f"{p}.Y"], cols[f"{p}.Z"]
+        line, = axes[0, 0].plot(X, Y, label=p)
+        axes[0, 0].plot(X[:1], Y[:1], "o", color=line.get_color())
+        axes[0, 1].plot(X, Z, color=line.get_color(), label=p)
+        axes[1, 0].plot(t, cols[f"{p}.yaw"], color=line.get_color(), label=p)
+        axes[1, 1].plot(t, cols[f"{p}.Vx"], color=line.get_color(), label=p)
+    axes[0, 0].set(xlabel="X [m]", ylabel="Y [m]", title="top view (o: start)")
+    axes[0, 0].set_aspect("equal", adjustable="datalim")
+    axes[0, 1].set(xlabel="X [m]", title="side view")
+    depth_axis(axes[0, 1])
+    axes[1, 0].set(xlabel="t [s]", ylabel="yaw [deg]", title="heading")
+    axes[1, 1].set(xlabel="t [s]", ylabel="Vx [m/s]", title="forward speed (body frame)")
+    for ax in axes.flat:
+        ax.legend(fontsize=7)
+    fig.suptitle(title or f"{len(prefixes)} fish")
+    save_figure(fig, path, dpi=100)

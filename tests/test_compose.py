@@ -252,8 +252,10 @@ def test_a_school_runs_from_the_cli_with_prefixed_commands_poses_and_columns(tmp
     from robofish.io import read_csv
     out = tmp_path / "school.csv"
     rc = main(["simulate", "school", "--cmd", "fish1.f=1.5", "fish1.P3=30", "fish2.P3=20", "--init", "fish2.Y=0.3",
-               "fish2.yaw=10", "--duration", "0.2", "--backend", "numpy", "--out", str(out), "--quiet"])
+               "fish2.yaw=10", "--duration", "0.2", "--backend", "numpy", "--out", str(out), "--quiet",
+               "--plot", str(tmp_path / "school.png")])
     assert rc == 0, capsys.readouterr().err
+    assert (tmp_path / "school.png").stat().st_size > 10_000     # the fish overlaid in one figure
     cols = read_csv(out)
     assert {"fish1.X", "fish2.yaw", "fish4.zeta3"} <= set(cols) and "X" not in cols
     assert cols["fish2.Y"][0] == pytest.approx(0.3) and cols["fish2.yaw"][0] == pytest.approx(10.0)
