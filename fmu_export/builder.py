@@ -109,6 +109,9 @@ def write_assembly(path: Path, dest: Path, pkg: str) -> str:
                       upper.read_text(), count=1, flags=re.M)
         (dest / names[upper]).write_text(text)
     (dest / names[diagram.files[0]]).write_text(diagram.files[0].read_text())
+    for f in getattr(diagram, "component_files", ()):  # components (type: robofish) resolve beside the top file
+        if not (dest / f.name).exists():
+            (dest / f.name).write_text(f.read_text())
     for module, folder, _ in diagram.imports:
         local = local_module(module, folder)
         for src in ([local] if local is not None and local.is_file() else

@@ -256,6 +256,7 @@ def load_assembly(name: str | Path) -> Diagram:
     m = compose.flatten(path)
     d = Diagram(name=m["name"][0], source=str(path))
     d.files = list(m["files"])
+    d.component_files = list(m["component_files"])  # the assemblies its components are made of
     d.imports = list(m["imports"])
     removed = m["removed"]
     lost = _inputs_losing_their_source(m)

@@ -52,7 +52,7 @@ def flatten(path: Path) -> dict:
     import_modules(m["imports"])
     out = {"name": m["name"], "description": m["description"], "blocks": {}, "connections": {},
            "inputs": {}, "outputs": {}, "initial": {}, "removed": dict(m["removed"]), "imports": list(m["imports"]),
-           "files": list(m["files"]), "poses": {}, "strict": {}, "cut": {}}
+           "files": list(m["files"]), "component_files": [], "poses": {}, "strict": {}, "cut": {}}
     interfaces: dict = {}
     _expand(m, "", (Path(path).resolve(),), out, interfaces, top=True)
     return out
@@ -94,7 +94,8 @@ def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top
         inner = _merge_files(cpath)
         import_modules(inner["imports"])
         out["imports"] += inner["imports"]
-        out["files"] += [f for f in inner["files"] if f not in out["files"]]
+        # the extends chain of the top file stays d.files (base first, the top last); components apart
+        out["component_files"] += [f for f in inner["files"] if f not in out["component_files"]]
         if spec["structure"]:
             k, (_, w) = next(iter(spec["structure"].items()))
             raise AssemblyError(f"{w}block '{hname}': a component ({tname}) takes 'params' and 'replace', not 'structure'")

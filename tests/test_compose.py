@@ -378,3 +378,22 @@ def test_a_sweep_over_an_inner_parameter_of_one_fish(tmp_path, capsys):
     import csv
     rows = list(csv.DictReader(open(next(out.glob("*.csv")))))
     assert {r.get("fish2.hydro3.S") for r in rows} >= {"0.004", "0.012"}, rows[0]
+
+
+@pytest.mark.fmu
+@pytest.mark.slow
+def test_python_fmu_of_a_school_carries_its_components_and_validates(tmp_path):
+    import xml.etree.ElementTree as ET
+    import zipfile
+    import fmpy
+    from fmpy.validation import validate_fmu
+    from robofish.cli import main
+
+    fmu = tmp_path / "School.fmu"
+    assert main(["export-fmu", "school", "-o", str(fmu), "--backend", "numpy"]) == 0
+    assert validate_fmu(str(fmu)) == []
+    root = ET.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
+    assert root.get("variableNamingConvention") == "structured"
+    r = fmpy.simulate_fmu(str(fmu), stop_time=0.05, output_interval=0.01,
+                          start_values={"fish2.f": 1.0, "fish2.P3": 20.0}, output=["fish2.zeta3", "fish1.zeta3"])
+    assert abs(r["fish2.zeta3"][-1]) > 0.1 and np.all(r["fish1.zeta3"] == 0.0)
