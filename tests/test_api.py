@@ -27,7 +27,7 @@ def test_docs_api_examples_run_as_written(tmp_path, monkeypatch, capsys):
     ns = {}
     for i, code in enumerate(blocks):
         exec(compile(code, f"docs/api.md, python block {i + 1}", "exec"), ns)
-    assert "robofish.Model('robofish', 11 blocks" in capsys.readouterr().out
+    assert "robofish.Model('robofish', 12 blocks" in capsys.readouterr().out
     assert ns["df"].index.name == "t" and ns["df"].attrs["units"]["Vx"] == "m/s"
     assert list(ns["ds"]["P3"].values) == [10, 20, 30]
 
