@@ -32,6 +32,16 @@ def run(args) -> int:
 
 
 def draw(layout, path):
+    """The block diagram (robofish.block_diagram: a layered left-to-right layout, wires named by port)."""
+    from robofish.block_diagram import draw_block_diagram
+
+    if len(component_clusters(layout, layout.blocks)) > 1:  # components: one box per fish
+        return draw_clustered(layout, path)
+    draw_block_diagram(layout, path)
+
+
+def draw_clustered(layout, path):
+    """A diagram made of components: each laid out on its own in a labelled box, stacked."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -161,3 +161,86 @@ def test_scenario_figure_depth_down_and_title(ascent):
     assert panel(fig, "side view").yaxis_inverted()
     title = fig._suptitle.get_text().replace("\n", " ")
     assert title.startswith("robofish (printed)") and "Fig. 9 (a)" in title and "f = 1.5 Hz" in title
+
+
+def test_block_diagram_layout_reads_left_to_right(tmp_path):
+    """graph --draw: inputs in declaration order on the left, layers along the signal flow, every wire
+    named by its ports, only wires through a state drawn as feedback, no two nodes in one slot."""
+    from robofish.block_diagram import layered_positions
+
+    base = load_layout("robofish")
+    order = ["O3", "f", "P2", "O1", "P1", "O2", "P3"]  # a declaration order other than the shipped one
+    si = base.diagram.inputs
+    variant = tmp_path / "reordered.yaml"
+    variant.write_text("extends: " + str(base.diagram.source) + "\ninputs:\n" + "".join(f"  {n}: null\n" for n in si)
+                       + "".join(f"  {n}_: {{to: \"{si[n].to.block}.{si[n].to.port}"
+                                 f"{'' if si[n].to.start is None else f'[{si[n].to.start}]'}\", unit: {si[n].unit}, "
+                                 f"start: {si[n].start}, min: {si[n].min}, max: {si[n].max}}}\n" for n in order))
+    layout = load_layout(variant)
+    assert list(layout.diagram.inputs) == [n + "_" for n in order]
+    pl = layered_positions(layout)
+    inputs_y = [pl.pos[f"[{n}]"][1] for n in layout.diagram.inputs]
+    assert pl.inputs == [f"[{n}]" for n in layout.diagram.inputs] and inputs_y == sorted(inputs_y)
+    assert all(pl.layer[n] == 0 for n in pl.inputs) and all(pl.layer[b] >= 1 for b in layout.blocks)
+    slots = [(round(x), round(y, 6)) for x, y in pl.pos.values()]
+    assert len(slots) == len(set(slots))
+    feedback = {(w.source, w.dest) for w in pl.wires if w.feedback}
+    # the forces into the rigid body (its wrench, a list of sources summed per port): the loop through its state
+    assert feedback == {("body_F_sum", "body"), ("body_M_sum", "body")}
+    for w in pl.wires:
+        if not w.feedback:
+            assert pl.layer[w.dest] > pl.layer[w.source]
+            xs = [x for x, _ in w.path]
+            assert xs == sorted(xs) and len(xs) == pl.layer[w.dest] - pl.layer[w.source] + 1  # a point a layer
+    labels = {(w.source, w.dest): w.labels for w in pl.wires}
+    assert labels[("body", "hull")] == ["V", "omega"] and labels[("[P3_]", "cpg")] == ["P[2]"]
+    assert "zeta[0] → zeta" in labels[("cpg", "fin1")] and "F → u3" in labels[("hull", "body_F_sum")]
+    from robofish.cli_graph import draw
+
+    draw(layout, tmp_path / "g.png")
+    assert (tmp_path / "g.png").stat().st_size > 20_000
+
+
+def test_sweep_heat_map_has_categorical_axes_and_units():
+    """A listed, unevenly spaced axis (tau = 0.1, 0.5, 1) is one cell per value, labelled with it; every
+    axis says its unit, the parameter's from the assembly."""
+    from robofish.sims.sweep import Part, PartResult, axis_units, part_figure
+
+    axes = {"hydro3.c_L1": [0.1, 0.5, 1.0], "f": [0.5, 1.0]}
+    part = Part("grid", "listed values", axes, {}, ["Vx"])
+    rows = part.grid()
+    table = {k: np.array([r[k] for r in rows]) for k in axes}
+    table.update(Vx=0.01 * np.arange(1, 7), t_steady=np.full(6, 5.0), failed=np.zeros(6))
+    pr = PartResult(part, rows, table, units=axis_units("robofish", (), axes))
+    fig = part_figure(pr, "Vx")
+    heat = fig.axes[1]
+    assert [t.get_text() for t in heat.get_xticklabels()] == ["0.1", "0.5", "1"]
+    assert [t.get_text() for t in heat.get_yticklabels()] == ["0.5", "1"]
+    assert heat.get_xlim() == pytest.approx((-0.5, 2.5))  # cells, not a continuous -0.1 .. 1.2
+    assert heat.get_xlabel() == "hydro3.c_L1 [1]" and heat.get_ylabel() == "f [Hz]"
+    assert fig.axes[0].get_xlabel() == "hydro3.c_L1 [1]" and fig.axes[0].get_ylabel() == "Vx [m/s]"
+
+
+def test_a_tall_genuine_peak_is_drawn_not_clipped():
+    """The report's pitching sweep: one curve's peak (0.122) far above the rest stays on the scale."""
+    from robofish.sims.sweep import part_figure
+
+    vx = np.array([0.01, 0.012, 0.015, 0.02, 0.03, 0.05, 0.08, 0.122, 0.09])
+    lo, hi, clipped = robust_range(vx)
+    assert not clipped and hi == pytest.approx(0.122)
+    fig = part_figure([sweep_result(vx, vx), sweep_result(vx / 50, vx / 50)], "Vx", labels=["calibrated", "printed"])
+    assert fig.axes[0].get_ylim()[1] >= 0.122 and fig.axes[1].get_ylim()[1] < 0.01  # each result its own scale
+
+
+def test_scenario_title_names_the_assembly_not_its_file(tmp_path, monkeypatch):
+    import robofish.sims.runner as runner
+    from robofish.sims.scenarios import load_scenario, run_scenario, scenario_figure
+
+    batch = runner.run_batch  # on numpy: a new diagram's numba compile is not what this test is about
+    monkeypatch.setattr(runner, "run_batch", lambda *a, **k: batch(*a, **{**k, "backend": "numpy"}))
+
+    variant = tmp_path / "thruster-fish.yaml"
+    variant.write_text(f"extends: {load_layout('robofish').diagram.source}\nname: my-fish\n")
+    run = run_scenario(load_scenario("forward"), str(variant), duration=0.2)
+    title = scenario_figure([run])._suptitle.get_text()
+    assert "my-fish" in title and "thruster-fish" not in title and "f = 1 Hz" in title.replace("f = 1.0 Hz", "f = 1 Hz")
