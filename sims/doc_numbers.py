@@ -76,14 +76,14 @@ def doc_files() -> list[Path]:
 
 
 def write(numbers: dict) -> list[Path]:
-    NUMBERS.write_text(json.dumps(numbers, indent=1, ensure_ascii=False) + "\n")
+    NUMBERS.write_text(json.dumps(numbers, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
     changed = [NUMBERS]
     for path in doc_files():
-        old = path.read_text()
+        old = path.read_text(encoding="utf-8")
         new = fill(old, numbers, path.name)
         new = TABLE.sub(lambda m: m[1] + claims_table(numbers) + m[3], new)
         if new != old:
-            path.write_text(new)
+            path.write_text(new, encoding="utf-8")
             changed.append(path)
     return changed
 
@@ -99,12 +99,12 @@ def main(argv=None) -> int:
         folder = Path(tempfile.mkdtemp(prefix="robofish-report-"))
         if robofish(["report", "--quiet", "--out", str(folder)]) != 0:
             return 2
-    page = (folder / "index.html").read_text()
+    page = (folder / "index.html").read_text(encoding="utf-8")
     if "Quick mode" in page:
         print(f"{folder}: a --quick report; the docs quote the full one", file=sys.stderr)
         return 2
     wall = float(re.search(r"Total run time (\d+) s wall", page)[1])
-    rows = json.loads((folder / "claims.json").read_text())
+    rows = json.loads((folder / "claims.json").read_text(encoding="utf-8"))
     for path in write(numbers_from(rows, wall)):
         print(f"wrote {path.relative_to(REPO)}")
     return 0

@@ -70,13 +70,13 @@ def _run_hidden(tmp_path, hide_numba: bool):
     if hide_numba:
         site = tmp_path / "site"
         site.mkdir()
-        (site / "sitecustomize.py").write_text(textwrap.dedent(_BLOCK_NUMBA))
+        (site / "sitecustomize.py").write_text(textwrap.dedent(_BLOCK_NUMBA), encoding="utf-8")
         env["PYTHONPATH"] = str(site)
     out = tmp_path / "o.csv"
     res = subprocess.run([sys.executable, "-c", _SCRIPT, str(out)], env=env, capture_output=True, text=True,
                          timeout=400)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert out.exists() and len(out.read_text().splitlines()) == 7  # header + 6 rows
+    assert out.exists() and len(out.read_text(encoding="utf-8").splitlines()) == 7  # header + 6 rows
     return res
 
 
@@ -131,3 +131,16 @@ def test_every_shipped_assembly_runs_the_same_on_every_backend(assembly):
     for key, data in runs.items():
         err = np.abs(data - ref) / scale
         assert err.max() <= 1e-10, (key, float(err.max()))
+
+
+def test_auto_runs_a_diagram_with_python_blocks_off_c_and_says_why(capsys, monkeypatch):
+    """A block whose update is Python (an FMU's calls: native = False) cannot be generated as C."""
+    layout = load_layout("robofish")
+    layout.blocks["hull"].native = False  # this instance only
+    monkeypatch.setattr(backends, "_SAID", set())
+    monkeypatch.setattr(backends, "has_numba", lambda: True)
+    assert backends.resolve("auto", 3, layout) == "numba"
+    assert backends.resolve("auto", 1, layout) == "numba"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["robofish: block hull (BodyHydrodynamics) runs Python code that C cannot call: using numba"]
+    assert backends.resolve("c", 1, layout) == "c"  # forced: the C build itself then says what fails

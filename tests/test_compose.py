@@ -35,7 +35,7 @@ def _same(a: dict, b: dict, rel=1e-12, names=None):
 
 def _write(folder: Path, name: str, text: str) -> Path:
     p = folder / name
-    p.write_text(text)
+    p.write_text(text, encoding="utf-8")
     return p
 
 
@@ -65,7 +65,7 @@ def test_rewritten_assembly_is_unchanged_on_every_backend(name, backend):
 
 
 def test_robofish_yaml_is_short_and_has_no_wrench_sum():
-    text = (ASSEMBLY_DIR / "robofish.yaml").read_text()
+    text = (ASSEMBLY_DIR / "robofish.yaml").read_text(encoding="utf-8")
     assert len(text.splitlines()) <= 40 and "WrenchSum" not in text and "body.wrench: [" in text
 
 
@@ -293,10 +293,10 @@ def _doc_components(dest: Path) -> list[str]:
     import re
     names = []
     doc = Path(__file__).resolve().parent.parent / "docs" / "blocks.md"
-    for block in re.findall(r"```\w+\n(.*?)```", doc.read_text(), re.S):
+    for block in re.findall(r"```\w+\n(.*?)```", doc.read_text(encoding="utf-8"), re.S):
         m = re.match(r"# component file: (\S+)\n", block)
         if m:
-            (dest / m[1]).write_text(block)
+            (dest / m[1]).write_text(block, encoding="utf-8")
             names.append(m[1])
     return names
 

@@ -12,9 +12,13 @@ from robofish.framework import jit_kernel
 
 
 def _kernel_fingerprint(layout) -> str:
+    """The glue's source and every file its kernels may come from: the blocks' modules and the other
+    modules of their folders (shared kernel helpers), the framework and the integrators."""
     h = hashlib.sha256(layout.source.encode())
-    for mod in sorted({sys.modules[type(b).__module__].__file__ for b in layout.blocks.values()}
-                      | {sys.modules[m].__file__ for m in ("robofish.framework", "robofish.integrators", __name__)}):
+    homes = {Path(sys.modules[type(b).__module__].__file__) for b in layout.blocks.values()}
+    files = {f for home in homes for f in home.parent.glob("*.py")} | homes
+    files |= {Path(sys.modules[m].__file__) for m in ("robofish.framework", "robofish.integrators", __name__)}
+    for mod in sorted(files):
         h.update(Path(mod).read_bytes())
     return h.hexdigest()[:20]
 
@@ -30,7 +34,7 @@ def compiled_glue(layout):
     path = cache_dir("glue") / f"glue_{key}.py"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(layout.source + integrators.compiled_entry_points())
+        tmp.write_text(layout.source + integrators.compiled_entry_points(), encoding="utf-8")
         os.replace(tmp, path)
     modname = f"robofish_glue_{key}"
     if modname in sys.modules:
