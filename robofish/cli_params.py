@@ -28,7 +28,8 @@ def format_table(rows) -> str:
         hi = "inf" if r["max"] is None else f"{r['max']:g}"
         return f"[{lo}, {hi}]"
 
-    cells = [(r["name"], fmt(r["value"]), r["unit"], bounds(r), r["source"], r["description"]) for r in rows]
+    cells = [(r["name"], fmt(r["value"]), r["unit"], bounds(r), r["source"],
+              r["description"] + (f" (drives {', '.join(r['drives'])})" if r.get("drives") else "")) for r in rows]
     head = ("parameter", "value", "unit", "bounds", "set at", "description")
     widths = [max(len(c[i]) for c in cells + [head]) for i in range(5)]
     lines = []

@@ -212,7 +212,7 @@ class Layout:
 
     @staticmethod
     def _tname(bname: str, kind: str) -> str:
-        return f"_{bname}_{kind}"
+        return f"_{bname.replace('.', '__')}_{kind}"  # a component's blocks: fish2.body -> fish2__body
 
     def _glue_source(self) -> str:
         out, der = [], []
@@ -286,7 +286,7 @@ class Layout:
         """'block.param' -> (offset, Param), raising a message that names the key."""
         if "." not in key:
             raise AssemblyError(f"parameter '{key}' must be written block.param")
-        bname, pname = key.split(".", 1)
+        bname, pname = key.rsplit(".", 1)
         b = self.diagram._block(bname)
         decl = b.param(pname)
         if decl is None:
@@ -295,7 +295,7 @@ class Layout:
         return self.par_offset[(bname, pname)], decl
 
     def state_decl(self, key: str):
-        bname, sname = key.split(".", 1) if "." in key else (key, "")
+        bname, sname = key.rsplit(".", 1) if "." in key else (key, "")
         b = self.diagram._block(bname)
         for s in tuple(b.states) + tuple(b.discrete_states):
             if s.name == sname:
@@ -343,8 +343,12 @@ def _as_written(v) -> float:
 
 def parameter_table(layout) -> list[dict]:
     """One record per parameter, in block order: name, block type, value (list), unit, bounds,
-    description, source ("file:line", "file:line (= body.mass)", "--set ...", or "default")."""
+    description, source ("file:line", "file:line (= body.mass)", "--set ...", or "default") and
+    drives: the parameters bound to it (a component parameter ``fish1.rho`` -> ``fish1.hull.rho``, ...)."""
     d = layout.diagram
+    drives: dict = {}
+    for (bname, pname), (ref, _) in d.bindings.items():
+        drives.setdefault(f"{ref.block}.{ref.port}", []).append(f"{bname}.{pname}")
     par = layout.default_params()
     rows = []
     for bname, b in d.blocks.items():
@@ -357,5 +361,6 @@ def parameter_table(layout) -> list[dict]:
                 "unit": decl.unit, "min": decl.bounds[0], "max": decl.bounds[1],
                 "description": decl.description,
                 "source": d.where.get(f"{bname}.{decl.name}", "default").rstrip(": ") or "default",
+                "drives": drives.get(f"{bname}.{decl.name}", []),
             })
     return rows
