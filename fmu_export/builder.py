@@ -212,10 +212,13 @@ def host_requirements() -> dict[str, str]:
     from importlib import metadata
 
     try:
-        reqs = [r for r in metadata.requires("robofish") or [] if ";" not in r]
+        reqs = metadata.requires("robofish") or []
     except metadata.PackageNotFoundError:
         reqs = []
-    pins = {re.split(r"[<>=!~ ]", r, 1)[0].lower(): r for r in reqs}
+    pins = {}  # the core's pins first; an optional dependency (numba, an extra) keeps its extra's pin
+    for r in sorted(reqs, key=lambda r: ";" in r):
+        req = r.split(";", 1)[0].strip()
+        pins.setdefault(re.split(r"[<>=!~ \[]", req, 1)[0].lower(), req)
     return {mod: pins.get(dist, dist) for mod, dist in FMU_IMPORTS.items()}
 
 
