@@ -109,6 +109,9 @@ def write_assembly(path: Path, dest: Path, pkg: str) -> str:
                       upper.read_text(encoding="utf-8"), count=1, flags=re.M)
         (dest / names[upper]).write_text(text, encoding="utf-8")
     (dest / names[diagram.files[0]]).write_text(diagram.files[0].read_text(encoding="utf-8"), encoding="utf-8")
+    for f in getattr(diagram, "component_files", ()):  # components (type: robofish) resolve beside the top file
+        if not (dest / f.name).exists():
+            (dest / f.name).write_text(f.read_text(encoding="utf-8"), encoding="utf-8")
     for module, folder, _ in diagram.imports:
         local = local_module(module, folder)
         for src in ([local] if local is not None and local.is_file() else
@@ -209,10 +212,13 @@ def host_requirements() -> dict[str, str]:
     from importlib import metadata
 
     try:
-        reqs = [r for r in metadata.requires("robofish") or [] if ";" not in r]
+        reqs = metadata.requires("robofish") or []
     except metadata.PackageNotFoundError:
         reqs = []
-    pins = {re.split(r"[<>=!~ ]", r, 1)[0].lower(): r for r in reqs}
+    pins = {}  # the core's pins first; an optional dependency (numba, an extra) keeps its extra's pin
+    for r in sorted(reqs, key=lambda r: ";" in r):
+        req = r.split(";", 1)[0].strip()
+        pins.setdefault(re.split(r"[<>=!~ \[]", req, 1)[0].lower(), req)
     return {mod: pins.get(dist, dist) for mod, dist in FMU_IMPORTS.items()}
 
 

@@ -20,14 +20,16 @@ from robofish.framework import Block
 
 @dataclass(frozen=True)
 class Ref:
-    """``block.port`` with an optional element slice ``[start:stop]``."""
+    """``block.port`` with an optional element slice ``[start:stop]``.  A block inside a component
+    has a dotted name (``fish2.hydro3``): the last segment is always the port (or parameter, or
+    state), everything before it the block."""
 
     block: str
     port: str
     start: int | None = None
     stop: int | None = None
 
-    _RX = re.compile(r"^\s*([A-Za-z_]\w*)\.([A-Za-z_]\w*)\s*(?:\[\s*(-?\d+)?\s*(:)?\s*(-?\d+)?\s*\])?\s*$")
+    _RX = re.compile(r"^\s*([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)\.([A-Za-z_]\w*)\s*(?:\[\s*(-?\d+)?\s*(:)?\s*(-?\d+)?\s*\])?\s*$")
 
     @classmethod
     def parse(cls, text: str, where: str = "") -> "Ref":

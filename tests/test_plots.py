@@ -185,7 +185,8 @@ def test_block_diagram_layout_reads_left_to_right(tmp_path):
     slots = [(round(x), round(y, 6)) for x, y in pl.pos.values()]
     assert len(slots) == len(set(slots))
     feedback = {(w.source, w.dest) for w in pl.wires if w.feedback}
-    assert feedback == {("sum", "body")}  # the forces into the rigid body: the one loop, through its state
+    # the forces into the rigid body (its wrench, a list of sources summed per port): the loop through its state
+    assert feedback == {("body_F_sum", "body"), ("body_M_sum", "body")}
     for w in pl.wires:
         if not w.feedback:
             assert pl.layer[w.dest] > pl.layer[w.source]
@@ -193,7 +194,7 @@ def test_block_diagram_layout_reads_left_to_right(tmp_path):
             assert xs == sorted(xs) and len(xs) == pl.layer[w.dest] - pl.layer[w.source] + 1  # a point a layer
     labels = {(w.source, w.dest): w.labels for w in pl.wires}
     assert labels[("body", "hull")] == ["V", "omega"] and labels[("[P3_]", "cpg")] == ["P[2]"]
-    assert "zeta[0] → zeta" in labels[("cpg", "fin1")] and "F → F_hull" in labels[("hull", "sum")]
+    assert "zeta[0] → zeta" in labels[("cpg", "fin1")] and "F → u3" in labels[("hull", "body_F_sum")]
     from robofish.cli_graph import draw
 
     draw(layout, tmp_path / "g.png")
