@@ -13,7 +13,6 @@ import math
 import re
 from dataclasses import dataclass, field
 
-import networkx as nx
 import numpy as np
 
 from robofish.errors import AssemblyError, CommandError
@@ -177,8 +176,10 @@ class Diagram:
             raise AssemblyError(f"{where}{ref}: element range is outside the port's size {port.size}")
         return block, port, start, stop
 
-    def graph(self) -> nx.DiGraph:
+    def graph(self) -> "nx.DiGraph":  # noqa: F821
         """Port-level dependency graph: output -> connected input -> outputs it feeds through to."""
+        import networkx as nx  # here: importing it costs ~0.2 s, and only naming a loop needs it
+
         g = nx.DiGraph()
         for name, b in self.blocks.items():
             for p in b.outputs:
