@@ -26,6 +26,14 @@ them: a block that feeds this FMU's inputs at the same instant must be declared 
 FMU instances (one per batch member) are created at the first sample hit with that member's
 parameter values; their state is saved and restored with the simulation's (FMI get/set and
 serialise state).
+
+The run's end: the simulator tells the block where the run ends (``external_horizon``); a sample
+hit whose step would pass it does not call doStep (a co-simulation master never steps past its
+stop time): the outputs there are read at that instant, after the inputs are set, and the step is
+made first at the next hit if the run goes on.  An FMU that asks to stop (FMI 2: doStep returns
+Discard and ``fmi2Terminated`` is true; FMI 3: doStep's ``terminateSimulation``) ends its member's
+run at the time it names, like a divergence (:class:`robofish.errors.StopRequested`).  An input
+that nothing feeds keeps the FMU's start value (:meth:`FMU.optional_inputs`).
 """
 from __future__ import annotations
 
@@ -39,17 +47,25 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError, SimulationError
+from robofish.errors import RobofishError, SimulationError, StopRequested
 from robofish.framework import Block, Param, Port, State, register
 
-_NUMERIC = {"Real": "Real", "Float64": "Float64", "Float32": "Float32", "Integer": "Integer", "Int32": "Int32",
-            "Int64": "Int64", "Boolean": "Boolean"}
+#: FMI variable type -> the fmpy get/set suffix (FMI 2: Real, Integer, Boolean; FMI 3: the rest)
+_NUMERIC = {t: t for t in ("Real", "Integer", "Boolean", "Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16",
+                           "Int32", "UInt32", "Int64", "UInt64")}
 _INDEXED = re.compile(r"^(.*)\[(\d+)\]$")
+_EPS = 1e-9  # [s] times closer than this are the same instant
+
+
+def _count(v) -> int:
+    """Elements of a variable: 1, or the product of an FMI 3 array's dimensions (fmpy reads them
+    from the modelDescription: a fixed ``start`` or the start value of a structural parameter)."""
+    return int(np.prod(getattr(v, "shape", ()) or (1,)))
 
 
 @dataclass
 class _Group:
-    """One port or parameter: FMU variables name[0..n-1] (or one scalar variable)."""
+    """One port or parameter: FMU variables name[0..n-1], one FMI 3 array, or one scalar variable."""
 
     name: str
     variables: list  # fmpy ModelVariable, in element order
@@ -58,7 +74,7 @@ class _Group:
 
     @property
     def size(self) -> int:
-        return len(self.variables)
+        return sum(_count(v) for v in self.variables)
 
 
 def _unit(v) -> str:
@@ -66,11 +82,16 @@ def _unit(v) -> str:
     return str(unit) if unit else "1"
 
 
+def _starts(v) -> list[float]:
+    """A variable's start values, one per element (an FMI 3 array lists them separated by spaces)."""
+    n = _count(v)
+    words = str(v.start).split() if v.start not in (None, "") else []
+    values = [1.0 if w.lower() == "true" else 0.0 if w.lower() == "false" else float(w) for w in words]
+    return values * n if len(values) == 1 else values if len(values) == n else [0.0] * n
+
+
 def _start(v) -> float:
-    try:
-        return float(v.start) if v.start not in (None, "") else 0.0
-    except (TypeError, ValueError):
-        return 1.0 if str(v.start).lower() == "true" else 0.0
+    return _starts(v)[0]
 
 
 def _groups(variables, what: str, file: str) -> list[_Group]:
@@ -89,7 +110,7 @@ def _groups(variables, what: str, file: str) -> list[_Group]:
             plain.update({e.name: e for e in elements.values()})  # not a 0-based vector: keep scalars
             continue
         out.append(_Group(base, [elements[i] for i in range(len(elements))], _unit(elements[0]), True))
-    out += [_Group(name, [v], _unit(v), False) for name, v in plain.items()]
+    out += [_Group(name, [v], _unit(v), bool(getattr(v, "shape", ()))) for name, v in plain.items()]
     order = {id(v): i for i, v in enumerate(variables)}
     out.sort(key=lambda g: order[id(g.variables[0])])  # the FMU's own order
     for g in out:
@@ -125,7 +146,8 @@ class FMU(Block):
     """An FMI 2.0 or 3.0 co-simulation FMU, stepped every ``step`` seconds (module docstring)."""
 
     summary = "FMU: an FMI co-simulation unit stepped every `step` s, outputs held"
-    native = False  # its update calls the FMU through fmpy: no C code generator can translate it
+    native = False  # its update calls the FMU through fmpy: no C code generator can translate it (its
+    # output kernel, y = the held x, is plain: the batch C backends compile it, the update runs in Python)
     external = True  # the FMU instances' state lives outside the state vector
     structure_folder = True  # the loader passes the YAML's folder: `path` is relative to it
     feedthrough = {}  # held outputs: no continuous-time feedthrough
@@ -150,8 +172,15 @@ class FMU(Block):
             raise ValueError(f"{path} is not a readable FMU ({type(e).__name__}: {e})") from None
         if md.fmiVersion not in ("2.0", "3.0") and not str(md.fmiVersion).startswith("3."):
             raise ValueError(f"{path} is an FMI {md.fmiVersion} FMU; the FMU block runs FMI 2.0 and 3.0")
+        clocks = [v.name for v in md.modelVariables if v.type == "Clock"]
+        if md.coSimulation is None and getattr(md, "scheduledExecution", None) is not None:
+            raise ValueError(f"{path} is a Scheduled Execution FMU (FMI 3: its clocked model partitions are "
+                             f"activated by the host); the FMU block runs co-simulation FMUs without clocks")
         if md.coSimulation is None:
             raise ValueError(f"{path} is a model-exchange FMU; the FMU block runs co-simulation FMUs")
+        if clocks:
+            raise ValueError(f"{path} is a clocked FMU (clocks {', '.join(clocks)}); the FMU block runs "
+                             f"co-simulation FMUs without clocks")
         fmi3 = not md.fmiVersion.startswith("2")
         here = fmpy.platform  # supported_platforms names FMI 3 folders (x86_64-linux) the FMI 2 way too
         platforms = supported_platforms(str(file))
@@ -171,8 +200,9 @@ class FMU(Block):
                             for g in self._in)
         self.outputs = tuple(Port(g.name, g.size, g.unit, g.variables[0].description or "") for g in self._out)
         self.discrete_states = tuple(State(g.name, g.size, g.unit, "held FMU output",
-                                           [_start(v) for v in g.variables]) for g in self._out)
-        self.params = tuple(Param(g.name, [_start(v) for v in g.variables] if g.vector else _start(g.variables[0]),
+                                           [s for v in g.variables for s in _starts(v)]) for g in self._out)
+        self.params = tuple(Param(g.name, [s for v in g.variables for s in _starts(v)] if g.vector
+                                  else _start(g.variables[0]),
                                   g.unit, g.variables[0].description or "",
                                   tunable=g.variables[0].variability == "tunable") for g in self._par)
         # an output with an input among its dependencies (None: not declared, i.e. all) is read after the step
@@ -186,17 +216,38 @@ class FMU(Block):
         self._after = [g.name for g in self._out if self.sample_feedthrough[g.name]]
         self._unzipped = None
         self._name, self._instances = "fmu", []
+        self._horizon = float("inf")
+        #: inputs nothing feeds: port -> the start values they keep (set by the layout)
+        self.unconnected: dict[str, list[float]] = {}
 
     def fmu_names(self, kind: str, name: str) -> list[str]:
-        """The FMU's own variable names behind port or parameter ``name`` (kind: input, output, param)."""
+        """The FMU's own variable names behind port or parameter ``name`` (kind: input, output, param);
+        an FMI 3 array's elements are ``A[0] .. A[n-1]``."""
         groups = {"input": self._in, "output": self._out, "param": self._par}[kind]
-        return [v.name for v in next(g for g in groups if g.name == name).variables]
+        return [v.name if not getattr(v, "shape", ()) else f"{v.name}[{i}]"
+                for v in next(g for g in groups if g.name == name).variables for i in range(_count(v))]
+
+    def optional_inputs(self) -> dict[str, list[float]]:
+        """Inputs that may stay unconnected, with the value they keep: every FMU input has a start value
+        (the FMU keeps it: the block never sets an input that nothing feeds)."""
+        return {g.name: [s for v in g.variables for s in _starts(v)] for g in self._in}
+
+    def leave_unconnected(self, names):
+        """The layout found ``names`` fed by nothing: they stop being ports and keep their start values."""
+        starts = self.optional_inputs()
+        self.unconnected.update({n: starts[n] for n in names})
+        self._in = [g for g in self._in if g.name not in self.unconnected]
+        self.inputs = tuple(p for p in self.inputs if p.name not in self.unconnected)
+        self.sample_feedthrough = {o: [i for i in ins if i not in self.unconnected]
+                                   for o, ins in self.sample_feedthrough.items()}
+        self.__dict__.pop("_tuples", None)  # the kernels' namedtuples follow the new ports
 
     # ------------------------------------------------------------------------------ kernels
     @staticmethod
     def output(t, x, u, p, y):
         for i in range(len(y)):  # every output port is the held state of the same name and size
-            y[i][:] = x[i]
+            for k in range(len(y[i])):
+                y[i][k] = x[i][k]
 
     def update(self, t, x, u, p, xn, rng):
         """One communication step per member, into the held outputs ``xn`` (each (size, N)).
@@ -207,20 +258,41 @@ class FMU(Block):
                for g in self._in]
         par = [np.broadcast_to(np.asarray(getattr(p, g.name), dtype=float).reshape(g.size, -1), (g.size, N))
                for g in self._par]
+        h = self.sample[0]
+        last = t + h > self._horizon + _EPS  # this step would pass the run's end: none is made
+        stops = {}
         for m in range(N):
             if not all(np.all(np.isfinite(a[:, m])) for a in uin):
                 continue  # a diverged member: the simulator keeps it frozen
             inst = self._instance(m, t, [a[:, m] for a in par])
-            inst.apply_params([a[:, m] for a in par], t)
-            for g in self._out:
+            if inst.stopped:
+                continue  # its run ended at its request: the FMU is called no more
+            if inst.pending is not None:  # the step held back at the previous run's end
+                inst.step(inst.pending, t - inst.pending)
+            stopping = inst.stop_time is not None and inst.stop_time <= t + _EPS  # (FMI 3: asked in the last step)
+            if not stopping:
+                inst.apply_params([a[:, m] for a in par], t)
+            for g in self._out:  # the outputs that depend on the FMU's state only: valid at t
                 if g.name not in self._after:
                     getattr(xn, g.name)[:, m] = inst.get(g.variables, t)
+            if stopping:
+                stops[m], inst.stopped = inst.stop_reason, True
+                continue
             for g, a in zip(self._in, uin):
                 inst.set(g.variables, a[:, m], t)
-            inst.step(t, self.sample[0])
-            for g in self._out:
+            if last:
+                inst.pending = t
+            else:
+                inst.step(t, h)
+            refused = inst.stop_time is not None and inst.stop_time <= t + _EPS  # FMI 2: a stop at t
+            stepped = not last and not refused
+            for g in self._out:  # after the step; without one (run's end, a stop at t) at t, on the inputs set
                 if g.name in self._after:
-                    getattr(xn, g.name)[:, m] = inst.get(g.variables, t + self.sample[0])
+                    getattr(xn, g.name)[:, m] = inst.get(g.variables, t + h if stepped else t)
+            if refused:
+                stops[m], inst.stopped = inst.stop_reason, True
+        if stops:
+            raise StopRequested(stops)
 
     # ------------------------------------------------------------------------ instances
     def _instance(self, m: int, t: float, params) -> "_Instance":
@@ -229,6 +301,9 @@ class FMU(Block):
                 self._unzipped = _extract(self.file)
             self._instances[m] = _Instance(self, f"{self._name}[{m}]", t, params)
         return self._instances[m]
+
+    def external_horizon(self, t_end: float):
+        self._horizon = float(t_end)
 
     def external_reset(self, name: str, batch: int):
         for inst in self._instances:
@@ -258,6 +333,9 @@ class _Instance:
         self.block, self.t0 = block, float(t0)
         self.messages = collections.deque(maxlen=20)  # the latest (status, line) logged, for error reports
         self.fmu = None
+        self.pending = None  # the time of a step held back at a run's end (made at the next hit)
+        self.stop_time, self.stop_reason = None, ""  # the FMU asked to stop at stop_time
+        self.stopped = False  # ... and its member's run ended there
         md = block.md
         kw = dict(guid=md.guid, unzipDirectory=block._unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
                   instanceName=instance_name)
@@ -326,14 +404,19 @@ class _Instance:
         out = []
         for v in variables:
             getter = getattr(self.fmu, "get" + _NUMERIC[v.type])
-            out.append(float(self._call(f"get {v.name}", t, getter, [v.valueReference])[0]))
+            args = ([v.valueReference], _count(v)) if self.block.fmi3 else ([v.valueReference],)
+            out += [float(x) for x in self._call(f"get {v.name}", t, getter, *args)[:_count(v)]]
         return np.array(out)
 
     def set(self, variables, values, t: float):
-        for v, val in zip(variables, values):
-            kind = _NUMERIC[v.type]
-            value = bool(val) if kind == "Boolean" else int(round(val)) if kind.startswith("Int") else float(val)
-            self._call(f"set {v.name} = {val:g}", t, getattr(self.fmu, "set" + kind), [v.valueReference], [value])
+        k = 0
+        for v in variables:
+            kind, n = _NUMERIC[v.type], _count(v)
+            vals = values[k:k + n]
+            k += n
+            vals = [bool(x) if kind == "Boolean" else int(round(x)) if "Int" in kind else float(x) for x in vals]
+            shown = " ".join(f"{x:g}" for x in vals)
+            self._call(f"set {v.name} = {shown}", t, getattr(self.fmu, "set" + kind), [v.valueReference], vals)
 
     def _set_params(self, params, t=None):
         for g, row in zip(self.block._par, params):
@@ -351,7 +434,39 @@ class _Instance:
             self.params[i] = np.array(row, dtype=float)
 
     def step(self, t: float, h: float):
-        self._call(f"doStep from t = {t:g} s by {h:g} s", t, self.fmu.doStep, t, h)
+        """One doStep; a request to stop is kept in ``stop_time`` (the time the FMU reached)."""
+        self.pending = None
+        call = f"doStep from t = {t:g} s by {h:g} s"
+        if self.block.fmi3:
+            _, terminate, early, reached = self._call(call, t, self.fmu.doStep, t, h)
+            if terminate:
+                self._stopped(reached if early else t + h)
+            return
+        from fmpy.fmi1 import FMICallException
+        from fmpy.fmi2 import fmi2Discard, fmi2LastSuccessfulTime, fmi2Terminated
+
+        try:
+            self.fmu.doStep(t, h)
+        except FMICallException as e:
+            asked = False
+            if e.status == fmi2Discard:
+                try:
+                    asked = self.fmu.getBooleanStatus(fmi2Terminated)
+                except Exception:  # an FMU without the status calls: a plain discard, an error below
+                    pass
+            if not asked:
+                raise self._error(call, t, e) from None
+            try:
+                reached = float(self.fmu.getRealStatus(fmi2LastSuccessfulTime))
+            except Exception:
+                reached = t
+            self._stopped(reached if np.isfinite(reached) and t - _EPS <= reached <= t + h + _EPS else t)
+
+    def _stopped(self, at: float):
+        lines = [m.strip() for _, m in self.messages if m.strip()]
+        said = f" (it says: {' '.join(lines[-1].split())})" if lines else ""
+        self.stop_time = at
+        self.stop_reason = f"{self.block.where()} asked to stop the simulation at t = {at:g} s{said}"
 
     # ------------------------------------------------------------------------ state
     def _can_save(self) -> bool:
@@ -372,7 +487,7 @@ class _Instance:
             s = self._call("getFMUstate", self.t0, self.fmu.getFMUstate)
             data = bytes(self._call("serializeFMUstate", self.t0, self.fmu.serializeFMUstate, s))
             self.fmu.freeFMUstate(s)
-        return {"t0": self.t0, "params": [a.copy() for a in self.params], "fmu": data}
+        return {"t0": self.t0, "params": [a.copy() for a in self.params], "fmu": data, "pending": self.pending}
 
     def restore(self, state: dict):
         if self.block.fmi3:
@@ -383,6 +498,7 @@ class _Instance:
             s = self._call("deSerializeFMUstate", self.t0, self.fmu.deSerializeFMUstate, state["fmu"])
             self._call("setFMUstate", self.t0, self.fmu.setFMUstate, s)
             self.fmu.freeFMUstate(s)
+        self.pending = state.get("pending")
 
     def free(self):
         _LIVE.discard(self)

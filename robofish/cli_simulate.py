@@ -5,6 +5,7 @@ from pathlib import Path
 
 from robofish.assembly import load_layout
 from robofish.commands import check_commands, load_schedule, parse_assignments
+from robofish.errors import SimulationError
 from robofish.io import plot_run, write_csv
 from robofish.pose import apply_pose
 from robofish.simulator import BACKENDS, INTEGRATORS, Simulator
@@ -59,11 +60,18 @@ def run(args) -> int:
     result = sim.simulate(args.duration, record_dt=args.record_dt, schedule=schedule,
                           progress=not args.quiet and sys.stderr.isatty() or (not args.quiet and args.duration >= 30))
     wall = time.perf_counter() - t0
-    result.raise_for_failures()
-    cols = {"t": result.t}
+    stopped = result.failures[0] if result.failures and result.failures[0].reason else None
+    if not stopped:
+        result.raise_for_failures()
+    keep = result.t <= stopped.time + 1e-9 if stopped else slice(None)  # a requested stop: the rows up to it
+    cols = {"t": result.t[keep]}
     names = [c for c in CSV_COLUMNS if c in result.names] + [c for c in result.names if c not in CSV_COLUMNS]
     for n in names:
-        cols[n] = result[n][:, 0]
+        cols[n] = result[n][keep, 0]
+    if stopped:  # written like a finished run's CSV, then the run's end is an error like a divergence
+        write_csv(args.out, cols)
+        raise SimulationError(f"{stopped}; wrote {args.out} up to t = {stopped.time:g} s"
+                              + (" (no plot)" if args.plot else ""), time=stopped.time, block=stopped.block)
     with all_or_nothing():  # the CSV and the plot replace the old ones together, or neither does
         write_csv(args.out, cols)
         if args.plot:

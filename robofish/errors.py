@@ -27,5 +27,15 @@ class SimulationError(RobofishError):
         self.members = members or []
 
 
+class StopRequested(Exception):
+    """Raised by a block's ``update`` when members ask to end their run now (an FMU's request to
+    terminate): ``reasons`` is {member: why}.  The simulator ends those members at that instant like
+    a divergence (their records stop there; ``Failure.reason`` says why), the others go on."""
+
+    def __init__(self, reasons: dict):
+        super().__init__("; ".join(reasons.values()))
+        self.reasons = dict(reasons)
+
+
 class OutputError(RobofishError):
     """An output file that cannot be written."""

@@ -199,6 +199,7 @@ class Layout:
     def __init__(self, diagram: Diagram):
         self.diagram = d = diagram
         self.blocks = d.blocks
+        self.unconnected = self._leave_unconnected()
         # ---- signals: system inputs (grouped by the port they feed), then block outputs
         self.y_size = 0
         self.input_index: dict[str, int] = {}
@@ -254,6 +255,19 @@ class Layout:
         self._compiled_glue = None
 
     # ----------------------------------------------------------------------------- wiring
+    def _leave_unconnected(self) -> dict:
+        """Inputs a block lets stay unconnected (``optional_inputs``) that nothing feeds stop being
+        ports (``leave_unconnected``); returns {(block, input): the value it keeps}."""
+        d = self.diagram
+        fed = {(c.dest.block, c.dest.port) for c in d.connections} | {(si.to.block, si.to.port)
+                                                                       for si in d.inputs.values()}
+        for bname, b in d.blocks.items():
+            optional = b.optional_inputs() if hasattr(b, "optional_inputs") else {}
+            loose = [n for n in optional if (bname, n) not in fed and b.port("input", n) is not None]
+            if loose:
+                b.leave_unconnected(loose)
+        return {(bname, n): v for bname, b in d.blocks.items() for n, v in getattr(b, "unconnected", {}).items()}
+
     def _wire(self):
         d = self.diagram
         # input (block, port) -> (y offset of the source, where)
@@ -282,7 +296,7 @@ class Layout:
             if s1 - s0 != dp.size:
                 raise AssemblyError(f"{c.where}size mismatch: {c.source} has {s1 - s0} element(s), "
                                     f"{c.dest.block}.{c.dest.port} needs {dp.size}")
-            if units.normalise(sp.unit) != units.normalise(dp.unit):
+            if not units.interchangeable(sp.unit, dp.unit):
                 raise AssemblyError(f"{c.where}unit mismatch: {c.source} is [{sp.unit}], "
                                     f"{c.dest.block}.{c.dest.port} is [{dp.unit}]")
             key = (c.dest.block, c.dest.port)
@@ -518,6 +532,11 @@ def describe(layout: Layout) -> str:
     lines += ["", "connections:"]
     for c in d.connections:
         lines.append(f"  {str(c.source):<22} -> {c.dest}")
+    if layout.unconnected:
+        lines += ["", "unconnected inputs (each keeps its start value):"]
+        for (bname, port), value in layout.unconnected.items():
+            shown = " ".join(f"{v:g}" for v in np.atleast_1d(value))
+            lines.append(f"  {bname}.{port} = {shown}")
     lines += ["", "evaluation order (direct-feedthrough topological sort):",
               "  " + " -> ".join(layout.order)]
     lines += ["", f"sizes: {layout.x_size} states, {layout.y_size} signals, {layout.par_size} parameters"]

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robofish.errors import CommandError, RobofishError, SimulationError
+from robofish.errors import CommandError, RobofishError, SimulationError, StopRequested
 from robofish.graph import Layout
 from robofish import integrators, noise
 
@@ -78,8 +78,11 @@ class Failure:
     member: int
     time: float
     block: str
+    reason: str = ""  # set when a block asked to stop (StopRequested) rather than a divergence
 
     def __str__(self):
+        if self.reason:
+            return f"member {self.member} stopped at t = {self.time:.4f} s: {self.reason}"
         return f"member {self.member} diverged at t = {self.time:.4f} s (first non-finite value in {self.block})"
 
 
@@ -161,6 +164,7 @@ class Simulator:
         self.failed = np.zeros(self.N, dtype=bool)
         self.fail_time = np.full(self.N, np.nan)
         self._failures: list[Failure] = []
+        self._stops: list[Failure] = []  # stop requests of the current instant, ended after its record
         self._next_hit = {name: 0 for name, _ in self._samplers}
         self._seeds = noise.member_seeds(self.seed, self.N)
         for name, b in self._externals:
@@ -298,6 +302,7 @@ class Simulator:
 
         ``events_at_end=False`` leaves sample hits due exactly at ``t_end`` to the next call, so
         they read the inputs set for that instant (an FMU's step covers [t, t + h))."""
+        self._tell_horizon(float(t_end))
         self._run(float(t_end), None, events_at_end)
         if self._failures:
             Result(np.empty(0), [], np.empty((0, self.N, 0)), self._failures).raise_for_failures()
@@ -330,9 +335,11 @@ class Simulator:
         n_total = int(round(duration / self.dt))
         n_rec = n_total // every + 1
         rec = out if out is not None else np.empty((n_rec, self.N, len(probe)))
+        self._tell_horizon(t0 + n_total * self.dt)
         if self._samplers:
             self._sample()  # updates due now come before the first record
         rec[0] = self.Y[:, probe]
+        self._end_stopped()
         sched = sorted(schedule or [], key=lambda e: e[0])
         for ts, _ in sched:
             if abs(ts / self.dt - round(ts / self.dt)) > 1e-6:
@@ -371,6 +378,20 @@ class Simulator:
         return Result(times, names, data, list(self._failures), unit_of)
 
     # ------------------------------------------------------------------------- internals
+    def _tell_horizon(self, t_end: float):
+        """Blocks with outside state learn where this run ends (an FMU steps no further)."""
+        for _, b in self._externals:
+            if hasattr(b, "external_horizon"):
+                b.external_horizon(t_end)
+
+    def _end_stopped(self):
+        """Members whose block asked to stop at this instant end now (after its record)."""
+        for f in self._stops:
+            if not self.failed[f.member]:
+                self.failed[f.member], self.fail_time[f.member] = True, f.time
+                self._failures.append(f)
+        self._stops = []
+
     def _next_event(self) -> float:
         nxt = math.inf
         for name, b in self._samplers:
@@ -393,7 +414,10 @@ class Simulator:
                 xn = b.discrete_type()(*[self.X[:, sl].T.copy() for sl in slices])
                 rng = noise.Draws(self._seeds, self._block_keys[name], self._next_hit[name])
                 with np.errstate(all="ignore"):  # a failed member's NaNs must not warn
-                    b.update(self.t, x, u, p, xn, rng)
+                    try:
+                        b.update(self.t, x, u, p, xn, rng)
+                    except StopRequested as stop:  # ended after this instant's record (_end_stopped)
+                        self._stops += [Failure(int(m), self.t, name, why) for m, why in stop.reasons.items()]
                 live = ~self.failed  # failed members keep their state
                 for sl, val in zip(slices, xn):
                     self.X[live, sl] = val.T[live]
@@ -405,6 +429,7 @@ class Simulator:
         eps = 1e-9 * self.dt
         if self._samplers:
             self._sample()
+            self._end_stopped()
         while self.t < t_end - eps:
             if self.failed.all():
                 break
@@ -423,6 +448,7 @@ class Simulator:
                 break
             if self._samplers and self._sample() and recorder is not None:
                 self._record_now(recorder)  # a record at a sample hit shows the updated (held) values
+            self._end_stopped()
 
     def _record_now(self, recorder):
         k = int(round(self.t / self.dt))

@@ -19,9 +19,29 @@ def normalise(unit: str) -> str:
 def scale(from_unit: str, to_unit: str) -> float | None:
     """Factor converting a value in ``from_unit`` to ``to_unit``, or None if they are incompatible."""
     a, b = normalise(from_unit), normalise(to_unit)
-    if a == b:
+    if a == b or interchangeable(a, b):
         return 1.0
     return _SCALE.get((a, b)) or _pint_scale(a, b)
+
+
+@functools.lru_cache(maxsize=None)
+def interchangeable(a: str, b: str) -> bool:
+    """Whether a value in unit ``a`` means the same number in unit ``b``: the same unit, or two units
+    pint counts as dimensionless with factor 1 between them (rad and 1, 1 and dimensionless).  deg
+    and 1 are not (a factor pi/180), nor cycle and 1; units with a dimension must be the same
+    (pint would equate Hz and rad/s)."""
+    a, b = normalise(a), normalise(b)
+    if a == b:
+        return True
+    try:
+        import pint
+
+        qa, qb = _registry().Quantity(1.0, a), _registry().Quantity(1.0, b)
+        return qa.dimensionless and qb.dimensionless and math.isclose(qa.to(qb.units).magnitude, 1.0, rel_tol=1e-12)
+    except ImportError:  # pragma: no cover - pint is a dependency
+        return False
+    except (pint.errors.PintError, AttributeError, TypeError, ValueError, AssertionError):
+        return False
 
 
 _ANGLES = re.compile(r"rad|deg|Hz|cycle|rev|rpm|turn|sr")

@@ -69,8 +69,11 @@ def test_depth_hold_with_its_block_replaced_by_the_blocks_own_fmu_gives_the_same
     res, ref = run(layout, 4.0, batch=2), depth_hold_reference
     assert np.ptp(ref["O_pect"]) > 5.0  # the controller did act (deg), and differently per member (noise)
     assert np.max(np.abs(ref["Z"][:, 0] - ref["Z"][:, 1])) > 1e-4
+    # the hit at the run's end makes no doStep past it: there the FMU's output is read without a step,
+    # and this FMU takes the sample of t = 4 s only in its next doStep
     for name in ("Z", "pitch", "O_pect", "depth_meas"):
-        assert np.max(np.abs(res[name] - ref[name])) <= 1e-9, name
+        assert np.max(np.abs(res[name][:-1] - ref[name][:-1])) <= 1e-9, name
+    assert np.array_equal(res["O_pect"][-1], res["O_pect"][-2]) and np.array_equal(res["Z"][-1], ref["Z"][-1])
 
 
 # -------------------------------------------------------------------- an independent FMU as a block
@@ -159,14 +162,15 @@ def test_bad_fmus_are_one_line_errors_naming_the_block(tail, tmp_path, capsys):
                         f"{name}.yaml:7: block 'ctrl' (FMU)", text)
 
 
-def test_an_fmu_that_returns_an_error_names_the_block_time_and_its_own_message(tail, tmp_path, capsys):
+def test_a_pythonfmu_step_that_returns_false_is_a_request_to_stop(tail, tmp_path, capsys):
+    # pythonfmu answers a do_step that returns False with Discard and fmi2Terminated = true: the FMI 2
+    # request to stop, honoured like a divergence (an FMU's Error: tests/test_fmu_block_probe.py)
     out = tmp_path / "run.csv"
-    out.write_text("kept\n")
     _one_line_error(capsys, ["simulate", str(tail / "tail.yaml"), "--duration", "2", "--out", str(out),
                              "--set", "ctrl.fail_at=0.5"],
-                    "block 'ctrl' (FMU YawPI.fmu): doStep from t = 0.5 s by 0.05 s failed at t = 0.5 s",
-                    "the FMU says: YawPI: deliberate failure at t = 0.5 s")
-    assert out.read_text() == "kept\n"  # nothing already written is lost
+                    "member 0 stopped at t = 0.5000 s: block 'ctrl' (FMU YawPI.fmu) asked to stop the simulation "
+                    "at t = 0.5 s (it says: YawPI: deliberate failure at t = 0.5 s)", f"wrote {out} up to t = 0.5 s")
+    assert read_csv(out)["t"][-1] == pytest.approx(0.5)
 
 
 def test_an_fmu_that_cannot_start_names_the_block_and_its_own_message(tail, capsys, monkeypatch, tmp_path):
@@ -213,7 +217,9 @@ def test_an_assembly_with_an_fmu_block_exports_as_one_fmu_whose_state_holds_the_
     np.testing.assert_allclose(after, np.column_stack([own["yaw"][5:, 0], own["O3"][5:, 0]]), rtol=0, atol=1e-9)
 
 
-def test_the_c_backend_refuses_an_fmu_block_in_one_line(tail, capsys, tmp_path):
-    _one_line_error(capsys, ["simulate", str(tail / "tail.yaml"), "--backend", "c", "--duration", "1",
-                             "--out", str(tmp_path / "x.csv")],
-                    "block ctrl (FMU) runs Python code that cannot be compiled to C")
+def test_the_c_backend_compiles_the_fish_around_an_fmu_block_and_gives_the_numpy_run(tail_layout):
+    ref = Simulator(tail_layout, backend="numpy").simulate(1.0, record_dt=0.05)
+    res = Simulator(tail_layout, backend="c").simulate(1.0, record_dt=0.05)
+    assert abs(ref["yaw"][-1, 0]) > 0.01  # (the fish moved)
+    for name in ("yaw", "O3", "X", "zeta3"):
+        np.testing.assert_allclose(res[name], ref[name], rtol=0, atol=1e-9, err_msg=name)

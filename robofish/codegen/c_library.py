@@ -106,11 +106,15 @@ def batch_library(layout) -> BatchLibrary:
     member at a time; where the CPU has AVX2 + FMA its isomorphic parts run in 4-lane vectors
     (robofish.codegen.slp) and its remaining independent libm calls four at a time."""
     from robofish.codegen.c import model_sources
+    from robofish.codegen.trace import trace_layout
 
     lib = _LIBS.get(id(layout))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
-        files = model_sources(layout, batch=True, vector=vec is not None)
+        # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
+        python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
+        trace = trace_layout(layout, updates=False) if python_updates else None
+        files = model_sources(layout, trace=trace, batch=True, vector=vec is not None)
         path = compile_shared(files, flags=vec[0], libs=vec[1], tag="batch") if vec else compile_shared(files, tag="batch")
         lib = _LIBS[id(layout)] = (layout, BatchLibrary(path, layout))
     return lib[1]

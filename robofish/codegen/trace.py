@@ -412,7 +412,7 @@ def _trace(layout, table, updates=True) -> DiagramTrace:
     tr = DiagramTrace()
     t = leaf("t")
     for bname, b in layout.blocks.items():
-        if getattr(b, "native", True) is False:
+        if getattr(b, "native", True) is False and updates:  # (the batch path runs updates in Python)
             raise CodegenError(f"block {bname} ({type(b).__name__}) runs Python code that cannot be compiled "
                                "to C (it has no kernels)")
     ys = tr.outputs
