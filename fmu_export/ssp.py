@@ -8,7 +8,12 @@ of a fish input fed by another component (named after that input, ``mux.O3`` or 
 one output per element another component reads (named after the reading port, ``ctrl.yaw``).  Each
 component carries its own parameter set, named ``--parameter-set`` (default ``assembly``), bound
 inside its ``<ssd:Component>`` with the FMU's own variable names (ecos ignores a system-level
-binding): the assembly's parameter values, and the start values of the system inputs it takes.
+binding): the assembly's parameter values, and the start values of the system inputs it takes --
+the FMU's own defaults (the forward swim of ``robofish.fmu_export.interface.SWIM_STARTS``, as
+``export-fmu``), so the system under its own parameter set does what the FMUs do alone.  Each
+connector and each bound value carries the type of its FMU variable (``ssc:Integer``/``ssv:Integer``
+for an Integer port or a switch parameter, Boolean likewise), read from the component's
+modelDescription.  ``--native`` builds the fish and the split parts as native (C) FMUs.
 
 A co-simulation master steps all components at once and passes outputs on after each step
 (Jacobi), so an FMU output the next component reads arrives one communication step later.  An
@@ -46,7 +51,9 @@ def add_arguments(p):
     p.add_argument("--split", nargs="*", default=[], metavar="NAME", help="blocks exported as FMUs of their own")
     p.add_argument("--set", nargs="*", action="extend", default=[], metavar="block.param=V", help="parameter values (into the parameter set)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version of the exported FMUs (default 2)")
-    p.add_argument("--backend", choices=BACKENDS, default="compiled", help="backend inside the exported FMUs")
+    p.add_argument("--native", action="store_true",
+                   help="the fish and the split parts as native FMUs (the diagram compiled to C, no Python in the host)")
+    p.add_argument("--backend", choices=BACKENDS, default="compiled", help="backend inside the Python-backed FMUs")
     p.add_argument("--dt", type=float, default=1e-3, help="internal step of the fish FMU [s] (default 0.001)")
     p.add_argument("--stop-time", type=float, default=10.0, help="DefaultExperiment stop time [s] (default 10)")
     p.add_argument("--parameter-set", default="assembly", help="name of the parameter sets (default assembly)")
@@ -55,8 +62,10 @@ def add_arguments(p):
 def run(args) -> int:
     t0 = time.perf_counter()
     info = export_ssp(args.assembly, args.out, split=args.split, overrides=args.set, fmi=args.fmi,
-                      backend=args.backend, dt=args.dt, stop_time=args.stop_time, parameter_set=args.parameter_set)
-    print(f"wrote {args.out} ({len(info['components'])} components: {', '.join(info['components'])}; "
+                      backend=args.backend, dt=args.dt, stop_time=args.stop_time, parameter_set=args.parameter_set,
+                      native=args.native)
+    kind = "native " if args.native else ""
+    print(f"wrote {args.out} ({len(info['components'])} {kind}components: {', '.join(info['components'])}; "
           f"{info['connections']} connections; parameter set '{args.parameter_set}'; {time.perf_counter() - t0:.1f} s)")
     return 0
 
@@ -73,8 +82,10 @@ def _fmu_names(block, kind: str, port: str) -> list[str]:
 def plan(layout, split=()) -> dict:
     """Components, the fish part's extra inputs/outputs, the connections and the bound values."""
     from robofish.fmu_export.block_export import _start_signals
+    from robofish.fmu_export.interface import input_starts
 
     d = layout.diagram
+    u0 = input_starts(layout)  # the system inputs' start values as the fish FMU has them
     for name in split:
         if name not in layout.blocks:
             raise RobofishError(f"--split {name}: no such block (blocks: {', '.join(layout.blocks)})")
@@ -128,12 +139,12 @@ def plan(layout, split=()) -> dict:
     for iname, si in d.inputs.items():
         comp = owner(si.to.block)
         if comp == FISH:
-            bound[FISH][iname] = float(si.start)
+            bound[FISH][iname] = u0[iname]
         else:  # a split part takes the system input's start value on its own input
             b = layout.blocks[si.to.block]
             names = _fmu_names(b, "input", si.to.port)
             scale = layout.input_scale[iname]
-            bound[comp][names[si.to.start or 0]] = float(si.start) * scale
+            bound[comp][names[si.to.start or 0]] = u0[iname] * scale
     return {"parts": parts, "rest": rest, "extra_in": extra_in, "extra_out": extra_out, "links": links,
             "bound": bound}
 
@@ -143,8 +154,31 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
 
 
+#: FMI variable type -> SSP type (SystemStructureCommon)
+SSP_TYPES = {"Real": "Real", "Float64": "Real", "Float32": "Real", "Integer": "Integer", "Boolean": "Boolean",
+             "String": "String", "Enumeration": "Integer",
+             **{t: "Integer" for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")}}
+
+
+def fmu_types(fmu) -> dict[str, str]:
+    """{variable name: SSP type} of an FMU's scalar variables (SSP 1.0 connectors are scalars: an
+    FMI 3 array variable has none)."""
+    from fmpy import read_model_description
+
+    return {v.name: SSP_TYPES.get(v.type, "Real") for v in read_model_description(str(fmu), validate=False).modelVariables
+            if not getattr(v, "shape", ())}
+
+
+def _value(kind: str, value: float) -> str:
+    if kind == "Boolean":
+        return "true" if value else "false"
+    if kind == "Integer":
+        return str(int(round(value)))
+    return repr(float(value))
+
+
 def ssd_xml(name: str, components: dict, links, bound: dict, parameter_set: str, stop_time: float) -> bytes:
-    """``components``: name -> (resource path, [(connector, kind)])."""
+    """``components``: name -> (resource path, [(connector, kind)], {variable: SSP type})."""
     from xml.etree.ElementTree import register_namespace
 
     for k, v in NS.items():
@@ -152,14 +186,14 @@ def ssd_xml(name: str, components: dict, links, bound: dict, parameter_set: str,
     root = Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": name})
     system = SubElement(root, _q("ssd", "System"), {"name": name})
     elements = SubElement(system, _q("ssd", "Elements"))
-    for comp, (source, connectors) in components.items():
+    for comp, (source, connectors, types) in components.items():
         el = SubElement(elements, _q("ssd", "Component"),
                         {"name": comp, "source": source, "type": "application/x-fmu-sharedlibrary"})
         if connectors:
             cons = SubElement(el, _q("ssd", "Connectors"))
             for cname, kind in connectors:
                 c = SubElement(cons, _q("ssd", "Connector"), {"name": cname, "kind": kind})
-                SubElement(c, _q("ssc", "Real"))
+                SubElement(c, _q("ssc", types.get(cname, "Real")))
         if bound.get(comp):
             pvs = SubElement(SubElement(SubElement(el, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding")),
                              _q("ssd", "ParameterValues"))
@@ -167,7 +201,8 @@ def ssd_xml(name: str, components: dict, links, bound: dict, parameter_set: str,
             params = SubElement(pset, _q("ssv", "Parameters"))
             for pname, value in bound[comp].items():
                 p = SubElement(params, _q("ssv", "Parameter"), {"name": pname})
-                SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
+                kind = types.get(pname, "Real")
+                SubElement(p, _q("ssv", kind), {"value": _value(kind, value)})
     if links:
         conns = SubElement(system, _q("ssd", "Connections"))
         for src, s, dst, t in links:
@@ -178,7 +213,7 @@ def ssd_xml(name: str, components: dict, links, bound: dict, parameter_set: str,
 
 
 def export_ssp(assembly, out, split=(), overrides=(), fmi: int = 2, backend: str = "compiled", dt: float = 1e-3,
-               stop_time: float = 10.0, parameter_set: str = "assembly") -> dict:
+               stop_time: float = 10.0, parameter_set: str = "assembly", native: bool = False) -> dict:
     """Write the SSP archive ``out``; returns {components, connections}."""
     from robofish.assembly import load_layout
     from robofish.fmu_export.block_export import export_block, part_assembly, write_yaml
@@ -199,18 +234,30 @@ def export_ssp(assembly, out, split=(), overrides=(), fmi: int = 2, backend: str
         fish_yaml = write_yaml(fish_spec, stage / "fish.yaml")
         fish_fmu = stage / "resources" / f"{name}.fmu"
         fish_fmu.parent.mkdir()
-        build_fmu(fish_yaml, fish_fmu, fmi=fmi, name=name, backend=backend, dt=dt, stop_time=stop_time)
+        if native:
+            from robofish.fmu_export.native.builder import build_native_fmu
+
+            build_native_fmu(fish_yaml, fish_fmu, fmi=fmi, name=name, dt=dt, stop_time=stop_time)
+        else:
+            build_fmu(fish_yaml, fish_fmu, fmi=fmi, name=name, backend=backend, dt=dt, stop_time=stop_time)
         fish_ports = [(n, "input") for n in p["extra_in"]] + [(n, "output") for n in fish_spec.get("outputs", {})]
-        components[FISH] = (f"resources/{fish_fmu.name}", fish_ports)
+        components[FISH] = (f"resources/{fish_fmu.name}", fish_ports, fmu_types(fish_fmu))
         for part in p["parts"]:
             b = layout.blocks[part]
             fmu = stage / "resources" / f"{model_identifier(part)}.fmu"
             export_block(assembly, part, fmu, fmi=fmi, backend=backend, dt=b.sample[0] if b.sample else dt,
-                         stop_time=stop_time, layout=layout)
+                         stop_time=stop_time, layout=layout, native=native)
+            types = fmu_types(fmu)
             ports = [(n, "input") for inp in b.inputs for n in _fmu_names(b, "input", inp.name)
                      if any(l[2] == part and l[3] == n for l in p["links"])]
             ports += [(n, "output") for o in b.outputs for n in _fmu_names(b, "output", o.name)]
-            components[part] = (f"resources/{fmu.name}", ports)
+            for n, kind in ports:
+                if n not in types and any(l[0 if kind == "output" else 2] == part and l[1 if kind == "output" else 3] == n
+                                          for l in p["links"]):
+                    raise RobofishError(f"export-ssp: {part}.{n} is an element of an FMI 3 array; SSP 1.0 "
+                                        f"connectors are scalars, so an array port cannot be wired between components")
+            ports = [(n, kind) for n, kind in ports if n in types]  # (an unwired array output has no connector)
+            components[part] = (f"resources/{fmu.name}", ports, types)
         xml = ssd_xml(name, components, p["links"], p["bound"], parameter_set, stop_time)
         with atomic_path(out, ".ssp") as tmp_out:
             with zipfile.ZipFile(tmp_out, "w", zipfile.ZIP_DEFLATED) as z:

@@ -88,6 +88,12 @@ def _stubs(fmi: int, source: str) -> str:
                    for name in declared if name not in defined)
 
 
+def scalar_md3() -> str:
+    """Probe's FMI 3 modelDescription without the arrays (for hosts that have none: ecos)."""
+    drop = ('name="n"', 'name="A"', 'name="B"', 'valueReference="9" dependencies')
+    return "\n".join(line for line in MD3.splitlines() if not any(d in line for d in drop)) + "\n"
+
+
 def build_probe(dest: Path, fmi: int = 2, model_description: str | None = None) -> Path:
     """Compile Probe (FMI ``fmi``) into the FMU ``dest``; ``model_description`` replaces its XML."""
     import fmpy

@@ -1,4 +1,5 @@
-"""Test helpers shared by the FMU tests: an fmpy instance of either FMI version, and an SSP for ecos."""
+"""Test helpers shared by the FMU tests: an fmpy instance of either FMI version, an SSP for ecos, a
+co-simulation master of an SSP archive on fmpy's FMU classes (FMI 2 and 3), and ecos itself."""
 import zipfile
 from pathlib import Path
 
@@ -60,15 +61,22 @@ class FmuInstance:
         self.set({**(start or {}), **inputs})
         self.s.exitInitializationMode()
 
+    def _kind(self, name):
+        t = self.types[name]
+        return "Boolean" if t == "Boolean" else ("Integer" if self.fmi == 2 else t) if "Int" in t else \
+            ("Real" if self.fmi == 2 else "Float64")
+
     def set(self, values):
         for k, v in (values or {}).items():
-            if self.types[k] in ("Integer", "Int32"):
-                (self.s.setInteger if self.fmi == 2 else self.s.setInt32)([self.vr[k]], [int(v)])
+            kind = self._kind(k)
+            if kind == "Boolean":
+                v = str(v).lower() in ("true", "1", "1.0") if isinstance(v, str) else bool(v)
             else:
-                (self.s.setReal if self.fmi == 2 else self.s.setFloat64)([self.vr[k]], [float(v)])
+                v = int(float(v)) if "Int" in kind else float(v)
+            getattr(self.s, "set" + kind)([self.vr[k]], [v])
 
     def get(self, names):
-        return np.array((self.s.getReal if self.fmi == 2 else self.s.getFloat64)([self.vr[n] for n in names]))
+        return np.array([float(getattr(self.s, "get" + self._kind(n))([self.vr[n]])[0]) for n in names])
 
     def step(self, h=None):
         h = self.h if h is None else h
@@ -171,3 +179,74 @@ def run_host(script: str, folder: Path, argv_prefix=(), env=None, timeout=240):
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT:")]
     assert lines, proc.stdout[-2000:] + proc.stderr[-2000:]
     return json.loads(lines[-1][len("RESULT:"):])
+
+
+# ------------------------------------------------------------------------------------- SSP hosts
+def run_ssp_fmpy(ssp, stop_time: float, step: float, parameter_set: str = "assembly") -> dict:
+    """A co-simulation master of an SSP archive on fmpy's FMU2Slave / FMU3Slave (fmpy's own
+    ``simulate_ssp`` instantiates every FMU as FMI 2): each component with the parameter set bound
+    inside it, outputs passed on after each step (Jacobi, as fmpy's runner and ecos do).  Returns
+    {"time": t_k, "comp.var": values at t_k} for every output connector, k = 0 .. stop_time/step."""
+    import shutil
+    import tempfile
+
+    from fmpy.ssp.ssd import read_ssd
+
+    folder = Path(tempfile.mkdtemp(prefix="ssp_"))
+    try:
+        with zipfile.ZipFile(ssp) as z:
+            z.extractall(folder)
+        ssd = read_ssd(str(ssp))
+        comps, outs = {}, {}
+        for c in ssd.system.elements:
+            values = {p.name: p.value for b in c.parameterBindings for s in b.parameterValues
+                      if s.name == parameter_set for p in s.parameters}
+            comps[c.name] = FmuInstance(folder / c.source, name=c.name, start=values, inputs={})
+            outs[c.name] = [k.name for k in c.connectors if k.kind == "output"]
+        links = [(x.startElement, x.startConnector, x.endElement, x.endConnector) for x in ssd.system.connections]
+        n = int(round(stop_time / step))
+        rows = {f"{c}.{v}": [] for c, names in outs.items() for v in names}
+        latest = {}
+
+        def record():
+            for c, names in outs.items():
+                for v, value in zip(names, comps[c].get(names)):
+                    rows[f"{c}.{v}"].append(value)
+                    latest[(c, v)] = value
+        record()
+        for k in range(n):
+            for src, s, dst, t in links:
+                comps[dst].set({t: latest[(src, s)]})
+            for inst in comps.values():
+                inst.s.doStep(k * step, step)
+            record()
+        for inst in comps.values():
+            inst.free()
+        return {"time": np.arange(n + 1) * step, **{k: np.array(v) for k, v in rows.items()}}
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def run_ecos(ssp, folder: Path, stop_time: float, step: float, env=None, parameter_set: str = "assembly"):
+    """ecospy's bundled ``ecos`` program (a C++ host) on an SSP archive: (process, {column: values})."""
+    import csv
+    import shutil
+    import subprocess
+
+    import pytest
+
+    ecospy = pytest.importorskip("ecospy")
+    bindir = folder / "ecos"
+    if not bindir.exists():
+        shutil.copytree(Path(ecospy.__file__).parent / "binaries", bindir)
+        (bindir / "ecos").chmod(0o755)  # the wheel ships it without the executable bit
+    proc = subprocess.run([str(bindir / "ecos"), "simulate", "--path", str(ssp), "--parameterSet", parameter_set,
+                           "--stopTime", str(stop_time), "--stepSize", str(step), "--noParallel"],
+                          capture_output=True, text=True, timeout=300, cwd=folder, env=env)
+    out = folder / f"{Path(ssp).stem}.csv"
+    if not out.exists():
+        return proc, {}
+    with open(out, encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    head = [h.strip() for h in rows[0]]
+    return proc, {h: np.array([float(r[i]) for r in rows[1:]]) for i, h in enumerate(head)}

@@ -1,6 +1,8 @@
 """export-ssp: the tail-only fish with an independent controller FMU as an SSP 1.0 archive runs in
 fmpy's SSP runner and in ecos (a C++ host) and gives robofish's own run; --split makes a block a
-component of its own, with its wiring and parameter set."""
+component of its own, with its wiring and parameter set; --native SSPs (FMI 2 and 3) of the fish
+and of a fish with an FMU block run in ecos and on fmpy's FMU classes, each connector and bound
+value typed as its FMU variable, the fish swimming under the SSP's own parameter set."""
 import csv
 import os
 import shutil
@@ -20,6 +22,8 @@ from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd  # noqa: E402
 from fmpy.ssp.simulation import simulate_ssp  # noqa: E402
 
 import yaw_controller  # noqa: E402
+from c_fmus import build_probe, scalar_md3  # noqa: E402
+from fmu_helpers import run_ecos, run_ssp_fmpy  # noqa: E402
 from robofish.assembly import ASSEMBLY_DIR, load_layout  # noqa: E402
 from robofish.cli import main as cli_main  # noqa: E402
 from robofish.simulator import Simulator  # noqa: E402
@@ -44,12 +48,12 @@ def system(tmp_path_factory):
     return folder, ssp, own
 
 
-def bound_values(ssp) -> dict:
-    """{component: {variable: value}} of the parameter sets bound inside the components."""
+def bound_values(ssp, typed=False) -> dict:
+    """{component: {variable: value (or (SSP type, value))}} of the parameter sets bound inside the components."""
     out = {}
     for comp in read_ssd(str(ssp)).system.elements:  # (read_ssd validates against the SSP 1.0 schema)
-        out[comp.name] = {p.name: float(p.value) for b in comp.parameterBindings for s in b.parameterValues
-                          for p in s.parameters}
+        out[comp.name] = {p.name: (p.type, p.value) if typed else float(p.value == "true" or p.value)
+                          for b in comp.parameterBindings for s in b.parameterValues for p in s.parameters}
     return out
 
 
@@ -140,3 +144,94 @@ def test_export_ssp_errors_are_one_line(tmp_path, capsys):
         assert cli_main(full) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("robofish: error: ") and "\n" not in err and text in err, err
+
+
+# ----------------------------------------------------------------------------------- --native
+PROBE_YAML = """\
+name: tail-probe
+extends: {base}
+blocks:
+  ft: {{type: FMU, structure: {{path: Probe.fmu, step: 0.05}}}}
+connections:
+  ft.x: "body.euler[2]"
+"""
+
+
+def _fmu_starts(ssp, component, tmp_path) -> dict:
+    """{variable: (SSP type, start)} of a component FMU's modelDescription inside the archive."""
+    from robofish.fmu_export.ssp import SSP_TYPES
+
+    ssd = read_ssd(str(ssp))
+    source = next(c.source for c in ssd.system.elements if c.name == component)
+    with zipfile.ZipFile(ssp) as z:
+        z.extract(source, tmp_path)
+    md = read_model_description(str(tmp_path / source))
+    return {v.name: (SSP_TYPES[v.type], v.start) for v in md.modelVariables}
+
+
+@pytest.fixture(scope="module", params=[2, 3])
+def native(request, tmp_path_factory):
+    """(fmi, folder, {system: SSP}, {system: robofish's own run}) for the fish and a fish with an FMU block."""
+    fmi = request.param
+    folder = tmp_path_factory.mktemp(f"native{fmi}")
+    build_probe(folder / "Probe.fmu", fmi, scalar_md3() if fmi == 3 else None)  # (ecos has no FMI 3 arrays)
+    (folder / "tp.yaml").write_text(PROBE_YAML.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml"))
+    ssps, own = {}, {}
+    for system, assembly in (("fish", "robofish"), ("probe", str(folder / "tp.yaml"))):
+        ssps[system] = folder / f"{system}.ssp"
+        assert cli_main(["export-ssp", assembly, "-o", str(ssps[system]), "--native", "--fmi", str(fmi),
+                         "--stop-time", str(T)]) == 0
+        sim = Simulator(load_layout(assembly))
+        sim.set_inputs(f=1.0, P3=15.0)  # the FMUs' defaults: the forward swim
+        own[system] = sim.simulate(T, record_dt=H)
+        own[system].raise_for_failures()
+    return fmi, folder, ssps, own
+
+
+def test_native_ssp_binds_the_fmus_own_defaults_with_their_types(native, tmp_path, capsys):
+    fmi, folder, ssps, _ = native
+    values = bound_values(ssps["fish"], typed=True)["fish"]
+    starts = _fmu_starts(ssps["fish"], "fish", tmp_path)
+    assert values["f"] == ("Real", "1.0") and values["P3"] == ("Real", "15.0")  # not 0: the fish swims
+    assert values["hull.strike_model"] == ("Integer", "1")  # a switch: an Integer, as in the FMU
+    for name, (kind, value) in values.items():  # the parameter set is the FMU's defaults, typed as the FMU's
+        assert starts[name][0] == kind and float(starts[name][1]) == float(value), name
+    text = zipfile.ZipFile(ssps["probe"]).read("SystemStructure.ssd").decode()
+    assert '<ssd:Connector name="counter" kind="output">\n            <ssc:Integer/>' in text  # (not ssc:Real)
+    assert '<ssd:Connector name="x" kind="input">\n            <ssc:Real/>' in text
+    with zipfile.ZipFile(ssps["fish"]) as z:  # the component FMUs are native: a binary, no Python
+        names = z.namelist()
+    inner = tmp_path / "fish.fmu"
+    inner.write_bytes(zipfile.ZipFile(ssps["fish"]).read(next(n for n in names if n.endswith(".fmu"))))
+    with zipfile.ZipFile(inner) as z:
+        platform = "linux64" if fmi == 2 else "x86_64-linux"
+        assert any(n.startswith(f"binaries/{platform}/") and n.endswith(".so") for n in z.namelist())
+        assert not any(n.endswith(".py") for n in z.namelist())
+
+
+@pytest.mark.parametrize("system", ["fish", "probe"])
+def test_native_ssp_runs_in_ecos_and_fmpy_with_robofishs_numbers(native, system, tmp_path):
+    fmi, folder, ssps, own = native
+    own = own[system]
+    assert own["X"][-1, 0] > 0.01  # the forward swim (m in 2 s)
+    res = run_ssp_fmpy(ssps[system], T, H)  # fmpy's FMU2Slave / FMU3Slave under the SSP's own parameter set
+    for name in ("X", "yaw", "zeta3"):
+        assert np.max(np.abs(res[f"fish.{name}"] - own[name][:, 0])) <= 1e-9, name
+    if fmi == 2:  # fmpy's own runner (FMI 2 only: it makes every component an FMU2Slave)
+        pset = ParameterSet(name="assembly")
+        for comp, values in bound_values(ssps[system], typed=True).items():
+            for pname, (kind, value) in values.items():
+                p = Parameter(name=f"{comp}.{pname}")
+                p.type, p.value = kind, value
+                pset.parameters.append(p)
+        stock = simulate_ssp(str(ssps[system]), stop_time=T - H / 2, step_size=H, parameter_set=pset)
+        assert np.max(np.abs(stock["fish.X"] - own["X"][1:len(stock) + 1, 0])) <= 1e-9
+    proc, csv_cols = run_ecos(ssps[system], tmp_path, T, H)  # native FMUs: no LD_PRELOAD, no PYTHONPATH
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    k = np.rint(csv_cols["time"] / H).astype(int)
+    assert len(k) >= round(T / H) and np.array_equal(k, np.arange(len(k)))
+    for name in ("X", "yaw", "zeta3"):
+        assert np.max(np.abs(csv_cols[f"fish::{name}[REAL]"] - own[name][k, 0])) < 1.5e-6, name  # 6 decimals
+    if system == "probe":  # the FMU block: its Integer output stepped, its unit-less input took yaw in rad
+        assert np.array_equal(csv_cols["ft::counter[INT]"], k)
+        assert np.max(np.abs(csv_cols["ft::x[REAL]"][1:] - np.radians(own["yaw"][k[1:], 0]))) < 1.5e-6
