@@ -77,7 +77,13 @@ def load(path, error=RobofishError, what: str = "file"):
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise error(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
-    loader = type("Loader", (_Loader,), {"error": error})(text)
+    try:
+        loader = type("Loader", (_Loader,), {"error": error})(text)
+    except yaml.reader.ReaderError as e:  # a character YAML refuses (NUL, \x01 ...): the reader checks first
+        line = text.count("\n", 0, e.position) + 1
+        column = e.position - text.rfind("\n", 0, e.position)
+        raise error(f"{path}:{line}:{column}: malformed YAML: control character U+{e.character:04X} "
+                    f"is not allowed") from None
     loader.name = str(path)
     try:
         data = loader.get_single_data()
