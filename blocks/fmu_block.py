@@ -141,6 +141,34 @@ def _extract(path: Path) -> str:
     return folder
 
 
+def open_slave(md, unzipped: str, instance_name: str, log):
+    """An instantiated fmpy co-simulation slave (FMU2Slave or FMU3Slave, by ``md.fmiVersion``) of the FMU
+    extracted at ``unzipped``, with logging on: each message goes to ``log(status, text)``."""
+    def text(message):
+        return message.decode(errors="replace") if message else ""
+    kw = dict(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName=instance_name)
+    if not md.fmiVersion.startswith("2"):
+        from fmpy.fmi3 import FMU3Slave
+
+        slave = FMU3Slave(**{**kw, "guid": md.instantiationToken})
+        slave.instantiate(loggingOn=True,
+                          logMessage=lambda env, status, category, message: log(status, text(message)))
+        return slave
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, instance, status, category, message: log(status, text(message)))
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    slave = FMU2Slave(**kw)
+    slave.robofish_callbacks = cb  # the C side keeps pointers to these
+    slave.instantiate(loggingOn=True, callbacks=cb)
+    return slave
+
+
 @register
 class FMU(Block):
     """An FMI 2.0 or 3.0 co-simulation FMU, stepped every ``step`` seconds (module docstring)."""
@@ -336,21 +364,9 @@ class _Instance:
         self.pending = None  # the time of a step held back at a run's end (made at the next hit)
         self.stop_time, self.stop_reason = None, ""  # the FMU asked to stop at stop_time
         self.stopped = False  # ... and its member's run ended there
-        md = block.md
-        kw = dict(guid=md.guid, unzipDirectory=block._unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=instance_name)
         try:
-            if block.fmi3:
-                from fmpy.fmi3 import FMU3Slave
-
-                kw["guid"] = md.instantiationToken
-                self.fmu = FMU3Slave(**kw)
-                self.fmu.instantiate(loggingOn=True, logMessage=self._log3)
-            else:
-                from fmpy.fmi2 import FMU2Slave
-
-                self.fmu = FMU2Slave(**kw)
-                self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks2())
+            self.fmu = open_slave(block.md, block._unzipped, instance_name,
+                                  lambda status, text: self.messages.append((status, text)))
         except Exception as e:
             raise self._error("instantiate", self.t0, e) from None
         _LIVE.add(self)
@@ -366,24 +382,6 @@ class _Instance:
             self.fmu.exitInitializationMode()
         except Exception as e:
             raise self._error("initialisation", self.t0, e) from None
-
-    # ----------------------------------------------------------------------------- logging
-    def _callbacks2(self):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        def log(env, instance, status, category, message):
-            self.messages.append((status, message.decode(errors="replace") if message else ""))
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._cb = cb  # the C side keeps pointers to these
-        return cb
-
-    def _log3(self, env, status, category, message):
-        self.messages.append((status, message.decode(errors="replace") if message else ""))
 
     def _error(self, call: str, t: float, e: Exception) -> RobofishError:
         lines = [(status, m.strip()) for status, m in self.messages if m.strip()]

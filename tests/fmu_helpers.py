@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
-from fmpy.fmi3 import FMU3Slave
+
+from robofish.blocks.fmu_block import open_slave  # the one fmpy wrapper: the FMU block's
 
 
 class FmuInstance:
@@ -22,35 +22,11 @@ class FmuInstance:
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.messages = []
-        kw = dict(guid=self.md.guid, unzipDirectory=extract(str(fmu)),
-                  modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         try:
-            if self.fmi == 2:
-                self.s = FMU2Slave(**kw)
-                self.s.instantiate(loggingOn=True, callbacks=self._callbacks2())
-            else:
-                self.s = FMU3Slave(**kw)
-                self.s.instantiate(loggingOn=True, logMessage=self._log3)
+            self.s = open_slave(self.md, extract(str(fmu)), name, lambda status, text: self.messages.append((status, text)))
         except Exception as e:
             raise AssertionError(f"{e}: {self.messages}") from None
         self.start(start, inputs)
-
-    def _log3(self, env, status, category, message):
-        self.messages.append((status, message.decode()))
-
-    def _callbacks2(self):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        def log(env, instance, status, category, message):
-            self.messages.append((status, message.decode()))
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._cb = cb
-        return cb
 
     def start(self, start=None, inputs=None):
         self.t = 0.0

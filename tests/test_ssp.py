@@ -3,12 +3,8 @@ fmpy's SSP runner and in ecos (a C++ host) and gives robofish's own run; --split
 component of its own, with its wiring and parameter set; --native SSPs (FMI 2 and 3) of the fish
 and of a fish with an FMU block run in ecos and on fmpy's FMU classes, each connector and bound
 value typed as its FMU variable, the fish swimming under the SSP's own parameter set."""
-import csv
 import os
-import shutil
-import subprocess
 import sysconfig
-import warnings
 import zipfile
 from pathlib import Path
 
@@ -88,34 +84,24 @@ def test_fmpy_runs_the_ssp_and_gives_robofishs_own_run(system):
 
 
 def test_ecos_runs_the_ssp_and_gives_robofishs_own_run(system, tmp_path):
-    ecospy = pytest.importorskip("ecospy")
-    folder, ssp, own = system
+    # the fish native beside the Python controller: one pythonfmu binary in the process (ecos hosting
+    # two of them aborts now and then at exit, after its results: their shared interpreter's teardown)
+    folder, _, own = system
     lib = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
     if not lib.exists():
         pytest.skip(f"ecos needs a shared libpython to LD_PRELOAD; {lib} does not exist")
-    bindir = tmp_path / "ecos"
-    shutil.copytree(Path(ecospy.__file__).parent / "binaries", bindir)
-    (bindir / "ecos").chmod(0o755)  # the wheel ships it without the executable bit
+    ssp = tmp_path / "Tail.ssp"
+    assert cli_main(["export-ssp", str(folder / "tail.yaml"), "-o", str(ssp), "--native", "--stop-time", str(T),
+                     "--set", "hydro3.c_L1=0.9"]) == 0
     env = {**os.environ, "LD_PRELOAD": str(lib), "PYTHONPATH": sysconfig.get_paths()["purelib"]}
-    proc = subprocess.run([str(bindir / "ecos"), "simulate", "--path", str(ssp), "--parameterSet", "assembly",
-                           "--stopTime", str(T), "--stepSize", str(H), "--noParallel"],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
-    # ecos hosting two Python FMUs aborts now and then at exit, after writing its results (2 of 14
-    # runs by hand; either FMU alone never did): pythonfmu's teardown, not the simulation
-    aborted_at_exit = proc.returncode in (-6, 134) and "Wrote CSV data" in proc.stdout
-    assert proc.returncode == 0 or aborted_at_exit, proc.stdout[-2000:] + proc.stderr[-2000:]
-    if aborted_at_exit:
-        warnings.warn(f"ecos aborted at exit after writing its results: {proc.stderr.strip()[-200:]}")
-    with open(tmp_path / "Tail.csv") as fh:
-        rows = list(csv.reader(fh))
-    head = [h.strip() for h in rows[0]]
-    k = np.rint(np.array([float(r[head.index("time")]) for r in rows[1:]]) / H).astype(int)
+    proc, cols = run_ecos(ssp, tmp_path, T, H, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    k = np.rint(cols["time"] / H).astype(int)
     assert len(k) >= round(T / H) and np.array_equal(k, np.arange(len(k)))  # every step, from t = 0
     for name in ("yaw", "X", "Y", "zeta3"):
-        col = head.index(f"fish::{name}[REAL]")
-        data = np.array([float(r[col]) for r in rows[1:]])
+        data = cols[f"fish::{name}[REAL]"]
         assert np.max(np.abs(data - own[name][k, 0])) < 1.5e-6, name  # ecos's CSV prints 6 decimals
-    assert abs(float(rows[-1][head.index("ctrl::O3[REAL]")])) > 0.05  # (the set values reached both FMUs)
+    assert abs(cols["ctrl::O3[REAL]"][-1]) > 0.05  # (the set values reached both FMUs)
 
 
 def test_split_makes_a_block_a_component_with_its_wiring_and_values(tmp_path, capsys):
