@@ -82,7 +82,7 @@ def informative(values) -> bool:
 
 def robust_range(values, k: float = 3.0):
     """(lo, hi, clipped): the data range, or Tukey's far-out fences (quartiles ∓ k·IQR) when values
-    lie beyond them, so one outlier does not flatten a colour map or a line plot."""
+    lie far beyond them, so one outlier does not flatten a colour map or a line plot."""
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     if not len(v):
@@ -93,6 +93,13 @@ def robust_range(values, k: float = 3.0):
     if iqr <= 0:
         return lo, hi, False
     flo, fhi = max(lo, q1 - k * iqr), min(hi, q3 + k * iqr)
+    # a side is clipped only when its far-out values would squeeze the rest into a third of the scale:
+    # a diverged member is cut off, a tall but genuine peak (one curve's maximum) is drawn
+    span = fhi - flo
+    if hi - fhi <= 2 * span:
+        fhi = hi
+    if flo - lo <= 2 * span:
+        flo = lo
     return flo, fhi, (flo > lo or fhi < hi)
 
 
@@ -253,7 +260,9 @@ def _loop_panel(ax, lp, cols, t, inputs, commands, schedule, unit_of):
     ax.legend(fontsize=7)
 
 
-def plot_run(result, path, title: str = "", *, layout=None, assembly=None, commands=None, schedule=None) -> None:
-    """Save :func:`run_figure` of member 0 to ``path`` (atomically)."""
-    fig = run_figure(result, layout, assembly=assembly, commands=commands, schedule=schedule, title=title or None)
+def plot_run(result, path, title: str = "", *, layout=None, assembly=None, commands=None, schedule=None,
+             member: int = 0) -> None:
+    """Save :func:`run_figure` of ``member`` to ``path`` (atomically)."""
+    fig = run_figure(result, layout, assembly=assembly, commands=commands, schedule=schedule, member=member,
+                     title=title or None)
     save_figure(fig, path, dpi=100)
