@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def python_blocks(doc: Path) -> list[str]:
-    return re.findall(r"```python\n(.*?)```", doc.read_text(), re.S)
+    return re.findall(r"```python\n(.*?)```", doc.read_text(encoding="utf-8"), re.S)
 
 
 def test_docs_api_examples_run_as_written(tmp_path, monkeypatch, capsys):
@@ -81,7 +81,7 @@ def test_nothing_in_the_repository_points_at_shared():
     files = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True).stdout.split()
     outside = "../" + "shared"  # spelled in two pieces so that this file itself does not match a grep
     hits = [f for f in files if not f.endswith((".png", ".fmu", ".so"))
-            and (REPO / f).is_file() and outside in (REPO / f).read_text(errors="ignore")]
+            and (REPO / f).is_file() and outside in (REPO / f).read_text(errors="ignore", encoding="utf-8")]
     assert hits == []
 
 
@@ -139,7 +139,7 @@ def test_run_to_csv_and_plot_are_the_clis(tmp_path):
     run.to_csv(tmp_path / "api.csv")
     assert main(["simulate", "robofish", "--cmd", "f=1", "P3=15", "--duration", "0.3", "--record-dt", "0.05",
                  "--backend", "numpy", "--quiet", "--out", str(tmp_path / "cli.csv")]) == 0
-    assert (tmp_path / "api.csv").read_text() == (tmp_path / "cli.csv").read_text()
+    assert (tmp_path / "api.csv").read_text(encoding="utf-8") == (tmp_path / "cli.csv").read_text(encoding="utf-8")
     assert run.plot(tmp_path / "api.png").stat().st_size > 20_000
     batch = robofish.load("robofish").simulate(0.1, members=[{"P3": 10}, {"P3": 30}], backend="numpy")
     with pytest.raises(RobofishError, match="give member=0..1"):

@@ -40,13 +40,13 @@ def fmus(tmp_path_factory):
 def assembly(folder, fmi, name="a.yaml", extra="", wires="", params=""):
     path = folder / name
     path.write_text(YAML.format(fmu=f"Probe{fmi}.fmu", extra=extra, wires=wires,
-                                params=f", params: {{{params}}}" if params else ""))
+                                params=f", params: {{{params}}}" if params else ""), encoding="utf-8")
     return path
 
 
 def steps(log):
     """The doStep calls the FMU logged: [(t, h)]."""
-    return [tuple(map(float, line.split()[1:])) for line in log.read_text().splitlines()] if log.exists() else []
+    return [tuple(map(float, line.split()[1:])) for line in log.read_text(encoding="utf-8").splitlines()] if log.exists() else []
 
 
 def one_line_error(capsys, argv, *expected):
@@ -107,12 +107,12 @@ def test_an_fmus_request_to_stop_ends_the_run_there_like_a_divergence_with_the_c
 def test_an_fmu_that_returns_an_error_names_the_block_time_and_its_own_message(fmus, fmi, tmp_path, capsys):
     folder, _ = fmus
     out = tmp_path / "run.csv"
-    out.write_text("kept\n")
+    out.write_text("kept\n", encoding="utf-8")
     one_line_error(capsys, ["simulate", str(assembly(folder, fmi)), "--duration", "2", "--out", str(out),
                             "--set", "ft.fail_at=0.3"],
                    f"block 'ft' (FMU Probe{fmi}.fmu): doStep from t = 0.3 s by 0.1 s failed at t = 0.3 s",
                    "the FMU says: Probe: deliberate error at t = 0.3 s")
-    assert out.read_text() == "kept\n"  # an error, not a stop: nothing already written is lost
+    assert out.read_text(encoding="utf-8") == "kept\n"  # an error, not a stop: nothing already written is lost
 
 
 def test_a_stop_ends_only_the_member_that_asked(fmus):
@@ -171,15 +171,16 @@ def test_fmi3_arrays_are_vector_ports_of_their_size(fmus, tmp_path):
     folder, _ = fmus
     path = assembly(folder, 3, "arr.yaml", wires='  ft.A: "vec.y"\n',
                     extra="  vec: {type: Constant, structure: {size: 3}, params: {value: [0.5, -2, 4]}}\n")
-    path.write_text(path.read_text() + '  B2: {from: "ft.B[2]"}\n  B1: {from: "ft.B[1]"}\n')
+    path.write_text(path.read_text(encoding="utf-8") + '  B2: {from: "ft.B[2]"}\n  B1: {from: "ft.B[1]"}\n',
+                    encoding="utf-8")
     layout = load_layout(path)
     ft = layout.blocks["ft"]
     assert (ft.port("input", "A").size, ft.port("output", "B").size) == (3, 3)
     assert ft.fmu_names("output", "B") == ["B[0]", "B[1]", "B[2]"]
     res = Simulator(layout).simulate(0.2, record_dt=0.1)
     assert res["B1"][-1, 0] == 0.5 - 2 and res["B2"][-1, 0] == 0.5 - 2 + 4  # B[i] = A[0] + ... + A[i]
-    unwired = path.read_text().replace('  ft.A: "vec.y"\n', "")
-    (folder / "arr2.yaml").write_text(unwired)
+    unwired = path.read_text(encoding="utf-8").replace('  ft.A: "vec.y"\n', "")
+    (folder / "arr2.yaml").write_text(unwired, encoding="utf-8")
     layout = load_layout(folder / "arr2.yaml")  # A unconnected: it keeps its start 1 2 3
     assert layout.unconnected[("ft", "A")] == [1.0, 2.0, 3.0]
     res = Simulator(layout).simulate(0.2, record_dt=0.1)
@@ -213,7 +214,7 @@ def test_clocked_and_scheduled_execution_fmus_are_named_and_refused(fmus, tmp_pa
                            ("Clocked.fmu", clocked, "is a clocked FMU (clocks tick)")):
         _rezip(fmu[3], tmp_path / name, md)
         path = tmp_path / f"{name}.yaml"
-        path.write_text(assembly(folder, 3).read_text().replace("Probe3.fmu", name))
+        path.write_text(assembly(folder, 3).read_text(encoding="utf-8").replace("Probe3.fmu", name), encoding="utf-8")
         err = one_line_error(capsys, ["simulate", str(path), "--out", str(tmp_path / "x.csv")],
                              "block 'ft' (FMU)", text, "the FMU block runs co-simulation FMUs without clocks")
         assert "model-exchange" not in err

@@ -31,10 +31,10 @@ BLOCKS = textwrap.dedent('''\
 
 @pytest.fixture
 def bad_variant(tmp_path):
-    (tmp_path / "rule_breaking_blocks.py").write_text(BLOCKS)
+    (tmp_path / "rule_breaking_blocks.py").write_text(BLOCKS, encoding="utf-8")
     (tmp_path / "bad.yaml").write_text(f"extends: {BASE}\nname: bad-clamp\nimports: [rule_breaking_blocks]\n"
                                        "blocks:\n  clamp: {type: RuleBreakingClamp}\n"
-                                       "connections:\n  clamp.u: \"body.q[0]\"\n")
+                                       "connections:\n  clamp.u: \"body.q[0]\"\n", encoding='utf-8')
     return tmp_path / "bad.yaml"
 
 

@@ -34,7 +34,7 @@ def system(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ssp")
     yaw_controller.build(folder)
     (folder / "tail.yaml").write_text(yaw_controller.ASSEMBLY.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml")
-                                      .replace("kp: 3.0", "kp: 2.5"))
+                                      .replace("kp: 3.0", "kp: 2.5"), encoding="utf-8")
     ssp = folder / "Tail.ssp"
     assert cli_main(["export-ssp", str(folder / "tail.yaml"), "-o", str(ssp), "--stop-time", str(T),
                      "--set", "hydro3.c_L1=0.9"]) == 0
@@ -161,7 +161,7 @@ def native(request, tmp_path_factory):
     fmi = request.param
     folder = tmp_path_factory.mktemp(f"native{fmi}")
     build_probe(folder / "Probe.fmu", fmi, scalar_md3() if fmi == 3 else None)  # (ecos has no FMI 3 arrays)
-    (folder / "tp.yaml").write_text(PROBE_YAML.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml"))
+    (folder / "tp.yaml").write_text(PROBE_YAML.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml"), encoding="utf-8")
     ssps, own = {}, {}
     for system, assembly in (("fish", "robofish"), ("probe", str(folder / "tp.yaml"))):
         ssps[system] = folder / f"{system}.ssp"

@@ -18,13 +18,13 @@ def test_a_control_character_in_an_assembly_is_one_line_naming_the_file_line_and
     path = tmp_path / "bad.yaml"
     path.write_bytes(("\n".join(lines) + "\n").encode())
     out = tmp_path / "run.csv"
-    out.write_text("kept\n")
+    out.write_text("kept\n", encoding="utf-8")
     for argv in (["graph", str(path)], ["simulate", str(path), "--out", str(out)]):
         assert cli_main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert err == (f"robofish: error: {path}:{line}:{column}: malformed YAML: control character "
                        f"U+{ord(char):04X} is not allowed"), err
-    assert out.read_text() == "kept\n"
+    assert out.read_text(encoding="utf-8") == "kept\n"
 
 
 def test_a_control_character_in_a_schedule_file_is_one_line_too(tmp_path, capsys):
