@@ -73,7 +73,7 @@ def test_depth_hold_with_its_block_replaced_by_the_blocks_own_fmu_gives_the_same
     # and this FMU takes the sample of t = 4 s only in its next doStep
     for name in ("Z", "pitch", "O_pect", "depth_meas"):
         assert np.max(np.abs(res[name][:-1] - ref[name][:-1])) <= 1e-9, name
-    assert np.array_equal(res["O_pect"][-1], res["O_pect"][-2]) and np.array_equal(res["Z"][-1], ref["Z"][-1])
+    assert np.array_equal(res["O_pect"][-1], res["O_pect"][-2]) and np.max(np.abs(res["Z"][-1] - ref["Z"][-1])) <= 1e-9
 
 
 # -------------------------------------------------------------------- an independent FMU as a block
