@@ -382,7 +382,9 @@ def connect(d, dest: str, src, where: str, cut=()) -> bool:
             if units.normalise(sp.unit) != units.normalise(port.unit) or s1 - s0 != port.size:
                 raise AssemblyError(f"{where}{r} [{sp.unit}, {s1 - s0} element(s)] cannot be summed into "
                                     f"{dref.block}.{n} [{port.unit}, {port.size} element(s)]")
-        from robofish.blocks.math import Sum
+        from robofish.plugins import block_type  # the registry's Sum: the loader does not import blocks
+
+        Sum = block_type("Sum")
         name = f"{dref.block}_{n}_sum"
         d.where[name] = where
         d.add(name, Sum(n=len(refs), size=port.size, unit=port.unit))

@@ -100,6 +100,12 @@ def load(path, error=RobofishError, what: str = "file"):
             if not _FastLoader:
                 raise
             data = _parse(text, path, error, _Loader)  # the pure-Python parser's message and line
+    except yaml.reader.ReaderError as e:  # a character YAML refuses (NUL, \x01 ...): the reader checks first
+        line = text.count("\n", 0, e.position) + 1
+        column = e.position - text.rfind("\n", 0, e.position)
+        char = e.character if isinstance(e.character, int) else ord(str(e.character)[:1] or "\0")
+        raise error(f"{path}:{line}:{column}: malformed YAML: control character U+{char:04X} "
+                    f"is not allowed") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         line = f":{mark.line + 1}" if mark else ""
