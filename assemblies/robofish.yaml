@@ -13,6 +13,7 @@ blocks:
     C_v: [0.025 m, 0.050 m, 0.050 m], strike_model: 1, eps: 0.01 m/s}}  # eqs. 14-16; strike_model 0 off, 1 canonical, 2 literal
   weight: {type: GravityBuoyancy, params: {m: 3.093 kg, g: 9.8 m/s^2, r_b: [0 m, 0 m, -0.005 m], buoyancy: 1.0}}  # eqs. 12-13
   body: {type: RigidBody, params: {mass: [2.517 kg, 6.257 kg, 6.257 kg], inertia: [0.021 kg*m^2, 0.102 kg*m^2, 0.102 kg*m^2]}}
+connectors: {motion: body.motion, pose: [body.position, body.q]}   # for the user of a fish as a component
 connections:                           # destination: source; connectors join their ports by name
   fin1.drive: cpg.drive[0]             # (zeta, zeta_dot) of oscillator 0
   fin2.drive: cpg.drive[1]

@@ -125,7 +125,7 @@ def _merge_files(path: Path, seen=()) -> dict:
     else:
         merged = {"name": (path.stem, ""), "description": ("", ""), "blocks": {}, "connections": {},
                   "inputs": {}, "outputs": {}, "initial": {}, "parameters": {}, "init": {}, "imports": [],
-                  "removed": {}, "cut": {}, "files": []}
+                  "removed": {}, "cut": {}, "files": [], "connectors": {}}
     merged["files"].append(path)
     merged["imports"] += _imports(raw, path)
     src = _Src(path, raw)
@@ -134,7 +134,7 @@ def _merge_files(path: Path, seen=()) -> dict:
             merged[key] = (str(raw[key]), src.at(key))
     if "extends" in raw and "name" not in raw:
         merged["name"] = (path.stem, "")
-    for section in ("connections", "inputs", "outputs", "initial", "parameters", "init"):
+    for section in ("connections", "inputs", "outputs", "initial", "parameters", "init", "connectors"):
         if section not in raw:
             continue
         items = raw[section]
@@ -295,9 +295,14 @@ def load_assembly(name: str | Path) -> Diagram:
         for pname, index, raw, where, decl in elements:  # body.mass[0]: 3 kg, after the whole values
             _set_element(d, bname, pname, index, raw, where, decl)
 
+    # a component connector with a member a variant removed goes with it, like that block's wiring
+    dead = {k for k, (members, _) in m["connectors"].items() if any(Ref.parse(x).block in removed for x in members)}
+    groups = {k: v for k, v in m["connectors"].items() if k not in dead}
+    compose.check_connectors(d, groups)
+
     def alive(ref_text, where):
         ref = Ref.parse(ref_text, where)
-        return ref.block in d.blocks, ref
+        return ref.block in d.blocks or f"{ref.block}.{ref.port}" in groups, ref
 
     deferred = []
     for dest, (src, where) in m["connections"].items():
@@ -307,7 +312,7 @@ def load_assembly(name: str | Path) -> Diagram:
         # wiring of removed blocks disappears with them; truly unknown names are errors
         missing = [r for r, ok in [(dest, ok_d)] + list(zip(map(str, sources), ok_s)) if not ok]
         for r in missing:
-            if Ref.parse(r).block not in removed:
+            if Ref.parse(r).block not in removed and str(Ref.parse(r)).split("[")[0] not in dead:
                 d._block(Ref.parse(r).block, where)
         if not ok_d:
             continue
@@ -317,12 +322,12 @@ def load_assembly(name: str | Path) -> Diagram:
                 raise AssemblyError(f"{where}{dest}: every source in the list was removed "
                                     f"({', '.join(map(str, src))}); give it another source")
             continue
-        if not compose.connect(d, dest, sources if isinstance(src, list) else sources[0], where, m["cut"]):
-            deferred.append((dest, sources if isinstance(src, list) else sources[0], where, m["cut"]))
+        if not compose.connect(d, dest, sources if isinstance(src, list) else sources[0], where, m["cut"], groups):
+            deferred.append((dest, sources if isinstance(src, list) else sources[0], where, m["cut"], groups))
     while deferred:  # sources that are inputs, read once what feeds them is wired
         left = [c for c in deferred if not compose.connect(d, *c)]
         if len(left) == len(deferred):
-            dest, src, where = left[0]
+            dest, src, where = left[0][:3]
             raise AssemblyError(f"{where}{dest}: {src} is an input that no connection feeds (an input used as "
                                 f"a source reads the signal wired to it)")
         deferred = left

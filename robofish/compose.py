@@ -52,7 +52,8 @@ def flatten(path: Path) -> dict:
     import_modules(m["imports"])
     out = {"name": m["name"], "description": m["description"], "blocks": {}, "connections": {},
            "inputs": {}, "outputs": {}, "initial": {}, "removed": dict(m["removed"]), "imports": list(m["imports"]),
-           "files": list(m["files"]), "component_files": [], "poses": {}, "strict": {}, "cut": {}}
+           "files": list(m["files"]), "component_files": [], "poses": {}, "strict": {}, "cut": {},
+           "connectors": {}}
     interfaces: dict = {}
     _expand(m, "", (Path(path).resolve(),), out, interfaces, top=True)
     return out
@@ -112,6 +113,8 @@ def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top
         out["connections"][d] = (s, where)
     for key, where in m.get("cut", {}).items():
         out["cut"][prefix + key] = where
+    for cname, (members, where) in m.get("connectors", {}).items():
+        out["connectors"][prefix + cname] = (_members(cname, members, m, resolve, out, where), where)
     for key, (raw, where) in m["initial"].items():
         out["initial"][prefix + key] = (raw, where)
     for key, (pose, where) in m.get("init", {}).items():
@@ -141,6 +144,22 @@ def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top
         out["inputs"].update(iface["inputs"])
         out["outputs"].update(iface["outputs"])
     return iface
+
+
+def _members(cname: str, members, m: dict, resolve, out: dict, where: str) -> list:
+    """A component's connector ``motion: body.motion`` or ``motion: [body.V, body.omega]``: the
+    flattened refs it stands for (an inner component's connector stands for its own members)."""
+    if cname in m["inputs"] or cname in m["outputs"] or "." in cname:
+        raise AssemblyError(f"{where}connector '{cname}': " + ("a connector is one name, not dotted" if "." in cname
+                            else f"the assembly already has an {'input' if cname in m['inputs'] else 'output'} "
+                            f"'{cname}'; give the connector another name"))
+    flat = []
+    for text in members if isinstance(members, list) else [members]:
+        ref = resolve.source(text, where)
+        if ref == resolve.prefix + str(text).strip():
+            ref = resolve.dest(text, where)
+        flat += out["connectors"].get(ref, ([ref], ""))[0]
+    return flat
 
 
 class _Resolver:
@@ -325,38 +344,105 @@ def _fed_by(d, ref):
     return None
 
 
-def connect(d, dest: str, src, where: str, cut=()) -> bool:
+def _side(d, text: str, kind: str, where: str, groups: dict):
+    """What one side of a connection stands for: (connector name or None, {port name: Ref}).
+    A component's connector (``fish1.motion``, in ``groups``) maps its members' port names to them."""
+    from robofish.graph import Ref
+
+    ref = Ref.parse(text, where)
+    key = f"{ref.block}.{ref.port}"
+    if key not in groups:
+        conn, names = _ports(d._block(ref.block, where), ref, kind, where, text)
+        return conn, {n: Ref(ref.block, n if conn else ref.port, ref.start, ref.stop) for n in names}
+    return key, _group_ports(d, key, kind, groups, ref, text, where)
+
+
+def _group_ports(d, key: str, kind: str, groups: dict, ref=None, text=None, where=None) -> dict:
+    """{port name: Ref} of the members of component connector ``key`` used as ``kind``s (``ref``:
+    how a connection wrote it, with an element selection for each of its ports)."""
+    from robofish.graph import Ref
+
+    members, declared = groups[key]
+    where = declared if where is None else where
+    ports: dict = {}
+    for member in members:
+        mref = Ref.parse(member, declared)
+        mb = d._block(mref.block, declared)
+        try:
+            conn, names = _ports(mb, mref, kind, declared, member)
+        except AssemblyError:
+            other = "output" if kind == "input" else "input"
+            if mb.port(other, mref.port) is None and (mb.connector(mref.port) or (other,))[0] != other:
+                raise
+            raise AssemblyError(f"{where}{text or key} is a connector of {other}s ({member}, {declared.rstrip(': ')}): "
+                                f"connect it as a {'destination' if other == 'input' else 'source'}") from None
+        sel = ref is not None and ref.start is not None
+        if mref.start is not None and sel:
+            raise AssemblyError(f"{where}{text}: its member {member} already selects elements")
+        for n in names:
+            if n in ports:
+                raise AssemblyError(f"{declared}connector {key}: two members have a port '{n}' ({ports[n]}, {member})")
+            start, stop = (ref.start, ref.stop) if sel else (mref.start, mref.stop)
+            ports[n] = Ref(mref.block, n if conn else mref.port, start, stop)
+    return ports
+
+
+def check_connectors(d, groups: dict) -> None:
+    """Every declared component connector names ports (or connectors) of its blocks, all inputs
+    or all outputs, no port name twice."""
+    from robofish.graph import Ref
+
+    for key, (members, where) in groups.items():
+        kinds = {"input", "output"}
+        for member in members:
+            ref = Ref.parse(member, where)
+            block = d._block(ref.block, where)
+            conn = block.connector(ref.port) if ref.port in block.connectors else None
+            has = {k for k in ("input", "output") if block.port(k, ref.port) is not None or (conn and conn[0] == k)}
+            if not has:
+                raise AssemblyError(f"{where}connector {key}: {ref.block} ({type(block).__name__}) has no port or "
+                                    f"connector '{ref.port}'")
+            if not kinds & has:
+                raise AssemblyError(f"{where}connector {key} mixes inputs and outputs ({', '.join(members)}): "
+                                    f"a connector is all inputs or all outputs")
+            kinds &= has
+        _group_ports(d, key, sorted(kinds)[0], groups)  # two members with one port name
+
+
+def connect(d, dest: str, src, where: str, cut=(), groups=None) -> bool:
     """Wire ``dest: src`` into diagram ``d``: ports or connectors (matched by port name; an element
     selection on a source connector selects in each of its ports); a list of sources is summed in
     its order by a :class:`Sum` block (the flow rule), ``<block>_<port>_sum``.  An input port as a
     source reads what feeds it; False when that is not wired yet (call again later).  ``cut``: the
-    ``block.port`` names a variant disconnected (``hull.V: null``) out of a connector's connection."""
+    ``block.port`` names a variant disconnected (``hull.V: null``) out of a connector's connection.
+    ``groups``: the components' connectors, ``{"fish1.motion": ([member refs], where)}``."""
     from robofish.graph import Ref
     from robofish import units
 
+    groups = groups or {}
     resolved = []
     for text in (src if isinstance(src, list) else [src]):
         sref = Ref.parse(str(text), where)
-        sb = d._block(sref.block, where)
-        if sb.port("output", sref.port) is None and sb.port("input", sref.port) is not None:
-            sref = _fed_by(d, sref)
-            if sref is None:
-                return False
-            text = str(sref)
+        if f"{sref.block}.{sref.port}" not in groups:
+            sb = d._block(sref.block, where)
+            if sb.port("output", sref.port) is None and sb.port("input", sref.port) is not None:
+                sref = _fed_by(d, sref)
+                if sref is None:
+                    return False
+                text = str(sref)
         resolved.append(str(text))
     src = resolved if isinstance(src, list) else resolved[0]
 
     dref = Ref.parse(dest, where)
-    db = d._block(dref.block, where)
-    dconn, dnames = _ports(db, dref, "input", where, dest)
+    dconn, dports = _side(d, dest, "input", where, groups)
     if dconn is not None and dref.start is not None:
         raise AssemblyError(f"{where}{dest}: connect a whole connector (select elements on the source)")
+    dnames = list(dports)
     summed = isinstance(src, list)
     per_port = {n: [] for n in dnames}
     for text in (src if summed else [src]):
-        sref = Ref.parse(str(text), where)
-        sb = d._block(sref.block, where)
-        sconn, snames = _ports(sb, sref, "output", where, str(text))
+        sconn, sports = _side(d, str(text), "output", where, groups)
+        snames = list(sports)
         if (sconn is None) != (dconn is None):
             one, other = (str(text), dest) if sconn is not None else (dest, str(text))
             raise AssemblyError(f"{where}{one} is a connector, {other} is a port: connect a connector to a connector")
@@ -368,24 +454,24 @@ def connect(d, dest: str, src, where: str, cut=()) -> bool:
                 raise AssemblyError(f"{where}connector mismatch: {dest} ({', '.join(dnames)}) <- {text} "
                                     f"({', '.join(snames)}): {side.split('[')[0]} has no port '{port}'")
         for n in dnames:
-            per_port[n].append(Ref(sref.block, n if dconn is not None else sref.port, sref.start, sref.stop))
+            per_port[n].append(sports[n] if dconn is not None else sports[snames[0]])
     for n, refs in per_port.items():
-        if f"{dref.block}.{n}" in cut:
+        target = dports[n]
+        if f"{target.block}.{target.port}" in cut:
             continue
-        target = Ref(dref.block, n, dref.start, dref.stop)
         if len(refs) == 1:
             d.connect(refs[0], target, where)
             continue
-        port = db.port("input", n)
+        port = d.blocks[target.block].port("input", target.port)
         for r in refs:  # both sides named here: the Sum in between is the loader's
             _, sp, s0, s1 = d._port(r, "output", where)
             if units.normalise(sp.unit) != units.normalise(port.unit) or s1 - s0 != port.size:
                 raise AssemblyError(f"{where}{r} [{sp.unit}, {s1 - s0} element(s)] cannot be summed into "
-                                    f"{dref.block}.{n} [{port.unit}, {port.size} element(s)]")
+                                    f"{target.block}.{target.port} [{port.unit}, {port.size} element(s)]")
         from robofish.plugins import block_type  # the registry's Sum: the loader does not import blocks
 
         Sum = block_type("Sum")
-        name = f"{dref.block}_{n}_sum"
+        name = f"{target.block}_{target.port}_sum"
         d.where[name] = where
         d.add(name, Sum(n=len(refs), size=port.size, unit=port.unit))
         for i, r in enumerate(refs):

@@ -309,6 +309,8 @@ ASSEMBLY = Map({
                                            "replace": Map(extra=_REPLACEMENT)}, name="a block mapping"))),
     # destination: source, or a list of sources that add up (the flow rule)
     "connections": Map(extra=OneOf(Null(), Str(), List(Str(), min_len=1))),
+    # a component's named groups of its inner ports: {motion: body.motion} or {motion: [body.V, body.omega]}
+    "connectors": Map(extra=OneOf(Null(), Str(), List(Str(), min_len=1))),
     "parameters": Map(extra=OneOf(Null(), QUANTITY, Map({"value": QUANTITY, "unit": Str(), "description": Str(),
                                                          "min": Num(finite=False), "max": Num(finite=False)},
                                                         required=("value",), name="a parameter mapping"))),
