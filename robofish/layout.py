@@ -230,6 +230,12 @@ class Layout:
     def kernel_fields(self, bname: str) -> dict:
         """Per kernel argument kind (:data:`ARG_KINDS`): its fields as (name, array, offset, size, scalar),
         ``array`` one of ``x``, ``y``, ``par``, ``dx`` (the per-member vectors)."""
+        cache = self.__dict__.setdefault("_kernel_fields", {})  # offsets are fixed once laid out
+        if bname not in cache:
+            cache[bname] = self._kernel_fields_of(bname)
+        return cache[bname]
+
+    def _kernel_fields_of(self, bname: str) -> dict:
         b = self.blocks[bname]
         so, po = self.state_offset, self.par_offset
         return {
