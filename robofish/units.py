@@ -19,9 +19,11 @@ def normalise(unit: str) -> str:
 def scale(from_unit: str, to_unit: str) -> float | None:
     """Factor converting a value in ``from_unit`` to ``to_unit``, or None if they are incompatible."""
     a, b = normalise(from_unit), normalise(to_unit)
-    if a == b or interchangeable(a, b):
+    if a == b:
         return 1.0
-    return _SCALE.get((a, b)) or _pint_scale(a, b)
+    if (a, b) in _SCALE:  # the common case (deg commands into rad ports) needs no pint import
+        return _SCALE[(a, b)]
+    return 1.0 if interchangeable(a, b) else _pint_scale(a, b)
 
 
 @functools.lru_cache(maxsize=None)
