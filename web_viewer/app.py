@@ -17,7 +17,7 @@ import numpy as np
 
 from robofish.errors import CommandError, SimulationError
 from robofish.loops import control_loops, position_readings, sensor_channels, waypoints
-from robofish.web_viewer.scene import FishScene, LoopMarkers, Replay, fish_geometry, frame_from_sim
+from robofish.web_viewer.scene import FishScene, LoopMarkers, Replay, school_frame, school_geometry
 
 # The paper's maneuvers (Section IV).  Signs checked against the model (10 s runs from rest):
 # O3 = +30° yaws the nose to starboard (ψ grows, Z-down frame) = a right turn; O1 = O2 = -45° lifts
@@ -67,19 +67,21 @@ class ViewerApp:
         self.frames_published = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.geom = fish_geometry(layout)
-        self.replay = Replay(replay, self.geom) if replay else None
+        self.geoms = school_geometry(layout)  # one fish, or every fish of a school
+        self.replay = Replay(replay, self.geoms) if replay else None
         self.sim = None
         if self.replay is None:
             from robofish.simulator import Simulator
             self.sim = Simulator(layout, batch=1, dt=dt, backend=backend)
-            self.geom = fish_geometry(layout, self.sim.PAR[0])
+            self.geoms = school_geometry(layout, self.sim.PAR[0])
+        self.geom = self.geoms[0]
+        self.picked = 0  # the fish the sliders drive, the camera follows and the read-out shows
         self.replay_t = 0.0
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="medium")
         self.server.initial_camera.position = (-0.35, -0.5, 0.12)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
-        self.scene = FishScene(self.server, self.geom, force_scale=0.3)
+        self.scene = FishScene(self.server, self.geoms, force_scale=0.3)
         d = layout.diagram
         self.loops = control_loops(d)
         self.sensor_channels = sensor_channels(d)
@@ -91,6 +93,8 @@ class ViewerApp:
                                        position_readings(d) if live else ())
         self.history = deque(maxlen=int(PLOT_SECONDS * SLOW_RATE) + 1)
         self.sliders = {}
+        self.preset_buttons = {}
+        self.picker = None
         self._build_gui()
         if self.sim is not None:
             self.start_commands(commands)
@@ -120,16 +124,20 @@ class ViewerApp:
                     if event.client is not None:  # the user scrubbed (our own updates carry no client)
                         with self.lock:
                             self.replay_t = float(self.timeline.value)
+        if len(self.geoms) > 1:
+            self.picker = gui.add_dropdown("Fish", self.fish_names, initial_value=self.fish_names[0],
+                                           hint="the fish the commands drive, the camera follows and the read-out shows")
+            self.picker.on_update(lambda _: self.pick(self.picker.value))
         if self.sim is not None:
             self._build_command_gui(gui)
         with gui.add_folder("Display"):
             follow = gui.add_checkbox("Camera follows fish", True)
             follow.on_update(lambda _: setattr(self, "follow", follow.value))
-            self.scene.axes.visible = self.show_axes
+            self.scene.set_visible("axes", self.show_axes)
             axes = gui.add_checkbox("Body axes", self.show_axes)
-            axes.on_update(lambda _: setattr(self.scene.axes, "visible", axes.value))
-            trail = gui.add_checkbox("Trail", True)
-            trail.on_update(lambda _: setattr(self.scene.trail, "visible", trail.value))
+            axes.on_update(lambda _: self.scene.set_visible("axes", axes.value))
+            trail = gui.add_checkbox("Trail" if len(self.geoms) == 1 else "Trails", True)
+            trail.on_update(lambda _: self.scene.set_visible("trail", trail.value))
             if self.sim is not None:
                 forces = gui.add_checkbox("Force arrows (fins green, drag magenta)", self.show_forces)
                 forces.on_update(lambda _: setattr(self, "show_forces", forces.value))
@@ -179,14 +187,58 @@ class ViewerApp:
                     handle = gui.add_slider(f"{name} [{si.unit}]", float(lo), float(hi), _slider_step(lo, hi),
                                             float(si.start), hint=si.description or None)
                 handle.on_update(self._command_callback(name, handle))
+                handle.visible = self.fish_of(name) in (None, self.picked)
                 self.sliders[name] = handle
         with gui.add_folder("Maneuvers (the paper's)"):
             for label, cmds in PRESETS.items():
-                missing = [k for k in cmds if k not in inputs]
-                b = gui.add_button(label, disabled=bool(missing),
-                                   hint=f"{', '.join(f'{k}={v:g}' for k, v in cmds.items()) or 'all commands at start'}"
-                                   + (f" (this assembly has no {', '.join(missing)})" if missing else ""))
+                missing = self._missing(label)
+                b = gui.add_button(label, disabled=bool(missing), hint=self._preset_hint(label, missing))
                 b.on_click(lambda _, lbl=label: self.apply_preset(lbl))
+                self.preset_buttons[label] = b
+
+    # ------------------------------------------------------------------------------ several fish
+    @property
+    def fish_names(self) -> list[str]:
+        return [g.prefix for g in self.geoms]
+
+    @property
+    def prefix(self) -> str:
+        """The picked fish's component ("" for a single fish): its inputs and channels are prefix.name."""
+        return self.geoms[self.picked].prefix
+
+    def key(self, name: str) -> str:
+        """``f`` -> ``fish2.f`` for the picked fish of a school (unchanged for a single fish)."""
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def fish_of(self, name: str) -> int | None:
+        """The index of the fish whose input (or channel) ``name`` is; None if it is no fish's."""
+        if len(self.geoms) == 1:
+            return 0
+        return next((i for i, g in enumerate(self.geoms) if name.startswith(g.prefix + ".")), None)
+
+    def pick(self, name: str) -> None:
+        """Drive, follow and read out fish ``name`` (a component of the school, e.g. ``fish3``)."""
+        if name not in self.fish_names:  # a client may send anything
+            self._notify("No such fish", f"{name}: this assembly's fish are {', '.join(self.fish_names)}")
+            return
+        with self.lock:
+            self.picked = self.fish_names.index(name)
+            self.history.clear()  # the plots show the picked fish
+        for n, handle in self.sliders.items():
+            handle.visible = self.fish_of(n) in (None, self.picked)
+        for label, b in self.preset_buttons.items():
+            missing = self._missing(label)
+            b.disabled, b.hint = bool(missing), self._preset_hint(label, missing)
+        if self.picker is not None and self.picker.value != name:
+            self.picker.value = name
+
+    def _missing(self, label: str) -> list[str]:
+        return self._missing_for(label, self.picked)
+
+    def _preset_hint(self, label: str, missing) -> str:
+        cmds = PRESETS[label]
+        what = ", ".join(f"{self.key(k)}={v:g}" for k, v in cmds.items()) or "all commands at start"
+        return what + (f" (this assembly has no {', '.join(self.key(k) for k in missing)})" if missing else "")
 
     def _command_callback(self, name, handle):
         def cb(_):
@@ -206,17 +258,28 @@ class ViewerApp:
                 self.set_command(k, v)
             return
         inputs = self.layout.diagram.inputs
-        if all(si.start == 0 for si in inputs.values()) and all(k in inputs for k in PRESETS[START_PRESET]):
-            self.apply_preset(START_PRESET)
+        if all(si.start == 0 for si in inputs.values()):
+            for fish in range(len(self.geoms)):  # every fish of a school swims
+                if not self._missing_for(START_PRESET, fish):
+                    self.apply_preset(START_PRESET, fish)
 
-    def apply_preset(self, label: str) -> None:
-        """Every input back to its start value, then the preset's commands (sliders follow)."""
-        missing = [k for k in PRESETS[label] if k not in self.layout.diagram.inputs]
+    def _missing_for(self, label: str, fish: int) -> list[str]:
+        p = self.geoms[fish].prefix
+        return [k for k in PRESETS[label] if (f"{p}.{k}" if p else k) not in self.layout.diagram.inputs]
+
+    def apply_preset(self, label: str, fish: int | None = None) -> None:
+        """The fish's inputs (the picked fish's; a single fish's are all inputs) back to their start
+        values, then the preset's commands (sliders follow)."""
+        fish = self.picked if fish is None else fish
+        p = self.geoms[fish].prefix
+        missing = self._missing_for(label, fish)
         if missing:  # its button is disabled, but a client may still send the click
-            self._notify("Maneuver not available", f"{label}: this assembly has no {', '.join(missing)}")
+            self._notify("Maneuver not available", f"{label}: this assembly has no "
+                         f"{', '.join(f'{p}.{k}' if p else k for k in missing)}")
             return
-        cmds = {n: si.start for n, si in self.layout.diagram.inputs.items()}
-        cmds.update(PRESETS[label])
+        # a single fish's inputs are all inputs; in a school another fish's commands stay
+        cmds = {n: si.start for n, si in self.layout.diagram.inputs.items() if self.fish_of(n) == fish}
+        cmds.update({f"{p}.{k}" if p else k: v for k, v in PRESETS[label].items()})
         with self.lock:
             self.sim.set_inputs(**cmds)
         for name, v in cmds.items():
@@ -281,8 +344,8 @@ class ViewerApp:
 
     def _current_frame(self):
         if self.sim is None:
-            return self.replay.frame_at(self.replay_t)
-        frame = frame_from_sim(self.sim, self.geom)
+            return self.replay.frame_at(self.replay_t, self.picked)
+        frame = school_frame(self.sim, self.geoms, self.picked)
         frame.loops = self._loop_values()
         return frame
 
@@ -337,7 +400,7 @@ class ViewerApp:
             with self.server.atomic():
                 self.scene.show(frame, forces=self.show_forces, follow=self.follow)
                 if trail:
-                    self.scene.add_trail_point(frame.position)
+                    self.scene.add_trail_point(frame)
                     self.scene.draw_trail()
             if slow:
                 if self.markers is not None:
@@ -351,7 +414,7 @@ class ViewerApp:
             print(f"robofish view: frame at t = {frame.t:.3f} s not sent ({type(e).__name__}: {e})")
 
     def _slow_update(self, frame):
-        c = frame.channels
+        c = self._fish_channels(frame.channels)
         speed = math.sqrt(sum(c.get(k, 0.0) ** 2 for k in ("Vx", "Vy", "Vz")))
         if self.replay is not None and all(k not in c for k in ("Vx", "Vy", "Vz")) and len(self.history):
             t0, p0 = self.history[-1][0], self.history[-1][5]
@@ -378,16 +441,25 @@ class ViewerApp:
         if self.loop_readout is not None:
             self.loop_readout.content = self.loop_text(frame)
 
+    def _fish_channels(self, channels: dict) -> dict:
+        """The picked fish's channels by their short names (``fish2.X`` -> ``X``); all of a single fish's."""
+        if not self.prefix:
+            return channels
+        n = len(self.prefix) + 1
+        return {k[n:]: v for k, v in channels.items() if k.startswith(self.prefix + ".")}
+
     def readout_text(self, frame, speed) -> str:
-        c = frame.channels
+        c = self._fish_channels(frame.channels)
         g = lambda k, f="+.3f": format(c[k], f) if k in c else "–"  # noqa: E731
-        lines = [f"**t = {frame.t:.2f} s**" + ("" if self.playing else " (paused)") + f" &nbsp; speed ×{self.speed:g}",
+        lines = [f"**t = {frame.t:.2f} s**" + ("" if self.playing else " (paused)") + f" &nbsp; speed ×{self.speed:g}"
+                 + (f" &nbsp; **{self.prefix}**" if self.prefix else ""),
                  f"X {g('X')} &nbsp; Y {g('Y')} &nbsp; Z {g('Z')} m",
                  f"roll {g('roll', '+.1f')} &nbsp; pitch {g('pitch', '+.1f')} &nbsp; yaw {g('yaw', '+.1f')} °",
                  f"V {g('Vx')} {g('Vy')} {g('Vz')} m/s &nbsp; |V| {speed:.4f} m/s",
                  f"ω {g('wx', '+.1f')} {g('wy', '+.1f')} {g('wz', '+.1f')} °/s"]
-        if frame.inputs:
-            lines.append("commands: " + " ".join(f"{k}={v:g}" for k, v in frame.inputs.items()))
+        inputs = {k: v for k, v in frame.inputs.items() if self.fish_of(k) in (None, self.picked)}
+        if inputs:
+            lines.append("commands: " + " ".join(f"{k}={v:g}" for k, v in inputs.items()))
         if self.error:
             lines.append(f"**stopped:** {self.error}")
         return "  \n".join(lines)

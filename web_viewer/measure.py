@@ -25,6 +25,21 @@ PANEL_WIDTH = 340  # viser's control panel on the right
 def fish_pixels(png: bytes) -> int:
     """Pixels of the fish's orange (lit anywhere from shadow to highlight) in the 3D view of a
     screenshot: not the GUI panel, the software-WebGL notice or the axes gizmo."""
+    return int(_fish_mask(png).sum())
+
+
+def fish_count(png: bytes, min_pixels: int = 60) -> int:
+    """How many separate orange bodies a screenshot shows (of at least ``min_pixels`` each; a fin
+    drawn over a body may cut it, so nearby pieces join first)."""
+    from scipy import ndimage
+
+    mask = ndimage.binary_dilation(_fish_mask(png), iterations=4)
+    labels, n = ndimage.label(mask)
+    sizes = ndimage.sum(mask, labels, range(1, n + 1))
+    return int((sizes >= min_pixels).sum())
+
+
+def _fish_mask(png: bytes):
     from io import BytesIO
 
     import numpy as np
@@ -34,8 +49,7 @@ def fish_pixels(png: bytes) -> int:
         img = img[:, 80:img.shape[1] - PANEL_WIDTH].copy()
         img[:200, :260] = 255
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    like_body = (r > 90) & (r - g > 0.25 * r) & (g - b > 0.15 * r) & (r - b > 0.5 * r)
-    return int(like_body.sum())
+    return (r > 90) & (r - g > 0.25 * r) & (g - b > 0.15 * r) & (r - b > 0.5 * r)
 
 
 def _cpu_seconds(pids) -> float:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robofish.errors import RobofishError
-from robofish.pose import euler_to_quaternion, rigid_body_name
+from robofish.pose import euler_to_quaternion, rigid_body_name, with_role
 
 #: 180° about X: maps the Z-down inertial frame onto viser's Z-up world (x, y, z) -> (x, -y, -z)
 Z_DOWN_TO_UP = (0.0, 1.0, 0.0, 0.0)
@@ -24,7 +24,7 @@ TANK_X = (-2.0, 2.0)
 TANK_Y = (-1.0, 1.0)
 TANK_Z = (0.0, 0.9)  # (surface, bottom)
 
-BODY_COLOR = (240, 110, 30)   # orange: tests look for it in screenshots
+BODY_COLOR = (240, 110, 30)   # orange: tests look for it in screenshots (every fish of a school has it)
 FIN_COLOR = (250, 190, 60)
 BODY_LENGTH = 0.40            # the prototype, ~400 x 140 x 142 mm
 BODY_HALF_WIDTH = 0.045
@@ -51,6 +51,7 @@ class Fin:
 @dataclass
 class FishGeometry:
     body: str                                          # the RigidBody block
+    prefix: str = ""                                   # its component in a school ("fish2"), "" alone
     fins: list[Fin] = field(default_factory=list)
     drag: list[str] = field(default_factory=list)      # BodyHydrodynamics blocks
     tail_x: float = -0.10
@@ -90,12 +91,29 @@ def _hydro_of(layout, fin: str) -> str | None:
     return None
 
 
-def fish_geometry(layout, params: np.ndarray | None = None) -> FishGeometry:
+def fish_prefixes(layout) -> list[str]:
+    """The components holding a fish (a block with the role ``body``), in diagram order: ``[""]``
+    for a single fish (its body at the top level), ``["fish1", ..., "fish4"]`` for a school."""
+    bodies = with_role(layout, "body")
+    if len(bodies) <= 1:
+        return [""]
+    return [b.rsplit(".", 1)[0] if "." in b else "" for b in bodies]
+
+
+def school_geometry(layout, params: np.ndarray | None = None) -> list[FishGeometry]:
+    """Every fish of the assembly (one for a single fish), each as :func:`fish_geometry`."""
+    return [fish_geometry(layout, params, prefix) for prefix in fish_prefixes(layout)]
+
+
+def fish_geometry(layout, params: np.ndarray | None = None, prefix: str = "") -> FishGeometry:
     """Find the body, fins (by block type, not name) and drag blocks and place the fins from their
-    parameters (``params``: a member's parameter vector, default the assembly's values)."""
+    parameters (``params``: a member's parameter vector, default the assembly's values); in a
+    school, those of component ``prefix`` only."""
     params = layout.default_params() if params is None else np.asarray(params)
-    geom = FishGeometry(body=rigid_body_name(layout))
+    geom = FishGeometry(body=rigid_body_name(layout, prefix), prefix=prefix)
     for name, block in layout.blocks.items():
+        if prefix and not name.startswith(prefix + "."):
+            continue
         kind = type(block).__name__
         P = lambda k: _param(layout, params, f"{name}.{k}")  # noqa: E731
         if kind not in ("PectoralFin", "CaudalFin"):
@@ -224,10 +242,30 @@ class Frame:
     channels: dict = field(default_factory=dict)
     inputs: dict = field(default_factory=dict)
     loops: dict = field(default_factory=dict)  # closed-loop values for LoopMarkers and the read-out
+    fish: list = field(default_factory=list)   # a school: every fish's own Frame (this one is the picked fish's)
+
+    def of_each(self) -> list:
+        """One Frame per fish drawn: the school's, or just this one."""
+        return self.fish or [self]
 
 
-def frame_from_sim(sim, geom: FishGeometry) -> Frame:
-    """Read member 0 of a running simulator."""
+def school_frame(sim, geoms: list, picked: int = 0) -> Frame:
+    """Read member 0 of a running simulator for every fish; the picked fish's Frame carries them all."""
+    if len(geoms) == 1:
+        return frame_from_sim(sim, geoms[0])
+    channels = {k: float(v[0]) for k, v in sim.channels().items()}
+    inputs = {k: float(v[0]) for k, v in sim.inputs().items()}
+    frames = [frame_from_sim(sim, g, channels, inputs) for g in geoms]
+    main = frames[picked]
+    return Frame(main.t, main.position, main.q, main.zeta, main.forces, channels, inputs, fish=frames)
+
+
+def frame_from_sim(sim, geom: FishGeometry, channels: dict | None = None, inputs: dict | None = None) -> Frame:
+    """Read member 0 of a running simulator (``channels``/``inputs``: already read, for a school)."""
+    if channels is None:
+        channels = {k: float(v[0]) for k, v in sim.channels().items()}
+    if inputs is None:
+        inputs = {k: float(v[0]) for k, v in sim.inputs().items()}
     zeta = {f.name: float(sim.output(f.zeta_source)[0, 0]) for f in geom.fins}
     forces = []
     for f in geom.fins:
@@ -236,52 +274,65 @@ def frame_from_sim(sim, geom: FishGeometry) -> Frame:
     for d in geom.drag:
         forces.append((d, np.zeros(3), sim.output(f"{d}.F")[0]))
     return Frame(sim.t, sim.output(f"{geom.body}.position")[0], sim.output(f"{geom.body}.q")[0], zeta, forces,
-                 {k: float(v[0]) for k, v in sim.channels().items()},
-                 {k: float(v[0]) for k, v in sim.inputs().items()})
+                 channels, inputs)
 
 
 class Replay:
-    """A run recorded by ``robofish simulate`` (CSV), sampled at any time by linear interpolation."""
+    """A run recorded by ``robofish simulate`` (CSV), sampled at any time by linear interpolation.
+    A school's CSV prefixes each fish's columns with its component (``fish2.X``)."""
 
     NEEDED = ("t", "X", "Y", "Z")
 
-    def __init__(self, path, geom: FishGeometry):
+    def __init__(self, path, geom):
         from robofish.io import read_csv
         cols = read_csv(path)
-        for k in self.NEEDED:
-            if k not in cols:
-                raise RobofishError(f"{path}: replay needs a '{k}' column (has {', '.join(cols)})")
-        self.path, self.geom = path, geom
+        self.geoms = list(geom) if isinstance(geom, (list, tuple)) else [geom]
+        self.path, self.geom = path, self.geoms[0]
+        if "t" not in cols:
+            raise RobofishError(f"{path}: replay needs a 't' column (has {', '.join(cols)})")
         self.cols = {k: np.asarray(v, float) for k, v in cols.items()}
         t = self.cols["t"]
         if len(t) < 2 or np.any(np.diff(t) <= 0):
             raise RobofishError(f"{path}: column 't' must hold at least two increasing times")
-        if all(f"q{i}" in cols for i in range(4)):
-            self.q = np.stack([self.cols[f"q{i}"] for i in range(4)], 1)
-        elif all(k in cols for k in ("roll", "pitch", "yaw")):
-            self.q = np.array([euler_to_quaternion(r, p, y) for r, p, y in
-                               zip(self.cols["roll"], self.cols["pitch"], self.cols["yaw"])])
-        else:
-            raise RobofishError(f"{path}: replay needs q0..q3 or roll, pitch, yaw columns")
-        self.missing_fins = [f.name for f in geom.fins if f.zeta_channel not in cols]
+        self.q = [self._attitude(cols, g.prefix) for g in self.geoms]
+        self.missing_fins = [f.name for g in self.geoms for f in g.fins if f.zeta_channel not in cols]
+
+    def _attitude(self, cols, prefix: str) -> np.ndarray:
+        col = lambda k: f"{prefix}.{k}" if prefix else k  # noqa: E731
+        for k in self.NEEDED[1:]:
+            if col(k) not in cols:
+                raise RobofishError(f"{self.path}: replay needs a '{col(k)}' column (has {', '.join(cols)})")
+        if all(col(f"q{i}") in cols for i in range(4)):
+            return np.stack([self.cols[col(f"q{i}")] for i in range(4)], 1)
+        if all(col(k) in cols for k in ("roll", "pitch", "yaw")):
+            return np.array([euler_to_quaternion(r, p, y) for r, p, y in
+                             zip(self.cols[col("roll")], self.cols[col("pitch")], self.cols[col("yaw")])])
+        raise RobofishError(f"{self.path}: replay needs {col('q0')}..{col('q3')} or {col('roll')}, "
+                            f"{col('pitch')}, {col('yaw')} columns")
 
     @property
     def duration(self) -> float:
         return float(self.cols["t"][-1])
 
-    def frame_at(self, t: float) -> Frame:
+    def frame_at(self, t: float, picked: int = 0) -> Frame:
         ts = self.cols["t"]
         t = float(np.clip(t, ts[0], ts[-1]))
         i = int(np.clip(np.searchsorted(ts, t) - 1, 0, len(ts) - 2))
         w = (t - ts[i]) / (ts[i + 1] - ts[i])
         lerp = lambda a: (1 - w) * a[i] + w * a[i + 1]  # noqa: E731
-        q = lerp(self.q)
-        q /= np.linalg.norm(q)
-        pos = np.array([lerp(self.cols[k]) for k in "XYZ"])
-        zeta = {f.name: np.radians(lerp(self.cols[f.zeta_channel])) if f.zeta_channel in self.cols else 0.0
-                for f in self.geom.fins}
         channels = {k: float(lerp(v)) for k, v in self.cols.items() if k != "t"}
-        return Frame(t, pos, q, zeta, [], channels)
+        frames = []
+        for g, qs in zip(self.geoms, self.q):
+            q = lerp(qs)
+            q /= np.linalg.norm(q)
+            pos = np.array([lerp(self.cols[f"{g.prefix}.{k}" if g.prefix else k]) for k in "XYZ"])
+            zeta = {f.name: np.radians(lerp(self.cols[f.zeta_channel])) if f.zeta_channel in self.cols else 0.0
+                    for f in g.fins}
+            frames.append(Frame(t, pos, q, zeta, [], channels))
+        if len(frames) == 1:
+            return frames[0]
+        main = frames[picked]
+        return Frame(t, main.position, main.q, main.zeta, [], channels, fish=frames)
 
 
 # -------------------------------------------------------------------------------------- scene
@@ -291,73 +342,47 @@ def _to_viser(p_inertial: np.ndarray) -> np.ndarray:
     return np.array([p[0], -p[1], -p[2]])
 
 
-class FishScene:
-    """The scene nodes of one fish in its tank, and :meth:`show` to pose them from a :class:`Frame`."""
+class FishNodes:
+    """The scene nodes of one fish: its pose frame (body, fins, axes, force arrows) and its trail."""
 
     TRAIL_POINTS = 400
-    TRAIL_COLOR = np.array([120, 40, 200])  # violet: nothing else in the scene has it
     TRAIL_FADED = np.array([200, 220, 235])
 
-    def __init__(self, server, geom: FishGeometry, force_scale: float = 1.0):
-        self.server, self.geom = server, geom
-        self.force_scale = force_scale  # m of arrow per N
+    def __init__(self, server, geom: FishGeometry, root: str, trail: str, trail_color, label: str | None = None):
         sc = server.scene
-        sc.set_up_direction("+z")
-        # viser's default fog washes a 0.4 m fish out at 1 m; a faint far blue fog reads as water
-        sc.configure_fog(1.5, 9.0, color=(215, 232, 245))
-        self.world = sc.add_frame("/world", wxyz=Z_DOWN_TO_UP, show_axes=False)
-        TX, TY, TZ = geom.tank
-        sc.add_line_segments("/world/tank/edges", tank_edges(TX, TY, TZ), (90, 110, 130), thickness=0.006)
-        # the water surface as a blue grid: a translucent mesh here washed out the whole view
-        self.water = sc.add_grid("/world/tank/surface", width=TX[1] - TX[0], height=TY[1] - TY[0],
-                                 position=(np.mean(TX), np.mean(TY), TZ[0]), cell_size=0.1,
-                                 section_size=0.5, cell_color=(150, 200, 240), section_color=(60, 140, 220),
-                                 plane_color=(70, 150, 220), plane_opacity=0.08, shadow_opacity=0.0)
-        v, f = rect(TX, TY, TZ[1])
-        sc.add_mesh_simple("/world/tank/bottom", v, f, color=(205, 195, 160), side="double", cast_shadow=False)
-        sc.add_grid("/world/tank/grid", width=TX[1] - TX[0], height=TY[1] - TY[0],
-                    position=(np.mean(TX), np.mean(TY), TZ[1] - 0.002), cell_size=0.25,
-                    section_size=1.0, plane="xy")
-        self.fish = sc.add_frame("/world/fish", show_axes=False)
+        self.server, self.geom, self.root = server, geom, root
+        self.trail_color = np.asarray(trail_color)
+        self.fish = sc.add_frame(root, show_axes=False)
         v, f = body_mesh(geom.tail_x, geom.nose_x)
-        self.body = sc.add_mesh_simple("/world/fish/body", v, f, color=BODY_COLOR)
+        self.body = sc.add_mesh_simple(f"{root}/body", v, f, color=BODY_COLOR)
         self.fins = {}
         for fin in geom.fins:
-            self.fins[fin.name] = sc.add_mesh_simple(f"/world/fish/{fin.name}", fin.vertices, fin.faces,
+            short = fin.name[len(geom.prefix) + 1:] if geom.prefix else fin.name
+            self.fins[fin.name] = sc.add_mesh_simple(f"{root}/{short}", fin.vertices, fin.faces,
                                                      color=FIN_COLOR, position=fin.hinge, side="double")
-        self.axes = sc.add_frame("/world/fish/axes", axes_length=0.15, axes_radius=0.004, visible=False)
+        self.axes = sc.add_frame(f"{root}/axes", axes_length=0.15, axes_radius=0.004, visible=False)
+        self.label = (sc.add_label(f"{root}/name", label, position=(0.0, 0.0, -0.12), anchor="bottom-center")
+                      if label else None)
         self.arrows = None
         self.trail_xyz = np.zeros((0, 3))
-        self.trail = sc.add_line_segments("/world/trail", np.zeros((1, 2, 3)), self.TRAIL_COLOR, thickness=0.004)
-        self.last: Frame | None = None
+        self.trail = sc.add_line_segments(trail, np.zeros((1, 2, 3)), self.trail_color, thickness=0.004)
 
-    # ----------------------------------------------------------------------------- per frame
-    def fin_quaternion(self, fin: Fin, zeta: float) -> np.ndarray:
-        return axis_quaternion(fin.axis, fin.sign * zeta)
-
-    def show(self, frame: Frame, forces: bool = False, follow: bool = False) -> None:
-        """Pose every node (call inside ``server.atomic()`` so a client sees one consistent frame).
-
-        ``follow`` keeps the fish at the viewer's origin by shifting the whole world instead of
-        steering each client's camera: every tab follows, and the user's orbiting is never fought.
-        """
-        self.world.position = -_to_viser(frame.position) if follow else np.zeros(3)
+    def show(self, frame: Frame, forces: bool, force_scale: float) -> None:
         self.fish.position = frame.position
         self.fish.wxyz = frame.q
         for fin in self.geom.fins:
-            self.fins[fin.name].wxyz = self.fin_quaternion(fin, frame.zeta[fin.name])
+            self.fins[fin.name].wxyz = axis_quaternion(fin.axis, fin.sign * frame.zeta[fin.name])
         if forces and frame.forces:
-            pts = np.array([[o, o + self.force_scale * F] for _, o, F in frame.forces], dtype=float)
+            pts = np.array([[o, o + force_scale * F] for _, o, F in frame.forces], dtype=float)
             colors = np.array([(40, 160, 60) if lbl in self.fins else (200, 40, 160) for lbl, _, _ in frame.forces])
             if self.arrows is None:
-                self.arrows = self.server.scene.add_arrows("/world/fish/forces", pts, colors, shaft_radius=0.003,
+                self.arrows = self.server.scene.add_arrows(f"{self.root}/forces", pts, colors, shaft_radius=0.003,
                                                            head_radius=0.008, head_length=0.015)
             else:
                 self.arrows.points = pts
                 self.arrows.visible = True
         elif self.arrows is not None:
             self.arrows.visible = False
-        self.last = frame
 
     def add_trail_point(self, position) -> None:
         self.trail_xyz = np.vstack([self.trail_xyz, position])[-self.TRAIL_POINTS:]
@@ -373,10 +398,98 @@ class FishScene:
             return
         seg = np.stack([p[:-1], p[1:]], 1)
         age = np.linspace(1.0, 0.0, len(seg))[:, None]      # 1 = oldest
-        col = (age * self.TRAIL_FADED + (1 - age) * self.TRAIL_COLOR).astype(np.uint8)
+        col = (age * self.TRAIL_FADED + (1 - age) * self.trail_color).astype(np.uint8)
         self.trail.points = seg
         self.trail.colors = np.stack([col, col], 1)
 
+
+class FishScene:
+    """The tank and the scene nodes of every fish in it (one, or a school's), and :meth:`show` to pose
+    them from a :class:`Frame`.  ``fish``, ``body``, ``fins``, ``axes``, ``arrows`` and ``trail`` are
+    the first fish's; ``members`` holds every fish's :class:`FishNodes`."""
+
+    TRAIL_POINTS = FishNodes.TRAIL_POINTS
+    TRAIL_COLOR = np.array([120, 40, 200])  # violet: nothing else in the scene has it (the first fish's)
+    TRAIL_FADED = FishNodes.TRAIL_FADED
+    #: the other fishes' trails: blue, teal, magenta, olive, ... (none orange: the body's colour)
+    SCHOOL_TRAILS = ((120, 40, 200), (30, 90, 220), (0, 150, 140), (200, 30, 120), (110, 120, 20),
+                     (60, 60, 60))
+
+    def __init__(self, server, geom, force_scale: float = 1.0):
+        geoms = list(geom) if isinstance(geom, (list, tuple)) else [geom]
+        self.server, self.geoms, self.geom = server, geoms, geoms[0]
+        self.force_scale = force_scale  # m of arrow per N
+        sc = server.scene
+        sc.set_up_direction("+z")
+        # viser's default fog washes a 0.4 m fish out at 1 m; a faint far blue fog reads as water
+        sc.configure_fog(1.5, 9.0, color=(215, 232, 245))
+        self.world = sc.add_frame("/world", wxyz=Z_DOWN_TO_UP, show_axes=False)
+        TX, TY, TZ = self.geom.tank
+        sc.add_line_segments("/world/tank/edges", tank_edges(TX, TY, TZ), (90, 110, 130), thickness=0.006)
+        # the water surface as a blue grid: a translucent mesh here washed out the whole view
+        self.water = sc.add_grid("/world/tank/surface", width=TX[1] - TX[0], height=TY[1] - TY[0],
+                                 position=(np.mean(TX), np.mean(TY), TZ[0]), cell_size=0.1,
+                                 section_size=0.5, cell_color=(150, 200, 240), section_color=(60, 140, 220),
+                                 plane_color=(70, 150, 220), plane_opacity=0.08, shadow_opacity=0.0)
+        v, f = rect(TX, TY, TZ[1])
+        sc.add_mesh_simple("/world/tank/bottom", v, f, color=(205, 195, 160), side="double", cast_shadow=False)
+        sc.add_grid("/world/tank/grid", width=TX[1] - TX[0], height=TY[1] - TY[0],
+                    position=(np.mean(TX), np.mean(TY), TZ[1] - 0.002), cell_size=0.25,
+                    section_size=1.0, plane="xy")
+        if len(geoms) == 1:  # a single fish: the nodes it always had
+            self.members = [FishNodes(server, self.geom, "/world/fish", "/world/trail", self.TRAIL_COLOR)]
+        else:
+            sc.add_frame("/world/school", show_axes=False)
+            sc.add_frame("/world/trails", show_axes=False)
+            self.members = [FishNodes(server, g, f"/world/school/{g.prefix}", f"/world/trails/{g.prefix}",
+                                      self.SCHOOL_TRAILS[i % len(self.SCHOOL_TRAILS)], label=g.prefix)
+                            for i, g in enumerate(geoms)]
+        self.last: Frame | None = None
+
+    # the first fish's nodes, by the names a single-fish scene always had
+    fish = property(lambda self: self.members[0].fish)
+    body = property(lambda self: self.members[0].body)
+    fins = property(lambda self: self.members[0].fins)
+    axes = property(lambda self: self.members[0].axes)
+    arrows = property(lambda self: self.members[0].arrows)
+    trail = property(lambda self: self.members[0].trail)
+    trail_xyz = property(lambda self: self.members[0].trail_xyz)
+
+    # ----------------------------------------------------------------------------- per frame
+    def fin_quaternion(self, fin: Fin, zeta: float) -> np.ndarray:
+        return axis_quaternion(fin.axis, fin.sign * zeta)
+
+    def show(self, frame: Frame, forces: bool = False, follow: bool = False) -> None:
+        """Pose every node (call inside ``server.atomic()`` so a client sees one consistent frame).
+
+        ``follow`` keeps the (picked) fish at the viewer's origin by shifting the whole world instead
+        of steering each client's camera: every tab follows, and the user's orbiting is never fought.
+        """
+        self.world.position = -_to_viser(frame.position) if follow else np.zeros(3)
+        for nodes, own in zip(self.members, frame.of_each()):
+            nodes.show(own, forces, self.force_scale)
+        self.last = frame
+
+    def set_visible(self, what: str, visible: bool) -> None:
+        """``what``: "axes" or "trail", on every fish."""
+        for nodes in self.members:
+            setattr(getattr(nodes, what), "visible", bool(visible))
+
+    def add_trail_point(self, frame_or_position) -> None:
+        """Every fish's position of a :class:`Frame` (or one position, for a single fish)."""
+        if isinstance(frame_or_position, Frame):
+            for nodes, own in zip(self.members, frame_or_position.of_each()):
+                nodes.add_trail_point(own.position)
+        else:
+            self.members[0].add_trail_point(frame_or_position)
+
+    def clear_trail(self) -> None:
+        for nodes in self.members:
+            nodes.clear_trail()
+
+    def draw_trail(self) -> None:
+        for nodes in self.members:
+            nodes.draw_trail()
 
 
 # ------------------------------------------------------------------------------ closed loops
