@@ -361,8 +361,9 @@ class FishNodes:
             self.fins[fin.name] = sc.add_mesh_simple(f"{root}/{short}", fin.vertices, fin.faces,
                                                      color=FIN_COLOR, position=fin.hinge, side="double")
         self.axes = sc.add_frame(f"{root}/axes", axes_length=0.15, axes_radius=0.004, visible=False)
-        self.label = (sc.add_label(f"{root}/name", label, position=(0.0, 0.0, -0.12), anchor="bottom-center")
-                      if label else None)
+        # ahead of the nose, so that the text never hides the body
+        self.label = (sc.add_label(f"{root}/name", label, position=(geom.nose_x + 0.06, 0.0, 0.0),
+                                   anchor="bottom-center") if label else None)
         self.arrows = None
         self.trail_xyz = np.zeros((0, 3))
         self.trail = sc.add_line_segments(trail, np.zeros((1, 2, 3)), self.trail_color, thickness=0.004)
