@@ -5,6 +5,7 @@ from pathlib import Path
 
 from robofish.assembly import load_layout
 from robofish.commands import check_commands, load_schedule, parse_assignments
+from robofish.errors import SimulationError
 from robofish.io import write_csv
 from robofish.plots import plot_run
 from robofish.kernel_rules import check_kernel_rules
@@ -92,7 +93,14 @@ def run(args) -> int:
     t0 = time.perf_counter()
     result = sim.simulate(args.duration, record_dt=args.record_dt, schedule=schedule, progress=progress)
     wall = time.perf_counter() - t0
-    result.raise_for_failures()
+    stopped = result.failures[0] if result.failures and result.failures[0].reason else None
+    if not stopped:
+        result.raise_for_failures()
+    else:  # a requested stop: the rows up to it are written like a finished run's, then it ends like a divergence
+        keep = result.t <= stopped.time + 1e-9
+        write_csv(args.out, {k: v[keep] for k, v in run_columns(result).items()})
+        raise SimulationError(f"{stopped}; wrote {args.out} up to t = {stopped.time:g} s"
+                              + (" (no plot)" if args.plot else ""), time=stopped.time, block=stopped.block)
     with all_or_nothing():  # the CSV and the plot replace the old ones together, or neither does
         write_csv(args.out, run_columns(result))
         if args.plot:

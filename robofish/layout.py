@@ -1,11 +1,10 @@
 """A checked diagram laid out in flat per-member vectors: where every port, state and parameter lives,
-the system inputs' columns, the evaluation order (a networkx feedthrough graph) and the glue source
+the system inputs' columns, the evaluation order (a topological sort of the feedthrough graph) and the glue source
 that calls the block kernels in that order.  The backends (:mod:`robofish.backends`) run it."""
 from __future__ import annotations
 
 import inspect
 
-import networkx as nx
 import numpy as np
 
 from robofish import units
@@ -15,6 +14,31 @@ from robofish.framework import Block
 
 #: the kernels' namedtuple arguments, in call order: states, inputs, parameters, outputs, derivatives
 ARG_KINDS = ("x", "u", "p", "y", "dx")
+
+
+def _block_order(blocks: list[str], edges) -> list[str] | None:
+    """Block-level order: A before B if an output of A feeds (through B) an output of B; among the
+    blocks ready at once, the first declared first (networkx's lexicographical_topological_sort with
+    the declaration index as key, without importing networkx).  None if the blocks form a loop."""
+    import heapq
+
+    index = {b: i for i, b in enumerate(blocks)}
+    succ: dict = {b: [] for b in blocks}
+    indeg = dict.fromkeys(blocks, 0)
+    for u, v in edges:
+        succ[u].append(v)
+        indeg[v] += 1
+    ready = [(index[b], b) for b in blocks if indeg[b] == 0]
+    heapq.heapify(ready)
+    order = []
+    while ready:
+        _, b = heapq.heappop(ready)
+        order.append(b)
+        for v in succ[b]:
+            indeg[v] -= 1
+            if indeg[v] == 0:
+                heapq.heappush(ready, (index[v], v))
+    return order if len(order) == len(blocks) else None
 
 
 class Layout:
@@ -28,6 +52,7 @@ class Layout:
     def __init__(self, diagram: Diagram):
         self.diagram = d = diagram
         self.blocks = d.blocks
+        self.unconnected = self._leave_unconnected()
         # ---- signals: system inputs (grouped by the port they feed), then block outputs
         self.y_size = 0
         self.input_index: dict[str, int] = {}
@@ -92,6 +117,19 @@ class Layout:
         self._numpy_glue = None
 
     # ----------------------------------------------------------------------------- wiring
+    def _leave_unconnected(self) -> dict:
+        """Inputs a block lets stay unconnected (``optional_inputs``) that nothing feeds stop being
+        ports (``leave_unconnected``); returns {(block, input): the value it keeps}."""
+        d = self.diagram
+        fed = {(c.dest.block, c.dest.port) for c in d.connections} | {(si.to.block, si.to.port)
+                                                                       for si in d.inputs.values()}
+        for bname, b in d.blocks.items():
+            optional = b.optional_inputs() if hasattr(b, "optional_inputs") else {}
+            loose = [n for n in optional if (bname, n) not in fed and b.port("input", n) is not None]
+            if loose:
+                b.leave_unconnected(loose)
+        return {(bname, n): v for bname, b in d.blocks.items() for n, v in getattr(b, "unconnected", {}).items()}
+
     def _wire(self):
         d = self.diagram
         # input (block, port) -> (y offset of the source, where)
@@ -120,7 +158,7 @@ class Layout:
             if s1 - s0 != dp.size:
                 raise AssemblyError(f"{c.where}size mismatch: {c.source} has {s1 - s0} element(s), "
                                     f"{c.dest.block}.{c.dest.port} needs {dp.size}")
-            if units.normalise(sp.unit) != units.normalise(dp.unit):
+            if not units.interchangeable(sp.unit, dp.unit):
                 raise AssemblyError(f"{c.where}unit mismatch: {c.source} is [{sp.unit}], "
                                     f"{c.dest.block}.{c.dest.port} is [{dp.unit}]")
             key = (c.dest.block, c.dest.port)
@@ -145,7 +183,30 @@ class Layout:
                                     f"{so.source} [{port.unit}]: unit mismatch")
             self.channels[name] = (self.out_offset[(so.source.block, so.source.port)] + s0, sc)
 
+    @property
+    def feedthrough_graph(self) -> "nx.DiGraph":  # noqa: F821
+        """Block-level direct-feedthrough graph: A -> B where an output of A feeds an output of B."""
+        import networkx as nx
+
+        bg = nx.DiGraph()
+        bg.add_nodes_from(self.blocks)
+        bg.add_edges_from(self._feedthrough_edges())
+        return bg
+
+    def _feedthrough_edges(self) -> list[tuple[str, str]]:
+        edges = []
+        for c in self.diagram.connections:
+            dst = self.blocks[c.dest.block]
+            if any(dst.feeds_through(o.name, c.dest.port) for o in dst.outputs):
+                edges.append((c.source.block, c.dest.block))
+        return edges
+
     def _order(self) -> list[str]:
+        order = _block_order(list(self.blocks), self._feedthrough_edges())
+        if order is not None:  # no loop between blocks, so none between ports either
+            return order
+        import networkx as nx  # only to find and name the loop
+
         g = self.diagram.graph()
         try:
             cycle = nx.find_cycle(g)
@@ -157,14 +218,7 @@ class Layout:
                       if f"{c.source.block}.{c.source.port}" in path and f"{c.dest.block}.{c.dest.port}" in path]
             at = f"{wheres[0]}" if wheres else ""
             raise AlgebraicLoopError(f"{at}algebraic loop: {' -> '.join(path)}")
-        # block-level order: A before B if an output of A feeds (through B) an output of B
-        bg = nx.DiGraph()
-        bg.add_nodes_from(self.blocks)
-        for c in self.diagram.connections:
-            dst = self.blocks[c.dest.block]
-            if any(dst.feeds_through(o.name, c.dest.port) for o in dst.outputs):
-                bg.add_edge(c.source.block, c.dest.block)
-        self.feedthrough_graph = bg
+        bg = self.feedthrough_graph
         try:
             return list(nx.lexicographical_topological_sort(bg, key=list(self.blocks).index))
         except nx.NetworkXUnfeasible:
@@ -325,6 +379,11 @@ def describe(layout: Layout) -> str:
     lines += ["", "connections:"]
     for c in d.connections:
         lines.append(f"  {str(c.source):<22} -> {c.dest}")
+    if layout.unconnected:
+        lines += ["", "unconnected inputs (each keeps its start value):"]
+        for (bname, port), value in layout.unconnected.items():
+            shown = " ".join(f"{v:g}" for v in np.atleast_1d(value))
+            lines.append(f"  {bname}.{port} = {shown}")
     lines += ["", "evaluation order (direct-feedthrough topological sort):",
               "  " + " -> ".join(layout.order)]
     lines += ["", f"sizes: {layout.x_size} states, {layout.y_size} signals, {layout.par_size} parameters"]

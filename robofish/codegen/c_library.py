@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from robofish.codegen.c import model_fields, model_sources
-from robofish.codegen.toolchain import compile_shared, vector_flags
+from robofish.codegen.toolchain import CFLAGS, compile_shared, vector_flags
 
 _P = ctypes.POINTER
 _D, _I64 = ctypes.c_double, ctypes.c_int64
@@ -56,11 +56,22 @@ def batch_library(layout) -> BatchLibrary:
     """The layout compiled as a batch library (cached on disk by source hash, and per layout): one
     member at a time; where the CPU has AVX2 + FMA its isomorphic parts run in 4-lane vectors
     (robofish.codegen.slp) and its remaining independent libm calls four at a time."""
+    from robofish.codegen.source_key import remember, remembered, source_key
+    from robofish.codegen.trace import trace_layout
+
     lib = _LIBS.get(id(layout))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
-        files = model_sources(layout, batch=True, vector=vec is not None)
-        path = compile_shared(files, flags=vec[0], libs=vec[1], tag="batch") if vec else compile_shared(files, tag="batch")
+        flags, libs = vec if vec else (CFLAGS, ["-lm"])  # compile_shared's defaults
+        key = source_key(layout, "batch", flags, libs)
+        path = remembered("batch", key)  # a warm start: no tracing, packing or writing the C again
+        if path is None:
+            # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
+            python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
+            trace = trace_layout(layout, updates=False) if python_updates else None
+            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None)
+            path = compile_shared(files, flags=flags, libs=libs, tag="batch")
+            remember("batch", key, path)
         lib = _LIBS[id(layout)] = (layout, BatchLibrary(path, layout))
     return lib[1]
 
