@@ -125,8 +125,9 @@ class ViewerApp:
                         with self.lock:
                             self.replay_t = float(self.timeline.value)
         if len(self.geoms) > 1:
-            self.picker = gui.add_dropdown("Fish", self.fish_names, initial_value=self.fish_names[0],
-                                           hint="the fish the commands drive, the camera follows and the read-out shows")
+            self.picker = gui.add_dropdown(
+                "Fish", self.fish_names, initial_value=self.fish_names[0],
+                hint="the fish the commands drive, the camera follows and the read-out shows")
             self.picker.on_update(lambda _: self.pick(self.picker.value))
         if self.sim is not None:
             self._build_command_gui(gui)
