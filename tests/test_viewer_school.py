@@ -142,3 +142,15 @@ def test_replay_of_a_school(tmp_path):
     from robofish.errors import RobofishError
     with pytest.raises(RobofishError, match="bad.csv: replay needs a 'fish1.Z' column"):
         Replay(bad, school_geometry(load_layout("school")))
+
+
+def test_a_single_fish_keeps_its_scene_and_gui():
+    app = ViewerApp(load_layout("robofish-tail-only"), port=0, backend="numpy")
+    try:
+        (nodes,) = app.scene.members
+        assert nodes.root == "/world/fish" and nodes.label is None and app.picker is None
+        assert app.prefix == "" and app.key("P3") == "P3" and all(h.visible for h in app.sliders.values())
+        assert app.scene.fish is nodes.fish and app.scene.trail is nodes.trail
+        assert app._current_frame().fish == []  # one fish: the frame is its own
+    finally:
+        app.stop()
