@@ -85,8 +85,7 @@ def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top
             try:
                 block_type(str(tname), f"{twhere}block '{hname}': ")
             except AssemblyError as e:
-                raise AssemblyError(f"{e}; nor is it an assembly to use as a component (a path relative to "
-                                    f"the file, a shipped name or a file in ROBOFISH_PATH)") from None
+                raise AssemblyError(f"{e}; nor an assembly (a relative path, shipped name or ROBOFISH_PATH file)") from None
             raise
         if cpath in chain:
             loop = " -> ".join(str(p) for p in chain[chain.index(cpath):]) + f" -> {cpath}"
