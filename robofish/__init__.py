@@ -8,7 +8,7 @@ The public API (stable; imported lazily, so ``import robofish`` stays cheap):
 * models: :func:`load` -> :class:`Model` with ``simulate`` -> :class:`Run` (``docs/api.md``);
 * errors: :class:`RobofishError` and its subclasses;
 * reinforcement learning: :mod:`robofish.envs`, registered with Gymnasium as ``robofish/Cruise-v0``,
-  ``robofish/DepthHold-v0``, ``robofish/PathFollow-v0``, ``robofish/PoseControl-v0`` (``docs/rl.md``).
+  ``robofish/DepthHold-v0``, ``robofish/PathFollow-v0``, ``robofish/PoseControl-v0``, ``robofish/Schooling-v0`` (``docs/rl.md``).
 """
 __version__ = "0.1.0"
 

@@ -50,7 +50,7 @@ def _rollout_actions(n, steps, n_act, seed=3):
     return np.random.default_rng(seed).uniform(-1, 1, (steps, n, n_act))
 
 
-@pytest.mark.parametrize("task,obs", [("Cruise", "state"), ("DepthHold", "sensors")])
+@pytest.mark.parametrize("task,obs", [("Cruise", "state"), ("DepthHold", "sensors"), ("Schooling", "sensors")])
 def test_vector_env_equals_single_envs_bit_for_bit(task, obs):
     """Each member of the vector env (one C batch) equals gymnasium's SyncVectorEnv of single envs
     seeded alike, through several autoresets (short episodes): observations, rewards, ends."""
@@ -265,3 +265,33 @@ def test_human_render_mode_drives_a_viser_scene(monkeypatch):
         assert len(env._renderer.points) == 4
     finally:
         env.close()
+
+
+def test_schooling_station_keeping_physics():
+    """Schooling: the leader flies the episode's course (its inputs are the course); the observation
+    places the leader ahead and the reward is -10 x the observed distance to the station; a
+    follower that swims like the leader earns more than one at rest, which falls behind, is lost
+    (> 1.5 m) and ends with -10."""
+    course, lead = [2.0, 30.0, -2.0], [-1.0, -0.5, 0.45, 0.0]
+    returns, ends = [], []
+    for action in (np.array([-0.2, 1 / 3, 0.0]), np.array([-1.0, 0.0, 0.0])):   # f 2 Hz, P3 30° / at rest
+        env = make(task="Schooling")
+        obs, _ = env.reset(seed=4, options={"course": course, "leader_start": lead})
+        sim = env.core.plant.sim
+        assert [sim.inputs()[k][0] for k in ("leader.f", "leader.P3", "leader.O3")] == course
+        lb, st = _slice(env.core, "leader_body"), _slice(env.core, "station_body")
+        assert 0.15 < obs[lb[0]] < 0.45                   # the leader 0.3 m ahead, give or take the start noise
+        total, info = 0.0, {}
+        for _ in range(env.core.max_steps):
+            obs, r, te, tr, info = env.step(action)
+            total += r
+            if te or tr:
+                break
+            assert r == pytest.approx(-10 * np.linalg.norm(obs[st[0]:st[1]]), rel=1e-5)
+            assert np.all(TANK_MIN < env.core.readings.leader_position[0]) and np.all(env.core.readings.leader_position[0] < TANK_MAX)
+        returns.append(total)
+        ends.append((te, tr, r, info.get("lost")))
+    assert returns[0] > returns[1]
+    assert ends[1] == (True, False, -10.0, True)          # at rest: lost
+    with pytest.raises(EnvError, match="no RigidBody block in component 'follower'"):
+        make("robofish", task="Schooling")

@@ -1,7 +1,7 @@
 """Gymnasium environments on the robofish simulator (``pip install 'robofish[rl]'``; docs/rl.md).
 
     import gymnasium as gym, robofish
-    env = gym.make("robofish/Cruise-v0")                       # also DepthHold, PathFollow, PoseControl
+    env = gym.make("robofish/Cruise-v0")                       # also DepthHold, PathFollow, PoseControl, Schooling
     envs = gym.make_vec("robofish/Cruise-v0", num_envs=1024, vectorization_mode="vector_entry_point")
     env = robofish.envs.make("my-variant.yaml", task="DepthHold")   # any assembly as the plant
 
@@ -11,7 +11,7 @@ batch), ``episodes`` (the engine both envs share), ``env``, ``vector``, ``render
 """
 from __future__ import annotations
 
-TASK_NAMES = ("Cruise", "DepthHold", "PathFollow", "PoseControl")
+TASK_NAMES = ("Cruise", "DepthHold", "PathFollow", "PoseControl", "Schooling")
 
 
 def make(assembly=None, task: str = "Cruise", **kwargs):

@@ -22,7 +22,7 @@ def spaces_of(core: Episodes):
 
 
 class FishEnv(gym.Env):
-    """``task``: Cruise, DepthHold, PathFollow or PoseControl; ``assembly``: any assembly (name or
+    """``task``: Cruise, DepthHold, PathFollow, PoseControl or Schooling; ``assembly``: any assembly (name or
     path; default the task's); ``obs``: "state" (true state) or "sensors" (IMU and pressure
     blocks); ``control_period`` [s]; ``dt`` [s] the RK4 step; ``rate_limit``: fraction of a
     command's range per second; ``set``: parameter values {"block.param": value}."""

@@ -41,9 +41,10 @@ class Episodes:
         if not (isinstance(rate_limit, (int, float)) and rate_limit > 0):
             raise EnvError(f"{self.env_id}: rate_limit = {rate_limit!r} must be a positive fraction of the range per second")
         if assembly is None:
-            assembly = "robofish-sensors" if obs == "sensors" else self.task.default_assembly
+            assembly = self.task.sensors_assembly if obs == "sensors" else self.task.default_assembly
         self.assembly = str(assembly)
-        self.plant = Plant(load(assembly, set=set).layout, n, control_period, dt, backend)
+        self.plant = Plant(load(assembly, set=set).layout, n, control_period, dt, backend,
+                           self.task.fish, self.task.leader)
         self.obs_kind = obs
         p = self.plant
         if obs == "sensors" and (p.imu is None or p.pressure is None):
@@ -136,12 +137,16 @@ class Episodes:
         out = (s.position < TANK_MIN).any(axis=1) | (s.position > TANK_MAX).any(axis=1)
         # diverged: non-finite (the simulator's mark) or beyond DIVERGED in any observed SI value
         bad = dead | ~(np.abs(obs) < DIVERGED).all(axis=1)
-        terminated = live & (success | out | bad)
-        reward = np.where(live & (out | bad), FAIL_REWARD, np.where(live, reward, 0.0))
+        lost = task.failed(self.goal)  # the task's own failure (the leader lost): ends like leaving the tank
+        fail = out | bad if lost is None else out | bad | lost
+        terminated = live & (success | fail)
+        reward = np.where(live & fail, FAIL_REWARD, np.where(live, reward, 0.0))
         self.steps = np.where(live, self.steps + 1, 0)
         truncated = live & ~terminated & (self.steps >= self.max_steps)
         obs[bad] = 0.0
-        info = {"success": live & success & ~out & ~bad, "left_tank": live & out & ~bad, "diverged": live & bad}
+        info = {"success": live & success & ~fail, "left_tank": live & out & ~bad, "diverged": live & bad}
+        if lost is not None:
+            info["lost"] = live & lost & ~out & ~bad
         return obs.astype(np.float32), reward, terminated, truncated, info
 
     def _begin(self, members: np.ndarray, options: dict):
@@ -155,7 +160,11 @@ class Episodes:
             yaws.append(yaw)
             seeds.append(int(rng.integers(0, 2 ** 63)))
         self._start_position = np.array(starts)
-        self.plant.place(members, self._start_position, np.array(yaws), np.array(seeds, dtype=np.uint64))
+        leader = None
+        if self.plant.leader is not None:  # the task samples the leader's start pose with its goal
+            lead = self.goal["leader_start"][members]
+            leader = (lead[:, :3], lead[:, 3])
+        self.plant.place(members, self._start_position, np.array(yaws), np.array(seeds, dtype=np.uint64), leader)
         self.steps[members] = 0
 
     def _observe(self, s: Readings) -> np.ndarray:

@@ -18,8 +18,9 @@ from robofish.envs.spaces import EnvError
 from robofish.errors import SimulationError
 
 
-def _block_of_type(layout, type_name: str) -> str | None:
-    return next((n for n, b in layout.blocks.items() if type(b).__name__ == type_name), None)
+def _block_of_type(layout, type_name: str, prefix: str = "") -> str | None:
+    """The first block of ``type_name`` whose name starts with ``prefix`` (a component, "follower.")."""
+    return next((n for n, b in layout.blocks.items() if type(b).__name__ == type_name and n.startswith(prefix)), None)
 
 
 def quaternion_from_yaw(yaw: np.ndarray) -> np.ndarray:
@@ -29,30 +30,51 @@ def quaternion_from_yaw(yaw: np.ndarray) -> np.ndarray:
     return q
 
 
-class Plant:
-    """``n`` members of ``layout``; ``dt`` the integrator step, ``period`` the control period [s]."""
+def _pose(rows: np.ndarray, slots: dict, position: np.ndarray, yaw: np.ndarray):
+    """A body's state slots in ``rows``: at ``position``, level at ``yaw``, at rest."""
+    p, q, v, w = slots["position"], slots["q"], slots["V"], slots["omega"]
+    rows[:, p:p + 3] = position
+    rows[:, q:q + 4] = quaternion_from_yaw(yaw)
+    rows[:, v:v + 3] = 0.0
+    rows[:, w:w + 3] = 0.0
 
-    def __init__(self, layout, n: int, period: float, dt: float, backend: str = "simd"):
+
+class Plant:
+    """``n`` members of ``layout``; ``dt`` the integrator step, ``period`` the control period [s];
+    ``fish`` the component whose body, CPG and sensors the env reads ("" the first of each), and
+    ``leader`` another fish's component ("leader.") placed and read beside it, or None."""
+
+    def __init__(self, layout, n: int, period: float, dt: float, backend: str = "simd", fish: str = "",
+                 leader: str | None = None):
         from robofish.simulator import Simulator
 
         steps = period / dt
         if not (period > 0 and math.isfinite(period)) or abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise EnvError(f"control_period = {period!r} s must be a positive multiple of dt = {dt:g} s")
         self.layout, self.N, self.period, self.dt = layout, int(n), float(period), float(dt)
-        self.body = _block_of_type(layout, "RigidBody")
+        self.body = _block_of_type(layout, "RigidBody", fish)
         if self.body is None:
-            raise EnvError(f"assembly '{layout.diagram.name}' has no RigidBody block: an environment "
-                                f"needs the fish's body (position, attitude, velocities)")
-        self.cpg = _block_of_type(layout, "CPG")
-        self.imu = _block_of_type(layout, "IMU")
-        self.pressure = _block_of_type(layout, "PressureSensor")
+            where = f" in component '{fish.rstrip('.')}'" if fish else ""
+            raise EnvError(f"assembly '{layout.diagram.name}' has no RigidBody block{where}: an environment "
+                           f"needs the fish's body (position, attitude, velocities)")
+        self.leader = None if leader is None else _block_of_type(layout, "RigidBody", leader)
+        if leader is not None and self.leader is None:
+            raise EnvError(f"assembly '{layout.diagram.name}' has no RigidBody block in component "
+                           f"'{leader.rstrip('.')}': this task needs a leader fish (e.g. assembly 'schooling')")
+        self.cpg = _block_of_type(layout, "CPG", fish)
+        self.imu = _block_of_type(layout, "IMU", fish)
+        self.pressure = _block_of_type(layout, "PressureSensor", fish)
         self.sim = Simulator(layout, batch=self.N, dt=self.dt, backend=backend)
         self.inputs = layout.diagram.inputs
         self.start_inputs = {name: float(si.start) for name, si in self.inputs.items()}
         self._x0 = layout.initial_state()
-        self._slots = {k: layout.state_decl(f"{self.body}.{k}")[0] for k in ("position", "q", "V", "omega")}
+        self._slots = self._body_slots(self.body)
+        self._leader_slots = None if self.leader is None else self._body_slots(self.leader)
         self._outputs: dict = {}
         self.k = 0  # control periods since t = 0
+
+    def _body_slots(self, body: str) -> dict:
+        return {k: self.layout.state_decl(f"{body}.{k}")[0] for k in ("position", "q", "V", "omega")}
 
     @property
     def t(self) -> float:
@@ -63,17 +85,16 @@ class Plant:
         self.sim.reset()
         self.k = 0
 
-    def place(self, members: np.ndarray, position: np.ndarray, yaw: np.ndarray, seeds: np.ndarray):
+    def place(self, members: np.ndarray, position: np.ndarray, yaw: np.ndarray, seeds: np.ndarray,
+              leader: tuple | None = None):
         """New episodes for ``members``: the assembly's initial states at ``position`` (m, 3 each),
-        level at ``yaw`` [rad], at rest, with noise seeds ``seeds``.  Call inside ``sim.changing()``."""
+        level at ``yaw`` [rad], at rest, with noise seeds ``seeds``; the leader (if any) likewise at
+        ``leader`` = (positions, yaws).  Call inside ``sim.changing()``."""
         sim = self.sim
         rows = self._x0[None, :].repeat(len(members), axis=0)
-        p, q = self._slots["position"], self._slots["q"]
-        rows[:, p:p + 3] = position
-        rows[:, q:q + 4] = quaternion_from_yaw(yaw)
-        v, w = self._slots["V"], self._slots["omega"]
-        rows[:, v:v + 3] = 0.0
-        rows[:, w:w + 3] = 0.0
+        _pose(rows, self._slots, position, yaw)
+        if self._leader_slots is not None:
+            _pose(rows, self._leader_slots, *leader)
         sim.X[members] = rows
         sim.seeds[members] = np.asarray(seeds, dtype=np.uint64)
         sim.revive(members)

@@ -9,7 +9,8 @@ until ``make``.
 from __future__ import annotations
 
 TASK_IDS = {"robofish/Cruise-v0": "Cruise", "robofish/DepthHold-v0": "DepthHold",
-            "robofish/PathFollow-v0": "PathFollow", "robofish/PoseControl-v0": "PoseControl"}
+            "robofish/PathFollow-v0": "PathFollow", "robofish/PoseControl-v0": "PoseControl",
+            "robofish/Schooling-v0": "Schooling"}
 ENTRY_POINT = "robofish.envs.env:FishEnv"
 VECTOR_ENTRY_POINT = "robofish.envs.vector:FishVectorEnv"
 

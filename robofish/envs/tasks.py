@@ -31,6 +31,9 @@ class Readings:
         self.euler = plant.body_output("euler")             # (N, 3) rad
         self.V = plant.body_output("V")                     # (N, 3) m/s, body frame
         self.omega = plant.body_output("omega")             # (N, 3) rad/s, body frame
+        if plant.leader is not None:                        # the leader fish of a two-fish task
+            self.leader_position = plant.output(f"{plant.leader}.position")
+            self.leader_yaw = plant.output(f"{plant.leader}.euler")[:, 2]
 
     def to_body(self, vectors: np.ndarray) -> np.ndarray:
         """Inertial vectors (N, 3) in the body frame: R^T v."""
@@ -45,12 +48,17 @@ class Task:
     commands: tuple = ()
     episode_s = 30.0
     default_assembly = "robofish"
+    sensors_assembly = "robofish-sensors"   # the default plant of obs="sensors"
     #: goal arrays per member: name -> shape of one member's value
     goal_shapes: dict = {}
     #: the task part of the observation: (name, size, unit, meaning)
     observation: tuple = ()
     #: reset options: name -> meaning
     options: dict = {}
+    #: the component of the learning fish in a multi-fish assembly ("" a one-fish assembly), and
+    #: of the leader it reads (None: no leader)
+    fish = ""
+    leader = None
 
     def sample(self, rng: np.random.Generator, options: dict, env_id: str) -> tuple:
         """(start position (3,), start yaw [rad], {goal: value}) of one new episode."""
@@ -65,6 +73,11 @@ class Task:
     def reward(self, s: Readings, goal: dict) -> tuple:
         """(reward (N,), success (N,) bool) of the period just stepped; updates the memories."""
         raise NotImplementedError
+
+    def failed(self, goal: dict) -> np.ndarray | None:
+        """Members whose episode failed by the task's own rule (ends terminated, with the fail
+        reward), or None."""
+        return None
 
     def setpoints(self, s: Readings, goal: dict) -> dict:
         """Values for set-point inputs an assembly's autopilot may declare ({input: (N,)} in the
@@ -252,4 +265,66 @@ class PoseControl(Task):
         return {"yaw_ref": np.degrees(goal["yaw_ref"])}
 
 
-TASKS = {t.name: t for t in (Cruise, DepthHold, PathFollow, PoseControl)}
+class Schooling(Task):
+    """Follow a leader fish and hold station 0.3 m straight behind it (bearing 180° from its
+    heading) at its depth.  Plant: assembly ``schooling`` (components ``leader`` and ``follower``).
+    The leader swims a course fixed per episode: f = 1.5-2.5 Hz, P3 = 30°, O3 = -4-0°, its other
+    commands at rest: a gentle left turn (30-110° over the episode); it starts at X = -1.2 to -0.8 m,
+    Y = -0.6 to -0.4 m, depth 0.3-0.6 m, yaw -30 to -10°, so it stays in the tank (|Y| < 0.9 m).  The follower
+    starts on the station within ±0.1 m (each axis) and ±15° of the leader's yaw.  Commands f, P3,
+    O3 (the follower's).  Reward -10 x the distance to the station [m] each period; the episode
+    ends (terminated, -10) when the follower leaves the tank or diverges, or is more than 1.5 m from
+    the leader (lost: info["lost"]).  Truncated after 15 s."""
+
+    name = "Schooling"
+    fish, leader = "follower.", "leader."
+    commands = (("f", ("follower.f",)), ("P3", ("follower.P3",)), ("O3", ("follower.O3",)))
+    episode_s = 15.0
+    default_assembly = sensors_assembly = "schooling"   # the follower carries the IMU and pressure sensor
+    station = 0.3       # m behind the leader
+    lost = 1.5          # m
+    goal_shapes = {"leader_start": (4,), "course": (3,), "lost": ()}
+    observation = (("leader_body", 3, "m", "leader minus follower position, follower body frame"),
+                   ("leader_heading", 2, "1", "sin and cos of the leader's yaw minus the follower's"),
+                   ("station_body", 3, "m", "station minus follower position, follower body frame"))
+    options = {"leader_start": "leader X, Y, Z [m], yaw [rad]", "course": "leader f [Hz], P3 [deg], O3 [deg]"}
+
+    def sample(self, rng, options, env_id):
+        course = option_vector(options, "course", 3, env_id)
+        if course is None:
+            course = np.array([rng.uniform(1.5, 2.5), 30.0, rng.uniform(-4.0, 0.0)])
+        lead = option_vector(options, "leader_start", 4, env_id)
+        if lead is None:
+            lead = np.array([rng.uniform(-1.2, -0.8), rng.uniform(-0.6, -0.4), rng.uniform(0.3, 0.6),
+                             np.radians(rng.uniform(-30.0, -10.0))])
+        elif np.any(lead[:3] <= TANK_MIN) or np.any(lead[:3] >= TANK_MAX):
+            raise EnvError(f"{env_id}: reset option 'leader_start' = {list(lead[:3])} m is not inside the tank "
+                           f"{list(TANK_MIN)}..{list(TANK_MAX)} m")
+        behind = lead[:3] - self.station * np.array([np.cos(lead[3]), np.sin(lead[3]), 0.0])
+        p = np.clip(behind + rng.uniform(-0.1, 0.1, 3), TANK_MIN + 0.05, TANK_MAX - 0.05)
+        yaw = float(wrap(lead[3] + np.radians(rng.uniform(-15.0, 15.0))))
+        return p, yaw, {"leader_start": lead, "course": course, "lost": 0.0}
+
+    def _station(self, s):
+        return s.leader_position - self.station * np.stack(
+            [np.cos(s.leader_yaw), np.sin(s.leader_yaw), np.zeros_like(s.leader_yaw)], axis=1)
+
+    def observe(self, s, goal):
+        e = wrap(s.leader_yaw - s.euler[:, 2])
+        return np.concatenate([s.to_body(s.leader_position - s.position), np.sin(e)[:, None], np.cos(e)[:, None],
+                               s.to_body(self._station(s) - s.position)], axis=1)
+
+    def reward(self, s, goal):
+        d = np.linalg.norm(self._station(s) - s.position, axis=1)
+        goal["lost"][:] = np.linalg.norm(s.leader_position - s.position, axis=1) > self.lost
+        return -10.0 * d, np.zeros(len(d), dtype=bool)
+
+    def failed(self, goal) -> np.ndarray:
+        return goal["lost"] > 0
+
+    def setpoints(self, s, goal):
+        c = goal["course"]
+        return {"leader.f": c[:, 0], "leader.P3": c[:, 1], "leader.O3": c[:, 2]}
+
+
+TASKS = {t.name: t for t in (Cruise, DepthHold, PathFollow, PoseControl, Schooling)}
