@@ -40,6 +40,7 @@ class FishEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": int(round(1 / control_period))}
         self.action_space, self.observation_space = spaces_of(self.core)
         self._zero = np.zeros((1, self.core.n_act))
+        self._restart, self._go_on = np.ones(1, dtype=bool), np.zeros(1, dtype=bool)
         self._done = True
         self._renderer = None
 
@@ -54,7 +55,7 @@ class FishEnv(gym.Env):
         if seed is not None:
             self.core.restart_clock()
         self.core.rngs[0] = self.np_random
-        obs, _, _, _, info = self.core.step(self._zero, np.ones(1, dtype=bool), options)
+        obs, _, _, _, info = self.core.step(self._zero, self._restart, options)
         self._done = False
         if self._renderer is not None:
             self._renderer.new_episode()
@@ -65,7 +66,7 @@ class FishEnv(gym.Env):
         if self._done:
             raise EnvError(f"{self.env_id}: step() after the episode ended (or before reset()): call reset() first")
         a = check_actions(action, 0, self.core.n_act, self.env_id, self.t)
-        obs, reward, terminated, truncated, info = self.core.step(a, np.zeros(1, dtype=bool))
+        obs, reward, terminated, truncated, info = self.core.step(a, self._go_on)
         self._done = bool(terminated[0] or truncated[0])
         self._after_step()
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info(info)

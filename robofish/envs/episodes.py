@@ -62,6 +62,12 @@ class Episodes:
         start = np.array([c.to_action(p.start_inputs[c.inputs[0]]) for c in self.commands])
         self.start_action = np.clip(start, -1.0, 1.0)
         self.action = np.tile(self.start_action, (n, 1))     # the applied commands, action units
+        # the commands' input columns, once: every input a command drives, and the command's index
+        self._lo = np.array([c.lo for c in self.commands])
+        self._span = np.array([c.hi - c.lo for c in self.commands])
+        self._hi = self._lo + self._span
+        self._drives = np.array([j for j, c in enumerate(self.commands) for _ in c.inputs])
+        self._columns = np.array([p.layout.input_column[name] for c in self.commands for name in c.inputs])
         self.steps = np.zeros(n, dtype=np.int64)
         self.rngs: list = [None] * n
         self._setpoints = None
@@ -97,7 +103,7 @@ class Episodes:
         begin an episode (with reset ``options``).  Returns obs, reward, terminated, truncated, info."""
         p, task = self.plant, self.task
         members = np.flatnonzero(restart)
-        opts = check_options(options, task.options, self.env_id)
+        opts = check_options(options, task.options, self.env_id) if len(members) else {}
         live = ~restart
         # commands: rate limited toward the action; a restarting member holds the start values
         step = np.clip(actions - self.action, -self.step_limit, self.step_limit)
@@ -108,11 +114,10 @@ class Episodes:
                 self._begin(members, opts)
                 position = position.copy()
                 position[members] = self._start_position
+            # Command.to_input for every command at once (the same arithmetic, element by element)
+            commanded = np.clip(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo, self._hi)
+            p.sim.U[:, self._columns] = commanded[:, self._drives]
             values = {}
-            for j, c in enumerate(self.commands):
-                col = c.to_input(self.action[:, j])
-                for name in c.inputs:
-                    values[name] = col
             for name, v in task.setpoints(_At(position), self.goal).items():
                 if name in p.inputs:  # clipped to the input's range; a diverged member's held at the start value
                     si = p.inputs[name]
@@ -126,7 +131,7 @@ class Episodes:
         s = Readings(p)
         self.readings = s
         self._position = s.position
-        fresh = {k: v[members].copy() for k, v in self.goal.items()}
+        fresh = {k: v[members].copy() for k, v in self.goal.items()} if len(members) else None
         reward, success = task.reward(s, self.goal)
         if len(members):  # a new episode's goal is as sampled; its memories start from this reading
             for k, v in fresh.items():
