@@ -295,3 +295,14 @@ def test_schooling_station_keeping_physics():
     assert ends[1] == (True, False, -10.0, True)          # at rest: lost
     with pytest.raises(EnvError, match="no RigidBody block in component 'follower'"):
         make("robofish", task="Schooling")
+
+
+def test_one_member_rotation_fast_path_equals_the_batch_path_bit_for_bit():
+    """Plant.rotation's Python-float path for one member gives the batch path's bits (eq. 23)."""
+    env = make(task="Cruise")
+    q = np.random.default_rng(0).normal(size=(64, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    batch = env.core.plant.rotation(q)
+    one = np.concatenate([env.core.plant.rotation(q[i:i + 1]) for i in range(len(q))])
+    assert one.shape == batch.shape == (64, 3, 3) and np.array_equal(one, batch)
+    assert np.allclose(batch @ batch.transpose(0, 2, 1), np.eye(3), atol=1e-12)

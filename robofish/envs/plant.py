@@ -130,9 +130,28 @@ class Plant:
     def body_output(self, port: str) -> np.ndarray:
         return self.output(f"{self.body}.{port}")
 
-    def rotation(self) -> np.ndarray:
-        """(N, 3, 3) body -> inertial rotation matrices from the body quaternions (eq. 23)."""
-        q = self.body_output("q")
+    def body_outputs(self, ports: tuple) -> list:
+        """Several outputs of the fish's body, (N, size) each: views into one copy of the span of
+        signals that holds them (one copy a step instead of one a port)."""
+        key = ("body",) + tuple(ports)
+        cached = self._outputs.get(key)
+        if cached is None:
+            slices = [self.layout.output_slice(f"{self.body}.{port}") for port in ports]
+            lo, hi = min(s.start for s in slices), max(s.stop for s in slices)
+            cached = self._outputs[key] = (slice(lo, hi), [slice(s.start - lo, s.stop - lo) for s in slices])
+        span, parts = cached
+        block = self.sim.Y[:, span].copy()
+        return [block[:, part] for part in parts]
+
+    def rotation(self, q: np.ndarray | None = None) -> np.ndarray:
+        """(N, 3, 3) body -> inertial rotation matrices from the body quaternions ``q`` (eq. 23;
+        default the body's output)."""
+        q = self.body_output("q") if q is None else q
+        if len(q) == 1:  # one member: the same arithmetic on Python floats (the same bits, a tenth of the time)
+            q0, q1, q2, q3 = q[0].tolist()
+            return np.array([[[1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
+                              [2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)],
+                              [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)]]])
         q0, q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
         R = np.empty((len(q), 3, 3))
         R[:, 0, 0] = 1 - 2 * (q2 * q2 + q3 * q3)

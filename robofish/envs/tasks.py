@@ -26,11 +26,10 @@ class Readings:
     """What the tasks read of the plant after a period (true state, SI units), every member."""
 
     def __init__(self, plant):
-        self.position = plant.body_output("position")      # (N, 3) m, inertial, Z down
-        self.R = plant.rotation()                           # (N, 3, 3) body -> inertial
-        self.euler = plant.body_output("euler")             # (N, 3) rad
-        self.V = plant.body_output("V")                     # (N, 3) m/s, body frame
-        self.omega = plant.body_output("omega")             # (N, 3) rad/s, body frame
+        self.position, q, self.euler, self.V, self.omega = plant.body_outputs(("position", "q", "euler", "V", "omega"))
+        # position (N, 3) m, inertial, Z down; euler (N, 3) rad; V (N, 3) m/s and omega (N, 3)
+        # rad/s, body frame
+        self.R = plant.rotation(q)                          # (N, 3, 3) body -> inertial
         if plant.leader is not None:                        # the leader fish of a two-fish task
             self.leader_position = plant.output(f"{plant.leader}.position")
             self.leader_yaw = plant.output(f"{plant.leader}.euler")[:, 2]
