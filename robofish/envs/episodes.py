@@ -71,6 +71,9 @@ class Episodes:
         self.steps = np.zeros(n, dtype=np.int64)
         self.rngs: list = [None] * n
         self._setpoints = None
+        # whether the plant has any of the task's set-point inputs (the names are the task's, fixed)
+        probe = self.task.setpoints(_At(np.zeros((n, 3))), {k: v.copy() for k, v in self.goal.items()})
+        self._feeds_setpoints = any(name in p.inputs for name in probe)
         self._position = np.zeros((n, 3))
         self.readings = None
 
@@ -118,7 +121,8 @@ class Episodes:
             commanded = np.clip(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo, self._hi)
             p.sim.U[:, self._columns] = commanded[:, self._drives]
             values = {}
-            for name, v in task.setpoints(_At(position), self.goal).items():
+            setpoints = task.setpoints(_At(position), self.goal) if self._feeds_setpoints else {}
+            for name, v in setpoints.items():
                 if name in p.inputs:  # clipped to the input's range; a diverged member's held at the start value
                     si = p.inputs[name]
                     values[name] = np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name])
