@@ -41,9 +41,10 @@ class Episodes:
         if not (isinstance(rate_limit, (int, float)) and rate_limit > 0):
             raise EnvError(f"{self.env_id}: rate_limit = {rate_limit!r} must be a positive fraction of the range per second")
         if assembly is None:
-            assembly = "robofish-sensors" if obs == "sensors" else self.task.default_assembly
+            assembly = self.task.sensors_assembly if obs == "sensors" else self.task.default_assembly
         self.assembly = str(assembly)
-        self.plant = Plant(load(assembly, set=set).layout, n, control_period, dt, backend)
+        self.plant = Plant(load(assembly, set=set).layout, n, control_period, dt, backend,
+                           self.task.fish, self.task.leader)
         self.obs_kind = obs
         p = self.plant
         if obs == "sensors" and (p.imu is None or p.pressure is None):
@@ -61,9 +62,18 @@ class Episodes:
         start = np.array([c.to_action(p.start_inputs[c.inputs[0]]) for c in self.commands])
         self.start_action = np.clip(start, -1.0, 1.0)
         self.action = np.tile(self.start_action, (n, 1))     # the applied commands, action units
+        # the commands' input columns, once: every input a command drives, and the command's index
+        self._lo = np.array([c.lo for c in self.commands])
+        self._span = np.array([c.hi - c.lo for c in self.commands])
+        self._hi = self._lo + self._span
+        self._drives = np.array([j for j, c in enumerate(self.commands) for _ in c.inputs])
+        self._columns = np.array([p.layout.input_column[name] for c in self.commands for name in c.inputs])
         self.steps = np.zeros(n, dtype=np.int64)
         self.rngs: list = [None] * n
         self._setpoints = None
+        # whether the plant has any of the task's set-point inputs (the names are the task's, fixed)
+        probe = self.task.setpoints(_At(np.zeros((n, 3))), {k: v.copy() for k, v in self.goal.items()})
+        self._feeds_setpoints = any(name in p.inputs for name in probe)
         self._position = np.zeros((n, 3))
         self.readings = None
 
@@ -96,7 +106,7 @@ class Episodes:
         begin an episode (with reset ``options``).  Returns obs, reward, terminated, truncated, info."""
         p, task = self.plant, self.task
         members = np.flatnonzero(restart)
-        opts = check_options(options, task.options, self.env_id)
+        opts = check_options(options, task.options, self.env_id) if len(members) else {}
         live = ~restart
         # commands: rate limited toward the action; a restarting member holds the start values
         step = np.clip(actions - self.action, -self.step_limit, self.step_limit)
@@ -107,12 +117,12 @@ class Episodes:
                 self._begin(members, opts)
                 position = position.copy()
                 position[members] = self._start_position
+            # Command.to_input for every command at once (the same arithmetic, element by element)
+            commanded = np.clip(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo, self._hi)
+            p.sim.U[:, self._columns] = commanded[:, self._drives]
             values = {}
-            for j, c in enumerate(self.commands):
-                col = c.to_input(self.action[:, j])
-                for name in c.inputs:
-                    values[name] = col
-            for name, v in task.setpoints(_At(position), self.goal).items():
+            setpoints = task.setpoints(_At(position), self.goal) if self._feeds_setpoints else {}
+            for name, v in setpoints.items():
                 if name in p.inputs:  # clipped to the input's range; a diverged member's held at the start value
                     si = p.inputs[name]
                     values[name] = np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name])
@@ -125,7 +135,7 @@ class Episodes:
         s = Readings(p)
         self.readings = s
         self._position = s.position
-        fresh = {k: v[members].copy() for k, v in self.goal.items()}
+        fresh = {k: v[members].copy() for k, v in self.goal.items()} if len(members) else None
         reward, success = task.reward(s, self.goal)
         if len(members):  # a new episode's goal is as sampled; its memories start from this reading
             for k, v in fresh.items():
@@ -136,12 +146,16 @@ class Episodes:
         out = (s.position < TANK_MIN).any(axis=1) | (s.position > TANK_MAX).any(axis=1)
         # diverged: non-finite (the simulator's mark) or beyond DIVERGED in any observed SI value
         bad = dead | ~(np.abs(obs) < DIVERGED).all(axis=1)
-        terminated = live & (success | out | bad)
-        reward = np.where(live & (out | bad), FAIL_REWARD, np.where(live, reward, 0.0))
+        lost = task.failed(self.goal)  # the task's own failure (the leader lost): ends like leaving the tank
+        fail = out | bad if lost is None else out | bad | lost
+        terminated = live & (success | fail)
+        reward = np.where(live & fail, FAIL_REWARD, np.where(live, reward, 0.0))
         self.steps = np.where(live, self.steps + 1, 0)
         truncated = live & ~terminated & (self.steps >= self.max_steps)
         obs[bad] = 0.0
-        info = {"success": live & success & ~out & ~bad, "left_tank": live & out & ~bad, "diverged": live & bad}
+        info = {"success": live & success & ~fail, "left_tank": live & out & ~bad, "diverged": live & bad}
+        if lost is not None:
+            info["lost"] = live & lost & ~out & ~bad
         return obs.astype(np.float32), reward, terminated, truncated, info
 
     def _begin(self, members: np.ndarray, options: dict):
@@ -155,7 +169,11 @@ class Episodes:
             yaws.append(yaw)
             seeds.append(int(rng.integers(0, 2 ** 63)))
         self._start_position = np.array(starts)
-        self.plant.place(members, self._start_position, np.array(yaws), np.array(seeds, dtype=np.uint64))
+        leader = None
+        if self.plant.leader is not None:  # the task samples the leader's start pose with its goal
+            lead = self.goal["leader_start"][members]
+            leader = (lead[:, :3], lead[:, 3])
+        self.plant.place(members, self._start_position, np.array(yaws), np.array(seeds, dtype=np.uint64), leader)
         self.steps[members] = 0
 
     def _observe(self, s: Readings) -> np.ndarray:
