@@ -46,11 +46,11 @@ class _AfterGymnasium:
     ``import robofish`` imports neither Gymnasium nor any robofish module for it."""
 
     def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":  # before any import here: an import inside would come back to this finder
+            return None
         import sys
         from importlib.util import find_spec
 
-        if name != "gymnasium":
-            return None
         if self in sys.meta_path:
             sys.meta_path.remove(self)
         spec = find_spec(name)

@@ -306,3 +306,20 @@ def test_one_member_rotation_fast_path_equals_the_batch_path_bit_for_bit():
     one = np.concatenate([env.core.plant.rotation(q[i:i + 1]) for i in range(len(q))])
     assert one.shape == batch.shape == (64, 3, 3) and np.array_equal(one, batch)
     assert np.allclose(batch @ batch.transpose(0, 2, 1), np.eye(3), atol=1e-12)
+
+
+
+def test_the_registration_finder_imports_nothing_for_other_modules():
+    """The one-shot finder that registers the ids sees every import after ``import robofish``: it
+    must not import anything before it knows the name is Gymnasium's (in an interpreter without
+    importlib.util yet, importing it from inside the finder came back to the finder, recursively)."""
+    import sys
+
+    import robofish
+
+    saved = sys.modules.pop("importlib.util")
+    try:
+        assert robofish._AfterGymnasium().find_spec("json") is None
+        assert "importlib.util" not in sys.modules
+    finally:
+        sys.modules["importlib.util"] = saved
