@@ -10,7 +10,7 @@ blocks:
   hydro2: {type: FinHydrodynamics, replaceable: true, params: {rho: 1000 kg/m^3, S: 0.0056 m^2, c_L1: 0.5, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
   hydro3: {type: FinHydrodynamics, replaceable: true, params: {rho: 1000 kg/m^3, S: 0.00875 m^2, c_L1: 0.8, c_L2: -0.2, c_D0: 0.1, c_D1: 0.0, c_D2: 2.5}}
   hull: {type: BodyHydrodynamics, params: {rho: 1000 kg/m^3, C_D: 0.672, A: [0.030 m^2, 0.050 m^2, 0.050 m^2], C_w: [0.015 N*m*s, 0.010 N*m*s, 0.020 N*m*s],
-    C_v: [0.025 m, 0.050 m, 0.050 m], strike_model: 1, eps: 0.01 m/s}}  # eqs. 14-16; strike_model 0 off, 1 canonical, 2 literal
+    C_v: [0.025 m, 0.050 m, 0.050 m], strike_model: 1, eps: 0.01 m/s}}  # eqs. 14-16; strike_model 0 off, 1 canonical a·|b|/(b²+ε²), 2 literal
   weight: {type: GravityBuoyancy, params: {m: 3.093 kg, g: 9.8 m/s^2, r_b: [0 m, 0 m, -0.005 m], buoyancy: 1.0}}  # eqs. 12-13
   body: {type: RigidBody, params: {mass: [2.517 kg, 6.257 kg, 6.257 kg], inertia: [0.021 kg*m^2, 0.102 kg*m^2, 0.102 kg*m^2]}}
 connectors: {motion: body.motion, pose: [body.position, body.q]}   # for the user of a fish as a component

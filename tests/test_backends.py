@@ -109,7 +109,8 @@ SHIPPED = sorted(p.stem for p in ASSEMBLY_DIR.glob("*.yaml"))
 @pytest.mark.parametrize("assembly", SHIPPED)
 def test_every_shipped_assembly_runs_the_same_on_every_backend(assembly):
     layout = load_layout(assembly)
-    cmds = {k: v for k, v in {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}.items() if k in layout.diagram.inputs}
+    swim = {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}  # every fish's, in a school too (fish2.f)
+    cmds = {n: swim[n.rsplit(".", 1)[-1]] for n in layout.diagram.inputs if n.rsplit(".", 1)[-1] in swim}
     runs = {}
     for name, batch in (("auto", 1), ("c", 1), ("simd", 2), ("numba", 1), ("auto", 2)):
         sim = Simulator(layout, batch=batch, backend=name)

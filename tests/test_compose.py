@@ -376,7 +376,7 @@ def test_a_sweep_over_an_inner_parameter_of_one_fish(tmp_path, capsys):
     io = capsys.readouterr()
     assert rc == 0, io.err
     import csv
-    rows = list(csv.DictReader(open(next(out.glob("*.csv")))))
+    rows = list(csv.DictReader(open(next(out.glob("*.csv")), encoding="utf-8")))
     assert {r.get("fish2.hydro3.S") for r in rows} >= {"0.004", "0.012"}, rows[0]
 
 

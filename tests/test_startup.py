@@ -106,13 +106,13 @@ def test_libyaml_parses_as_the_python_parser_and_a_bad_file_gets_the_python_pars
     if schema._FastLoader is None:
         pytest.skip("PyYAML without libyaml")
     good = tmp_path / "a.yaml"
-    good.write_text("blocks:\n  a: {type: X}\n  b:\n    - 1\n    - [2, 3]\nc: &x {k: 1}\nd: *x\n")
+    good.write_text("blocks:\n  a: {type: X}\n  b:\n    - 1\n    - [2, 3]\nc: &x {k: 1}\nd: *x\n", encoding="utf-8")
     for base in (schema._FastLoader, schema._Loader):
-        data = schema._parse(good.read_text(), good, schema.RobofishError, base)
+        data = schema._parse(good.read_text(encoding="utf-8"), good, schema.RobofishError, base)
         assert data == {"blocks": {"a": {"type": "X"}, "b": [1, [2, 3]]}, "c": {"k": 1}, "d": {"k": 1}}
         assert data.lines == {"blocks": 1, "c": 6, "d": 7} and data["blocks"]["b"].lines == {0: 4, 1: 5}
     bad = tmp_path / "b.yaml"
-    bad.write_text("a: 1\nb: [1, 2\nc: 3\n")
+    bad.write_text("a: 1\nb: [1, 2\nc: 3\n", encoding="utf-8")
     with pytest.raises(schema.RobofishError) as fast:
         schema.load(bad)
     monkeypatch = pytest.MonkeyPatch()

@@ -103,7 +103,7 @@ def remembered(kind: str, key: str) -> Path | None:
     from robofish.io import cache_dir
 
     try:
-        name = (cache_dir("c") / f"{kind}_{key}.key").read_text().strip()
+        name = (cache_dir("c") / f"{kind}_{key}.key").read_text(encoding="utf-8").strip()
     except OSError:
         return None
     path = cache_dir("c") / name
@@ -115,5 +115,5 @@ def remember(kind: str, key: str, library: Path) -> None:
 
     ptr = cache_dir("c") / f"{kind}_{key}.key"
     tmp = ptr.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(Path(library).name)
+    tmp.write_text(Path(library).name, encoding="utf-8")
     os.replace(tmp, ptr)
