@@ -102,8 +102,13 @@ def block_type(name: str, where: str = "") -> type:
         load_entry_points()
         cls = registry.get(name)
     if cls is None:
-        raise AssemblyError(f"{where}unknown block type '{name}' (types: {', '.join(sorted(registry.types))}; "
-                            "blocks of your own: 'imports: [my_blocks]' next to the file, see docs/blocks.md)")
+        import difflib
+
+        public = sorted(t for t in registry.types if not t.startswith("_"))  # not the tests' private ones
+        close = difflib.get_close_matches(str(name), public, 3)
+        hint = f"did you mean {' or '.join(close)}? " if close else ""
+        raise AssemblyError(f"{where}unknown block type '{name}' ({hint}types: {', '.join(public)}; "
+                            "your own: 'imports: [my_blocks]', docs/blocks.md)")
     return cls
 
 
