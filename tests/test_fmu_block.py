@@ -15,6 +15,7 @@ from robofish.assembly import ASSEMBLY_DIR, load_layout  # noqa: E402
 from robofish.cli import main as cli_main  # noqa: E402
 from robofish.io import read_csv  # noqa: E402
 from robofish.simulator import SimState, Simulator  # noqa: E402
+from helpers import one_line_error as _one_line_error  # noqa: E402  (tests/helpers.py)
 
 pytestmark = pytest.mark.fmu
 H = 0.05  # the controllers' sample period = the FMUs' communication step
@@ -137,15 +138,6 @@ def _rezip(src: Path, dest: Path, drop=(), edit=None):
             if edit and item.filename == "modelDescription.xml":
                 data = edit(data.decode()).encode()
             zout.writestr(item, data)
-
-
-def _one_line_error(capsys, argv, *expected):
-    assert cli_main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("robofish: error: ") and "Traceback" not in err, err
-    for text in expected:
-        assert text in err, err
-    return err
 
 
 def test_bad_fmus_are_one_line_errors_naming_the_block(tail, tmp_path, capsys):

@@ -14,6 +14,7 @@ from robofish.assembly import load_layout  # noqa: E402
 from robofish.cli import main as cli_main  # noqa: E402
 from robofish.io import read_csv  # noqa: E402
 from robofish.simulator import Simulator  # noqa: E402
+from helpers import one_line_error  # noqa: E402  (tests/helpers.py)
 
 pytestmark = pytest.mark.fmu
 
@@ -47,15 +48,6 @@ def assembly(folder, fmi, name="a.yaml", extra="", wires="", params=""):
 def steps(log):
     """The doStep calls the FMU logged: [(t, h)]."""
     return [tuple(map(float, line.split()[1:])) for line in log.read_text(encoding="utf-8").splitlines()] if log.exists() else []
-
-
-def one_line_error(capsys, argv, *expected):
-    assert cli_main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("robofish: error: ") and "Traceback" not in err, err
-    for text in expected:
-        assert text in err, err
-    return err
 
 
 # --------------------------------------------------------------------------------- the run's end

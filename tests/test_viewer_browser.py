@@ -19,17 +19,8 @@ from robofish.web_viewer.measure import fish_pixels  # noqa: E402
 from robofish.web_viewer.scene import BODY_COLOR  # noqa: E402
 
 from robofish.web_viewer.measure import CHROMIUM, FLAGS  # noqa: E402
+from helpers import wait_for  # noqa: E402  (tests/helpers.py)
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")]
-
-
-def wait_for(cond, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def test_body_colour_is_what_the_pixel_check_looks_for():

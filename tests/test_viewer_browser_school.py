@@ -18,19 +18,10 @@ sync_api = pytest.importorskip("playwright.sync_api")
 from robofish.assembly import load_layout  # noqa: E402
 from robofish.web_viewer.app import ViewerApp  # noqa: E402
 from robofish.web_viewer.measure import CHROMIUM, FLAGS, fish_count  # noqa: E402
+from helpers import wait_for  # noqa: E402  (tests/helpers.py)
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")]
 FISH = ["fish1", "fish2", "fish3", "fish4"]
-
-
-def wait_for(cond, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def commands(app):
