@@ -1,5 +1,5 @@
 """The paper's blocks (and generic helpers).  Importing this package registers every block type."""
-from robofish.blocks import cpg, fins, body, rigid_body, math, sensors, control, fmu_block  # noqa: F401  (registration)
-from robofish.framework import registry
+from . import cpg, fins, body, rigid_body, math, sensors, control, fmu_block  # noqa: F401  (registration)
+from ..framework import registry
 
 __all__ = ["registry"]

@@ -2,8 +2,8 @@
 buoyancy (eqs. 12-13)."""
 import numpy as np
 
-from robofish.blocks.quaternion import gravity_in_body
-from robofish.framework import Block, Param, Port, kernel_helper, register, where
+from .quaternion import gravity_in_body
+from ..framework import Block, Param, Port, kernel_helper, register, where
 
 STRIKE_OFF, STRIKE_REGULARISED, STRIKE_LITERAL = 0.0, 1.0, 2.0
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.blocks.sensors import Sampled, wrap_angle
-from robofish.framework import Block, Param, Port, State, clip, register, where
+from .sensors import Sampled, wrap_angle
+from ..framework import Block, Param, Port, State, clip, register, where
 
 DEG = np.pi / 180.0
 

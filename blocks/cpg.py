@@ -1,7 +1,7 @@
 """Central pattern generator (eq. 1): one amplitude/offset/phase oscillator per fin."""
 import numpy as np
 
-from robofish.framework import Block, Param, Port, State, kernel_helper, register
+from ..framework import Block, Param, Port, State, kernel_helper, register
 
 
 @kernel_helper

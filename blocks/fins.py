@@ -5,7 +5,7 @@ variant can move, remove or add a fin.  Body frame: x forward, y starboard, z do
 """
 import numpy as np
 
-from robofish.framework import Block, Param, Port, clip, kernel_helper, register, where
+from ..framework import Block, Param, Port, clip, kernel_helper, register, where
 
 _BODY_MOTION = (
     Port("zeta", 1, "rad", "fin angle ζ_i"),

@@ -47,8 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError, SimulationError, StopRequested
-from robofish.framework import Block, Param, Port, State, register
+from ..errors import RobofishError, SimulationError, StopRequested
+from ..framework import Block, Param, Port, State, register
 
 #: FMI variable type -> the fmpy get/set suffix (FMI 2: Real, Integer, Boolean; FMI 3: the rest)
 _NUMERIC = {t: t for t in ("Real", "Integer", "Boolean", "Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16",

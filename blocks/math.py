@@ -1,5 +1,5 @@
 """Generic signal blocks: sums, constants, gains."""
-from robofish.framework import Block, Param, Port, register
+from ..framework import Block, Param, Port, register
 
 
 @register

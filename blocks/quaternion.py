@@ -3,7 +3,7 @@ inertial, Z-Y-X Euler angles and C(q) as the paper's eqs. 20-23 (pitch nose up p
 docs/model.md).  Kernel helpers: numba inlines them, the tracer follows them, numpy broadcasts."""
 import numpy as np
 
-from robofish.framework import kernel_helper
+from ..framework import kernel_helper
 
 
 @kernel_helper

@@ -1,6 +1,6 @@
 """6-DOF rigid body with added mass (eqs. 17-18) and quaternion kinematics (eqs. 19-24)."""
-from robofish.blocks.quaternion import euler_from_q
-from robofish.framework import Block, Param, Port, State, register
+from .quaternion import euler_from_q
+from ..framework import Block, Param, Port, State, register
 
 
 @register

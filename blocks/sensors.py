@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.blocks.quaternion import euler_from_q, gravity_in_body  # noqa: F401  (also read from here)
-from robofish.framework import Block, Param, Port, State, register, where
+from .quaternion import euler_from_q, gravity_in_body  # noqa: F401  (also read from here)
+from ..framework import Block, Param, Port, State, register, where
 
 DEG = np.pi / 180.0
 

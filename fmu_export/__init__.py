@@ -3,17 +3,17 @@ and check them in FMI tools."""
 
 
 def build_fmu(*args, **kwargs):
-    from robofish.fmu_export.builder import build_fmu as _build
+    from .builder import build_fmu as _build
     return _build(*args, **kwargs)
 
 
 def build_native_fmu(*args, **kwargs):
-    from robofish.fmu_export.native.builder import build_native_fmu as _build
+    from .native.builder import build_native_fmu as _build
     return _build(*args, **kwargs)
 
 
 def bench_fmu(fmu_path, duration: float = 10.0, comm_step: float = 0.01, **kwargs) -> dict:
-    from robofish.fmu_export.bench import bench_fmu as _bench
+    from .bench import bench_fmu as _bench
     return _bench(fmu_path, duration, comm_step, **kwargs)
 
 

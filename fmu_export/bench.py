@@ -19,7 +19,7 @@ import time
 import zipfile
 from pathlib import Path
 
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 DEFAULT_INPUTS = {"f": 1.0, "P3": 15.0}
 CHUNKS = 5
@@ -87,8 +87,8 @@ def bench_fmu(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inputs=
 def bench_native(assembly, duration: float = 10.0, comm_step: float = 0.01, dt: float = 1e-3,
                  inputs=None, overrides=()) -> dict:
     """The same run natively: Simulator.advance_to every ``comm_step`` and reading every channel."""
-    from robofish.assembly import load_layout
-    from robofish.simulator import Simulator
+    from ..assembly import load_layout
+    from ..simulator import Simulator
 
     sim = Simulator(load_layout(assembly, list(overrides)), batch=1, dt=dt)
     cmds = {k: v for k, v in (DEFAULT_INPUTS if inputs is None else inputs).items() if k in sim.layout.diagram.inputs}
@@ -112,9 +112,9 @@ def bench_c_simulator(assembly, duration: float = 10.0, comm_step: float = 0.01,
     for a whole chunk of the run in one call, so no Python time is in it (median of CHUNKS chunks)."""
     import numpy as np
 
-    from robofish.assembly import load_layout
-    from robofish.codegen.c_library import batch_library
-    from robofish.simulator import Simulator
+    from ..assembly import load_layout
+    from ..codegen.c_library import batch_library
+    from ..simulator import Simulator
 
     layout = load_layout(assembly)
     sim = Simulator(layout, batch=1, dt=dt, backend="c")
@@ -144,7 +144,7 @@ def bench_c_host(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inpu
     its portable model forced (ROBOFISH_FMU_PORTABLE=1) instead of the one it picks on this CPU."""
     from fmpy import read_model_description
 
-    from robofish.fmu_export.native.builder import HERE, fmi_headers
+    from .native.builder import HERE, fmi_headers
 
     cc = shutil.which("cc") or shutil.which("gcc")
     if not cc:
@@ -182,8 +182,8 @@ def bench_kinds(workdir, duration: float = 10.0, comm_step: float = 0.01, assemb
                 python_fmu=None) -> dict:
     """Both FMU kinds (FMI 2) and the native simulator in one run; builds what it needs in ``workdir``.
     Returns {"rows": {name: result}, "build_s": {...}}; a row that cannot run holds {"skipped": why}."""
-    from robofish.fmu_export.builder import build_fmu
-    from robofish.fmu_export.native.builder import build_native_fmu
+    from .builder import build_fmu
+    from .native.builder import build_native_fmu
 
     work = Path(workdir)
     rows, build = {}, {}

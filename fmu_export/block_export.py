@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from robofish.errors import RobofishError
-from robofish.fmu_export.interface import element_names
-from robofish.graph import Ref
+from ..errors import RobofishError
+from .interface import element_names
+from ..graph import Ref
 
 
 def _plain(v):
@@ -58,7 +58,7 @@ def _block_spec(layout, bname: str) -> dict:
 
 def _start_signals(layout) -> np.ndarray:
     """Every signal at t = 0 before any sample (numpy path, nothing compiled)."""
-    from robofish.simulator import Simulator
+    from ..simulator import Simulator
 
     return Simulator(layout, batch=1, backend="numpy").Y[0]
 
@@ -120,7 +120,7 @@ def block_assembly(layout, bname: str) -> dict:
 def copy_block_files(layout, dest: Path) -> list[Path]:
     """Put the files of FMU blocks into an exported FMU's ``resources/assembly`` (``dest``, where
     the builder puts every YAML file of the chain side by side), at their path relative to the YAML."""
-    from robofish.fmu_export.builder import FmuBuildError
+    from .builder import FmuBuildError
 
     copied: dict[Path, Path] = {}
     for name, b in layout.blocks.items():
@@ -149,8 +149,8 @@ def export_block(assembly, bname: str, out, fmi: int = 2, name: str | None = Non
                  backend: str = "compiled", dt: float = 1e-3, stop_time: float = 10.0,
                  step_size: float | None = None, layout=None, native: bool = False) -> Path:
     """Write block ``bname`` of ``assembly`` as the FMU ``out``; an FMU block's own file is copied."""
-    from robofish.assembly import load_layout
-    from robofish.fmu_export.builder import build_fmu, model_identifier
+    from ..assembly import load_layout
+    from .builder import build_fmu, model_identifier
 
     layout = layout or load_layout(assembly, list(overrides))
     spec = block_assembly(layout, bname)
@@ -165,7 +165,7 @@ def export_block(assembly, bname: str, out, fmi: int = 2, name: str | None = Non
     with tempfile.TemporaryDirectory(prefix="robofish_block_") as tmp:
         path = write_yaml(spec, Path(tmp) / f"{model_identifier(bname)}.yaml")
         if native:
-            from robofish.fmu_export.native.builder import build_native_fmu
+            from .native.builder import build_native_fmu
 
             return build_native_fmu(path, out, fmi=fmi, name=name or model_identifier(bname), dt=dt,
                                     stop_time=stop_time, step_size=step_size, events_at_step_end=False)

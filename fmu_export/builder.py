@@ -22,14 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-import robofish
-import robofish.assemblies
-import robofish.blocks
-from robofish.assembly import find_assembly, load_layout
-from robofish.errors import RobofishError
-from robofish.io import atomic_path, check_writable
-from robofish.fmu_export.interface import input_starts
-from robofish.simulator import BACKENDS
+from .. import __version__, assemblies, blocks, errors
+from ..assembly import find_assembly, load_layout
+from ..errors import RobofishError
+from ..io import atomic_path, check_writable
+from .interface import input_starts
+from ..simulator import BACKENDS
 
 FMU_MODULES = ("__init__.py", "slave.py", "interface.py", "fmi2.py", "fmi3.py", "units.py")  # what travels from fmu_export/
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -50,16 +48,15 @@ def _rewrite(text: str, pkg: str) -> str:
 def _package_files() -> dict[str, str]:
     """Relative path -> source text of everything the FMU needs from robofish (not yet rewritten)."""
     here = Path(__file__).resolve().parent
-    trees = {"": Path(robofish.__file__).parent, "blocks": Path(robofish.blocks.__file__).parent,
-             "backends": Path(robofish.__file__).parent / "backends"}
+    trees = {"": Path(errors.__file__).parent, "blocks": Path(blocks.__file__).parent,
+             "backends": Path(errors.__file__).parent / "backends"}
     files = {}
     for sub, root in trees.items():
         for f in sorted(root.glob("*.py")):
             files[f"{sub}/{f.name}".lstrip("/")] = f.read_text(encoding="utf-8")
     # the FMU reads its own assembly from resources/assembly; shipped YAML files stay out so that
     # editing one does not change the package hash (and cost a numba recompile)
-    assemblies = Path(robofish.assemblies.__file__).parent
-    for f in sorted(assemblies.glob("*.py")):
+    for f in sorted(Path(assemblies.__file__).parent.glob("*.py")):
         files[f"assemblies/{f.name}"] = f.read_text(encoding="utf-8")
     for name in FMU_MODULES:
         if name == "__init__.py":
@@ -93,8 +90,8 @@ def write_assembly(path: Path, dest: Path, pkg: str) -> str:
 
     ``extends:`` lines are pointed at the copies (a shipped name or a ROBOFISH_PATH file would not
     resolve inside the FMU); imported modules get their robofish imports rewritten to ``pkg``."""
-    from robofish.assembly import load_assembly
-    from robofish.plugins import local_module
+    from ..assembly import load_assembly
+    from ..plugins import local_module
 
     diagram = load_assembly(path)
     dest.mkdir(parents=True, exist_ok=True)
@@ -238,8 +235,8 @@ def model_identifier(text: str) -> str:
 
 def add_documentation(fmu: Path, layout, config: dict, ident: str, fmi: int) -> None:
     """documentation/index.html: the interface and what the host needs (pythonfmu3 has no option for it)."""
-    from robofish.fmu_export import interface
-    from robofish.fmu_export.native.xml import documentation
+    from . import interface
+    from .native.xml import documentation
 
     y0 = np.zeros(layout.y_size)
     pose = interface.pose_of_state(layout, layout.initial_state())
@@ -281,8 +278,8 @@ def compile_status_shim(dest: Path, fmi: int = 2) -> bool:
     include = [f"-I{here}"]
     src = here / "status_shim.c"
     if fmi == 3:
-        from robofish.fmu_export.native.builder import fmi_headers
-        from robofish.fmu_export.shim3 import shim_source
+        from .native.builder import fmi_headers
+        from .shim3 import shim_source
 
         headers = fmi_headers(3)
         src = dest.with_name("status_shim3.c")
@@ -390,7 +387,7 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
                             f"(pip install 'robofish[fmu]'): {e}") from None
     config = {"assembly": "", "overrides": list(overrides), "backend": backend, "dt": float(dt), "seed": int(seed),
               "description": f"robofish assembly {layout.diagram.name}: {layout.diagram.source and Path(layout.diagram.source).name}",
-              "version": getattr(robofish, "__version__", ""), "stop_time": float(stop_time),
+              "version": __version__, "stop_time": float(stop_time),
               "step_size": float(step_size), "events_at_step_end": bool(events_at_step_end),
               "starts": input_starts(layout, starts)}
     requires = host_requirements()
@@ -398,7 +395,7 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
         stage = Path(tmp)
         pkg = write_package(stage)
         config["assembly"] = "assembly/" + write_assembly(path, stage / "assembly", pkg)
-        from robofish.fmu_export.block_export import copy_block_files
+        from .block_export import copy_block_files
         copy_block_files(layout, stage / "assembly")  # FMU blocks' own FMUs travel along
         digest = hashlib.sha256(json.dumps([pkg, ident, fmi, config], sort_keys=True).encode())
         for f in sorted(p for p in (stage / "assembly").rglob("*") if p.is_file()):  # YAML, block modules, FMUs

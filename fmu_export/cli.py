@@ -12,12 +12,12 @@ import re
 import time
 from pathlib import Path
 
-from robofish.errors import RobofishError
-from robofish.simulator import BACKENDS
+from ..errors import RobofishError
+from ..simulator import BACKENDS
 
 
 def add_arguments(p):
-    from robofish import validate as V
+    from .. import validate as V
 
     p.add_argument("assembly", nargs="?", help="assembly YAML file or shipped name (e.g. robofish)")
     p.add_argument("-o", "--out", metavar="FILE.fmu", type=V.output_file(".fmu"), help="FMU to write")
@@ -39,10 +39,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from robofish.fmu_export.builder import build_fmu, model_identifier
-    from robofish.fmu_export import crosscheck
+    from .builder import build_fmu, model_identifier
+    from . import crosscheck
 
-    from robofish.validate import UsageError, run_times
+    from ..validate import UsageError, run_times
 
     if args.verify and (args.assembly or args.out or args.crosscheck):
         raise UsageError("--verify checks an existing bundle: give it alone (no ASSEMBLY, -o or --crosscheck)")
@@ -68,7 +68,7 @@ def run(args) -> int:
         raise UsageError(f"--backend {args.backend} does not apply to --native (a native FMU is the diagram in C; "
                          f"--backend chooses the Python-backed FMU's simulator): drop one of them")
     args.backend = args.backend or "compiled"
-    from robofish.assembly import load_layout
+    from ..assembly import load_layout
 
     layout = load_layout(args.assembly, args.set)
     if args.block:
@@ -83,7 +83,7 @@ def run(args) -> int:
             raise RobofishError(f"--crosscheck: the FMU goes to {Path(args.crosscheck) / (name + '.fmu')}; drop -o")
     t0 = time.perf_counter()
     if args.native:
-        from robofish.fmu_export.native.builder import build_native_fmu
+        from .native.builder import build_native_fmu
 
         build_native_fmu(layout, out, fmi=args.fmi, name=name, dt=args.dt, stop_time=args.stop_time,
                          step_size=args.step_size)
@@ -103,7 +103,7 @@ def run(args) -> int:
 
 
 def _export_block(args, layout) -> int:
-    from robofish.fmu_export.block_export import export_block
+    from .block_export import export_block
 
     if not args.out or args.crosscheck:
         raise RobofishError("export-fmu --block: give -o FILE.fmu (no --crosscheck)")

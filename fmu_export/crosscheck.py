@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 #: the default excitation: piecewise-constant CPG commands (t, {input: value}); unknown names are skipped
 DEFAULT_SCHEDULE = [
@@ -36,7 +36,7 @@ def _write_rows(path: Path, header: list[str], rows) -> None:
 def write_bundle(fmu: Path, directory: Path, layout, schedule=None, stop_time: float = 10.0,
                  step_size: float = 0.01, dt: float = 1e-3, rel_tol: float = 1e-4) -> dict:
     """Write ``<Model>_in.csv``, ``<Model>_ref.csv`` and ``<Model>_ref.opt`` next to ``fmu``."""
-    from robofish.simulator import Simulator
+    from ..simulator import Simulator
 
     directory.mkdir(parents=True, exist_ok=True)
     model = fmu.stem

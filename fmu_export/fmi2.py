@@ -15,9 +15,9 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Integer, Real
 
-from robofish.fmu_export import interface
-from robofish.fmu_export.slave import FmiFace
-from robofish.fmu_export.units import base_unit
+from . import interface
+from .slave import FmiFace
+from .units import base_unit
 
 
 class _Real(Real):

@@ -12,9 +12,9 @@ from pythonfmu3.enums import Fmi3Initial, Fmi3Status
 from pythonfmu3.unit import Unit
 from pythonfmu3.variables import Float64, Int32
 
-from robofish.fmu_export import interface
-from robofish.fmu_export.slave import FmiFace
-from robofish.fmu_export.units import base_unit
+from . import interface
+from .slave import FmiFace
+from .units import base_unit
 
 _CAUSALITY = {"input": Fmi3Causality.input, "output": Fmi3Causality.output,
               "parameter": Fmi3Causality.parameter, "local": Fmi3Causality.local}

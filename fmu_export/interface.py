@@ -19,8 +19,8 @@ from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 
-from robofish.pose import POSE_KEYS
-from robofish.validate import MIN_DT
+from ..pose import POSE_KEYS
+from ..validate import MIN_DT
 
 #: longest internal step [s]: beyond it the integrator's time tolerances (1e-9 dt) swallow whole
 #: communication steps; a communication step shorter than dt is integrated as one RK4 step of its length

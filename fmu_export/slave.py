@@ -19,13 +19,13 @@ from typing import Callable
 
 import numpy as np
 
-from robofish.assembly import load_layout
-from robofish.commands import check_commands
-from robofish.errors import RobofishError, SimulationError
-from robofish.fmu_export import interface
-from robofish.pose import apply_pose
-from robofish.simulator import SimState, Simulator
-from robofish.validate import MIN_DT
+from ..assembly import load_layout
+from ..commands import check_commands
+from ..errors import RobofishError, SimulationError
+from . import interface
+from ..pose import apply_pose
+from ..simulator import SimState, Simulator
+from ..validate import MIN_DT
 
 STATE_VERSION = 1
 #: compiled layouts by (assembly file, overrides), shared by every instance in the process: instantiate

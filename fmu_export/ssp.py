@@ -33,9 +33,9 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 import numpy as np
 
-from robofish.errors import RobofishError
-from robofish.fmu_export.interface import element_names
-from robofish.graph import Ref
+from ..errors import RobofishError
+from .interface import element_names
+from ..graph import Ref
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -44,7 +44,7 @@ FISH = "fish"
 
 
 def add_arguments(p):
-    from robofish.simulator import BACKENDS
+    from ..simulator import BACKENDS
 
     p.add_argument("assembly", help="assembly YAML file or shipped name")
     p.add_argument("-o", "--out", required=True, metavar="FILE.ssp", help="SSP archive to write")
@@ -81,8 +81,8 @@ def _fmu_names(block, kind: str, port: str) -> list[str]:
 
 def plan(layout, split=()) -> dict:
     """Components, the fish part's extra inputs/outputs, the connections and the bound values."""
-    from robofish.fmu_export.block_export import _start_signals
-    from robofish.fmu_export.interface import input_starts
+    from .block_export import _start_signals
+    from .interface import input_starts
 
     d = layout.diagram
     u0 = input_starts(layout)  # the system inputs' start values as the fish FMU has them
@@ -215,10 +215,10 @@ def ssd_xml(name: str, components: dict, links, bound: dict, parameter_set: str,
 def export_ssp(assembly, out, split=(), overrides=(), fmi: int = 2, backend: str = "compiled", dt: float = 1e-3,
                stop_time: float = 10.0, parameter_set: str = "assembly", native: bool = False) -> dict:
     """Write the SSP archive ``out``; returns {components, connections}."""
-    from robofish.assembly import load_layout
-    from robofish.fmu_export.block_export import export_block, part_assembly, write_yaml
-    from robofish.fmu_export.builder import build_fmu, model_identifier
-    from robofish.io import atomic_path, check_writable
+    from ..assembly import load_layout
+    from .block_export import export_block, part_assembly, write_yaml
+    from .builder import build_fmu, model_identifier
+    from ..io import atomic_path, check_writable
 
     out = Path(out)
     if out.suffix != ".ssp":
@@ -235,7 +235,7 @@ def export_ssp(assembly, out, split=(), overrides=(), fmi: int = 2, backend: str
         fish_fmu = stage / "resources" / f"{name}.fmu"
         fish_fmu.parent.mkdir()
         if native:
-            from robofish.fmu_export.native.builder import build_native_fmu
+            from .native.builder import build_native_fmu
 
             build_native_fmu(fish_yaml, fish_fmu, fmi=fmi, name=name, dt=dt, stop_time=stop_time)
         else:

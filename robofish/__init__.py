@@ -69,7 +69,7 @@ class _AfterGymnasium:
 
 def _register_gymnasium_ids():
     try:
-        from robofish.envs.registration import register_envs
+        from .envs.registration import register_envs
     except ImportError:  # a copy of the package without robofish.envs (the Python-backed FMU's)
         return
     try:

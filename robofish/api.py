@@ -18,14 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from .errors import RobofishError
 
 
 def load(assembly, set=None) -> "Model":
     """An assembly by shipped name, path, or name in ROBOFISH_PATH, with parameter values ``set``:
     {"block.param": value} in the YAML value syntax (``0.9``, ``"60 cm^2"``, ``[3, 6, 6]``,
     ``"body.mass[0]": 3``)."""
-    from robofish.assembly import find_assembly
+    from .assembly import find_assembly
 
     return Model(find_assembly(assembly).resolve(), _override_strings(set or {}))
 
@@ -56,13 +56,13 @@ class Model:
     """A loaded assembly with its parameter values; :meth:`simulate` runs it."""
 
     def __init__(self, path: Path, overrides: tuple = ()):
-        from robofish.assembly import load_layout
+        from .assembly import load_layout
 
         self.path = Path(path)
         self.overrides = tuple(overrides)
         # bad names fail here, in one line, in the API's words: set['hydro3.S'] = 60 cm^2: ...
         self.layout = load_layout(self.path, list(self.overrides), origin=_SET_ORIGIN)
-        from robofish.kernel_rules import check_kernel_rules
+        from .kernel_rules import check_kernel_rules
 
         check_kernel_rules(self.layout)  # a kernel outside the rules is named at load, whatever the backend
 
@@ -82,7 +82,7 @@ class Model:
 
     def params(self) -> list[dict]:
         """Every parameter as ``robofish params`` lists it (value, unit, bounds, description, source)."""
-        from robofish.layout import parameter_table
+        from .layout import parameter_table
 
         return parameter_table(self.layout)
 
@@ -97,14 +97,14 @@ class Model:
         """A, B, C, D about the run at time ``t`` [s] (``x=None``: simulated from the initial state
         with the commands ``u`` held, {"f": 1.0, "P3": 15}), from the exact derivatives of the traced
         graph; sampled states held fixed.  See :func:`robofish.linearize.linearize`."""
-        from robofish.linearize import linearize
+        from .linearize import linearize
 
         return linearize(self.layout, t, x, u, **kw)
 
     def jacobian_sparsity(self) -> dict:
         """Which derivative and output depends on which state and input (boolean A, B, C, D), read
         from the graph.  See :func:`robofish.linearize.jacobian_sparsity`."""
-        from robofish.linearize import jacobian_sparsity
+        from .linearize import jacobian_sparsity
 
         return jacobian_sparsity(self.layout)
 
@@ -119,7 +119,7 @@ class Model:
         and/or block states ({"cpg.p": [...]}); ``schedule``: a list like a schedule file,
         [{"t": 0, "f": 1}, {"t": 10, "O3": 30}]; ``members``: a list of dicts of commands and
         ``block.param`` values, one batch member each (``cmd`` applies to all of them)."""
-        from robofish.commands import check_commands, parse_schedule
+        from .commands import check_commands, parse_schedule
 
         d = self.layout.diagram
         cmd = _numbers(cmd, "cmd")
@@ -128,7 +128,7 @@ class Model:
         if members is None:
             return self._single(duration, cmd, init or {}, sched, dt, record_dt, channels, integrator, backend,
                                 seed, progress)
-        from robofish.sims.runner import run_batch
+        from .sims.runner import run_batch
 
         if not isinstance(members, (list, tuple)) or not members:
             raise RobofishError("members= takes a non-empty list of dicts")
@@ -141,7 +141,7 @@ class Model:
         return Run(result, self, [dict(m) for m in members], cmd, sched, values=full)
 
     def _single(self, duration, cmd, init, sched, dt, record_dt, channels, integrator, backend, seed, progress):
-        from robofish.simulator import Simulator
+        from .simulator import Simulator
 
         sim = Simulator(self.layout, dt=dt, integrator=integrator, backend=backend, seed=seed)
         _apply_init(sim, init)
@@ -154,7 +154,7 @@ class Model:
         """``init`` as {block.state: value} for run_batch (the pose keys through robofish.pose)."""
         if not init:
             return None
-        from robofish.simulator import Simulator
+        from .simulator import Simulator
 
         sim = Simulator(self.layout, dt=dt, backend="numpy")
         _apply_init(sim, init)
@@ -172,7 +172,7 @@ class Model:
 
     def _member_values(self, i: int, member) -> dict:
         """A member's values as numbers; ``block.param`` values may carry units ("60 cm^2")."""
-        from robofish.assembly import _value
+        from .assembly import _value
 
         if not isinstance(member, dict):
             raise RobofishError(f"member {i} must be a dict of commands and block.param values, "
@@ -202,7 +202,7 @@ def _numbers(values, what: str) -> dict:
 
 
 def _apply_init(sim, init: dict) -> None:
-    from robofish.pose import POSE_KEYS, apply_pose
+    from .pose import POSE_KEYS, apply_pose
 
     if not isinstance(init, dict):
         raise RobofishError(f"init= takes a dict (pose keys {', '.join(POSE_KEYS)} or block.state), "
@@ -259,7 +259,7 @@ class Run:
     def to_csv(self, path, member: int | None = None) -> Path:
         """Write one run (or batch member ``member``) as the CSV ``robofish simulate --out`` writes:
         ``t``, the paper's channels in their order, then the rest; atomically."""
-        from robofish.run_csv import write_run_csv
+        from .run_csv import write_run_csv
 
         write_run_csv(path, self.result, self._member(member, "to_csv"))
         return Path(path)
@@ -267,7 +267,7 @@ class Run:
     def plot(self, path, member: int | None = None) -> Path:
         """Save the figure ``robofish simulate --plot`` draws (trajectory, attitude, speeds, fins, loops),
         titled with the assembly, the commands (this member's, for a batch) and the schedule."""
-        from robofish.plots import plot_run
+        from .plots import plot_run
 
         i = self._member(member, "plot")
         commands = self.cmd if self.members is None else {

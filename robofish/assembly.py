@@ -43,9 +43,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from robofish import schema, units
-from robofish.errors import AssemblyError
-from robofish.diagram import Diagram, Ref, SystemInput, SystemOutput
+from . import schema, units
+from .errors import AssemblyError
+from .diagram import Diagram, Ref, SystemInput, SystemOutput
 
 ASSEMBLY_DIR = Path(__file__).resolve().parent.parent / "assemblies"
 
@@ -53,7 +53,7 @@ ASSEMBLY_DIR = Path(__file__).resolve().parent.parent / "assemblies"
 # ------------------------------------------------------------------------- finding assemblies
 def _shipped_dir() -> Path:
     try:
-        from robofish.assemblies import ASSEMBLY_DIR as shipped
+        from .assemblies import ASSEMBLY_DIR as shipped
     except ImportError:  # pragma: no cover
         shipped = ASSEMBLY_DIR
     return Path(shipped)
@@ -248,9 +248,9 @@ def _value(text, decl_unit: str, where: str, key: str):
 def load_assembly(name: str | Path) -> Diagram:
     """Read an assembly file (resolving ``extends`` and ``imports``) into a :class:`Diagram`
     (checked on compile); parameter bindings (``mass: = body.mass``) are applied."""
-    from robofish.plugins import block_type, import_modules
+    from .plugins import block_type, import_modules
 
-    from robofish import compose
+    from . import compose
 
     path = find_assembly(name)
     m = compose.flatten(path)
@@ -361,7 +361,7 @@ def load_assembly(name: str | Path) -> Diagram:
             raise AssemblyError(f"{where}{bname}: unknown state '{sname}'")
         d.set_initial(bname, sname, _value(raw, decl.unit, where, key), where)
     for prefix, pose in m["poses"].items():
-        from robofish.pose import pose_initial_values
+        from .pose import pose_initial_values
         pose_initial_values(d, prefix, pose)
     d.strict_bindings = dict(m["strict"])
     for (bname, pname), (ref, where) in d.bindings.items():

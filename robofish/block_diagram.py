@@ -209,7 +209,7 @@ def draw_block_diagram(layout, path, title: str | None = None) -> None:
     from matplotlib.patches import FancyBboxPatch, PathPatch
     from matplotlib.path import Path as MPath
 
-    from robofish.plots import new_figure, save_figure
+    from .plots import new_figure, save_figure
 
     pl = layered_positions(layout)
     n_layers = 1 + max(pl.layer.values())

@@ -6,8 +6,8 @@ import argparse
 import importlib
 import sys
 
-from robofish.errors import RobofishError
-from robofish.validate import Parser
+from .errors import RobofishError
+from .validate import Parser
 
 DESCRIPTION = ("robofish simulates a fin-actuated robotic fish in 3D (the paper's model as composable "
                "blocks) and exports it as FMI co-simulation units; each command below has its own --help.")

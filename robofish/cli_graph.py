@@ -1,11 +1,11 @@
 """``robofish graph ASSEMBLY``: blocks, connections and evaluation order (optionally drawn)."""
-from robofish.assembly import load_layout
-from robofish.cli_params import format_table, parameter_table
-from robofish.layout import describe
+from .assembly import load_layout
+from .cli_params import format_table, parameter_table
+from .layout import describe
 
 
 def add_arguments(p):
-    from robofish.validate import output_file
+    from .validate import output_file
 
     p.add_argument("assembly", help="assembly YAML file or shipped name (e.g. robofish)")
     p.add_argument("--draw", metavar="FILE.png", type=output_file(".png"), help="also draw the block graph (PNG)")
@@ -20,7 +20,7 @@ def run(args) -> int:
     print(describe(layout))
     print("\nparameters:\n" + format_table(parameter_table(layout)))
     if args.source == "c":
-        from robofish.codegen.c import model_sources
+        from .codegen.c import model_sources
         for name, text in model_sources(layout).items():
             print(f"\n/* ---- {name} ---- */\n{text}")
     elif args.source:
@@ -33,7 +33,7 @@ def run(args) -> int:
 
 def draw(layout, path):
     """The block diagram (robofish.block_diagram: a layered left-to-right layout, wires named by port)."""
-    from robofish.block_diagram import draw_block_diagram
+    from .block_diagram import draw_block_diagram
 
     if len(component_clusters(layout, layout.blocks)) > 1:  # components: one box per fish
         return draw_clustered(layout, path)
@@ -47,7 +47,7 @@ def draw_clustered(layout, path):
     import matplotlib.pyplot as plt
     import networkx as nx
 
-    from robofish.io import atomic_path
+    from .io import atomic_path
 
     g = nx.DiGraph()
     g.add_nodes_from(layout.blocks)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish import validate as V
+from . import validate as V
 
 
 def add_arguments(p):
@@ -24,10 +24,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from robofish.assembly import load_layout
-    from robofish.commands import check_commands, parse_assignments
-    from robofish.io import all_or_nothing
-    from robofish.linearize import linearize
+    from .assembly import load_layout
+    from .commands import check_commands, parse_assignments
+    from .io import all_or_nothing
+    from .linearize import linearize
 
     if args.at < 0:
         raise V.UsageError(f"--at {args.at:g}: the time must be >= 0 s")

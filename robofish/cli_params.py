@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 
-from robofish.assembly import load_layout
-from robofish.layout import parameter_table  # noqa: F401  (the table lives with the layout)
+from .assembly import load_layout
+from .layout import parameter_table  # noqa: F401  (the table lives with the layout)
 
 
 def add_arguments(p):

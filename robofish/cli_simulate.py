@@ -3,18 +3,18 @@ import sys
 import time
 from pathlib import Path
 
-from robofish.assembly import load_layout
-from robofish.commands import check_commands, load_schedule, parse_assignments
-from robofish.errors import SimulationError
-from robofish.io import write_csv
-from robofish.plots import plot_run
-from robofish.kernel_rules import check_kernel_rules
-from robofish.pose import apply_pose
-from robofish import backends
-from robofish.simulator import INTEGRATORS, Simulator
-from robofish import validate as V
+from .assembly import load_layout
+from .commands import check_commands, load_schedule, parse_assignments
+from .errors import SimulationError
+from .io import write_csv
+from .plots import plot_run
+from .kernel_rules import check_kernel_rules
+from .pose import apply_pose
+from . import backends
+from .simulator import INTEGRATORS, Simulator
+from . import validate as V
 
-from robofish.run_csv import CSV_COLUMNS, run_columns  # noqa: F401  (the CSV lives below the CLI)
+from .run_csv import CSV_COLUMNS, run_columns  # noqa: F401  (the CSV lives below the CLI)
 PLOT_CHANNELS = CSV_COLUMNS[:12]
 
 
@@ -67,7 +67,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from robofish.io import all_or_nothing
+    from .io import all_or_nothing
 
     V.run_times(args.duration, args.dt, args.record_dt)
     if args.plot and Path(args.plot).resolve() == Path(args.out).resolve():
@@ -78,7 +78,7 @@ def run(args) -> int:
     layout = load_layout(args.assembly, args.set)
     check_kernel_rules(layout)  # the rules every backend needs, named before anything else is checked
     check_commands(cmds, layout.diagram.inputs)
-    from robofish.plots import fish_prefixes, plot_school
+    from .plots import fish_prefixes, plot_school
     school = fish_prefixes(layout.channels) if args.plot else []   # several fish: overlaid
     missing = [c for c in PLOT_CHANNELS if c not in layout.channels] if args.plot and not school else []
     if missing:

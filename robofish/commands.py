@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from robofish.errors import CommandError
-from robofish.io import read_yaml
+from .errors import CommandError
+from .io import read_yaml
 
 
 def parse_assignments(items, what: str = "--cmd") -> dict:
@@ -33,7 +33,7 @@ def check_commands(commands: dict, inputs: dict, t: float = 0.0, where: str = ""
 def load_schedule(path, inputs: dict, duration: float | None = None, dt: float | None = None) -> list:
     """A schedule file: a list of ``{t: seconds, <command>: value, ...}`` entries (or a mapping
     ``schedule:`` of the same), times increasing and inside the run.  Returns [(t, {command: value})]."""
-    from robofish import schema
+    from . import schema
 
     path = Path(path)
     data = read_yaml(path, CommandError, schema.SCHEDULE, "schedule")
@@ -47,7 +47,7 @@ def parse_schedule(data, inputs: dict, where: str = "schedule", duration: float 
     """The entries of a schedule (a list of ``{t: s, command: value}`` dicts, from a file or given as
     Python data) -> [(t, {command: value})]: times increase and fall inside the run, commands are known
     and in range; errors name ``where`` (and the entry's line, with ``lines``) and the entry."""
-    from robofish.validate import schedule_times
+    from .validate import schedule_times
 
     def at(i):
         line = (lines or {}).get(i)

@@ -17,8 +17,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from robofish.errors import AssemblyError
-from robofish.framework import registry
+from .errors import AssemblyError
+from .framework import registry
 
 #: the holder of the top-level assembly's own ``parameters:`` (a component's is the component's name)
 TOP_PARAMETERS = "parameters"
@@ -36,7 +36,7 @@ def split_name(text: str) -> tuple[str, str, str]:
 
 def is_component(tname: str) -> bool:
     """A block type that is not a registered block class names an assembly."""
-    from robofish.plugins import load_entry_points
+    from .plugins import load_entry_points
     if registry.get(tname) is not None:
         return False
     load_entry_points()
@@ -45,8 +45,8 @@ def is_component(tname: str) -> bool:
 
 def flatten(path: Path) -> dict:
     """The assembly at ``path`` with every component expanded (see the module docstring)."""
-    from robofish.assembly import _merge_files
-    from robofish.plugins import import_modules
+    from .assembly import _merge_files
+    from .plugins import import_modules
 
     m = _merge_files(path)
     import_modules(m["imports"])
@@ -62,8 +62,8 @@ def flatten(path: Path) -> dict:
 def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top: bool = False) -> dict:
     """Add the blocks and wiring of merged assembly ``m`` under ``prefix`` to ``out``; returns its
     interface {"inputs": {name: (spec, where)}, "outputs": ...} with flattened refs."""
-    from robofish.assembly import _merge_files, resolve_assembly
-    from robofish.plugins import import_modules
+    from .assembly import _merge_files, resolve_assembly
+    from .plugins import import_modules
 
     holder = prefix.rstrip(".") or TOP_PARAMETERS
     if m.get("parameters"):
@@ -81,7 +81,7 @@ def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top
         try:
             cpath = resolve_assembly(tname, spec["type_folder"], "").resolve()
         except AssemblyError:
-            from robofish.plugins import block_type
+            from .plugins import block_type
             try:
                 block_type(str(tname), f"{twhere}block '{hname}': ")
             except AssemblyError as e:
@@ -330,7 +330,7 @@ def _ports(block, ref, kind: str, where: str, text: str):
 def _fed_by(d, ref):
     """An input port used as a source (``imu.F: body.F``) stands for the signal that feeds it:
     that Ref (with the selections composed), or None while it is not wired yet."""
-    from robofish.graph import Ref
+    from .graph import Ref
 
     for c in d.connections:
         if (c.dest.block, c.dest.port) == (ref.block, ref.port):
@@ -346,7 +346,7 @@ def _fed_by(d, ref):
 def _side(d, text: str, kind: str, where: str, groups: dict):
     """What one side of a connection stands for: (connector name or None, {port name: Ref}).
     A component's connector (``fish1.motion``, in ``groups``) maps its members' port names to them."""
-    from robofish.graph import Ref
+    from .graph import Ref
 
     ref = Ref.parse(text, where)
     key = f"{ref.block}.{ref.port}"
@@ -359,7 +359,7 @@ def _side(d, text: str, kind: str, where: str, groups: dict):
 def _group_ports(d, key: str, kind: str, groups: dict, ref=None, text=None, where=None) -> dict:
     """{port name: Ref} of the members of component connector ``key`` used as ``kind``s (``ref``:
     how a connection wrote it, with an element selection for each of its ports)."""
-    from robofish.graph import Ref
+    from .graph import Ref
 
     members, declared = groups[key]
     where = declared if where is None else where
@@ -389,7 +389,7 @@ def _group_ports(d, key: str, kind: str, groups: dict, ref=None, text=None, wher
 def check_connectors(d, groups: dict) -> None:
     """Every declared component connector names ports (or connectors) of its blocks, all inputs
     or all outputs, no port name twice."""
-    from robofish.graph import Ref
+    from .graph import Ref
 
     for key, (members, where) in groups.items():
         kinds = {"input", "output"}
@@ -415,8 +415,8 @@ def connect(d, dest: str, src, where: str, cut=(), groups=None) -> bool:
     source reads what feeds it; False when that is not wired yet (call again later).  ``cut``: the
     ``block.port`` names a variant disconnected (``hull.V: null``) out of a connector's connection.
     ``groups``: the components' connectors, ``{"fish1.motion": ([member refs], where)}``."""
-    from robofish.graph import Ref
-    from robofish import units
+    from .graph import Ref
+    from . import units
 
     groups = groups or {}
     resolved = []
@@ -467,7 +467,7 @@ def connect(d, dest: str, src, where: str, cut=(), groups=None) -> bool:
             if units.normalise(sp.unit) != units.normalise(port.unit) or s1 - s0 != port.size:
                 raise AssemblyError(f"{where}{r} [{sp.unit}, {s1 - s0} element(s)] cannot be summed into "
                                     f"{target.block}.{target.port} [{port.unit}, {port.size} element(s)]")
-        from robofish.plugins import block_type  # the registry's Sum: the loader does not import blocks
+        from .plugins import block_type  # the registry's Sum: the loader does not import blocks
 
         Sum = block_type("Sum")
         name = f"{target.block}_{target.port}_sum"
@@ -481,7 +481,7 @@ def connect(d, dest: str, src, where: str, cut=(), groups=None) -> bool:
 
 def check_replacement(block, spec: dict) -> None:
     """A replacement keeps the replaceable block's ports (name, size, unit); it may add outputs."""
-    from robofish.plugins import block_type
+    from .plugins import block_type
 
     tname, structure, where, path = spec["constraint"]
     try:

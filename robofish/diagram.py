@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robofish.errors import AssemblyError, CommandError
-from robofish.framework import Block
+from .errors import AssemblyError, CommandError
+from .framework import Block
 
 @dataclass(frozen=True)
 class Ref:
@@ -196,5 +196,5 @@ class Diagram:
     def compile(self) -> "Layout":
         """Shorthand for ``robofish.layout.Layout(diagram)`` (imported when called: the model itself
         does not depend on its layout)."""
-        from robofish.layout import Layout
+        from .layout import Layout
         return Layout(self)

@@ -17,7 +17,7 @@ import numpy as np
 def _compiled_parts():
     """raw_view, made with numba on first use: importing numba costs ~0.4 s, which the numpy and C
     paths need not pay (the compiled glue imports it from here: see module __getattr__)."""
-    from robofish.framework import numba_module
+    from .framework import numba_module
 
     numba = numba_module()
     if numba is None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import OutputError
+from .errors import OutputError
 
 
 def cache_dir(sub: str) -> Path:
@@ -149,8 +149,8 @@ def write_csv(path, columns: dict, fmt: str = "%.9g") -> None:
 def read_yaml(path, error=None, schema=None, what: str = "file"):
     """Parse a YAML file keeping line numbers; errors (missing file, bad YAML with its line, an empty
     file, a document that does not fit ``schema``) raise ``error`` naming the file and line."""
-    from robofish import schema as schemas
-    from robofish.errors import RobofishError
+    from . import schema as schemas
+    from .errors import RobofishError
     error = error or RobofishError
     data = schemas.load(path, error, what)
     if schema is not None:
@@ -161,7 +161,7 @@ def read_yaml(path, error=None, schema=None, what: str = "file"):
 def read_csv(path) -> dict:
     """A CSV with a header row of names and numeric rows -> {name: array}; errors name the column."""
     path = Path(path)
-    from robofish.errors import RobofishError
+    from .errors import RobofishError
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))

@@ -30,8 +30,8 @@ def check_kernel_rules(layout) -> None:
     if signatures <= _PASSED:
         return
     try:
-        from robofish.codegen import CodegenError
-        from robofish.codegen.trace import trace_layout
+        from .codegen import CodegenError
+        from .codegen.trace import trace_layout
     except ImportError:  # a copy of the package without its code generators (inside a Python FMU)
         return
 

@@ -7,10 +7,10 @@ import inspect
 
 import numpy as np
 
-from robofish import units
-from robofish.diagram import Diagram, Ref
-from robofish.errors import AlgebraicLoopError, AssemblyError
-from robofish.framework import Block
+from . import units
+from .diagram import Diagram, Ref
+from .errors import AlgebraicLoopError, AssemblyError
+from .framework import Block
 
 #: the kernels' namedtuple arguments, in call order: states, inputs, parameters, outputs, derivatives
 ARG_KINDS = ("x", "u", "p", "y", "dx")

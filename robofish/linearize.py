@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from .errors import RobofishError
 
 
 @dataclass
@@ -68,7 +68,7 @@ class Linearization:
     def save(self, path) -> Path:
         """Write ``.json`` (matrices, names, units, operating point) or ``.npz`` (the same arrays;
         names and units as arrays of strings, the operating point in ``x0``, ``u0``, ``xdot0``, ``y0``)."""
-        from robofish.io import atomic_path
+        from .io import atomic_path
 
         path = Path(path)
         if path.suffix not in (".json", ".npz"):
@@ -97,7 +97,7 @@ _BUILT: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # layout -> {
 def derivatives(layout, backend: str = "c"):
     """The layout's :class:`~robofish.codegen.derivatives.Derivatives` (built once per layout; kept
     beside it, not on it, so a layout still pickles for a batch)."""
-    from robofish.codegen.derivatives import Derivatives
+    from .codegen.derivatives import Derivatives
 
     cache = _BUILT.setdefault(layout, {})
     if backend not in cache:
@@ -110,8 +110,8 @@ def operating_point(layout, t: float, x=None, u=None, dt: float = 1e-3, seed: in
     ``x=None``: simulated from the initial state to ``t`` with the inputs ``u`` held; ``x`` may also
     be the whole state vector or {block.state: value} over the initial state.  ``u``: a dict of
     commands over the inputs' start values, or one value per input."""
-    from robofish.commands import check_commands
-    from robofish.simulator import Simulator
+    from .commands import check_commands
+    from .simulator import Simulator
 
     d = layout.diagram
     names = list(d.inputs)

@@ -25,7 +25,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from .errors import RobofishError
 
 
 @dataclass
@@ -64,8 +64,8 @@ def hyperperiod(periods, limit: float = 10.0) -> float:
 
 def _jacobian(roots: dict, nx: int, values) -> np.ndarray:
     """∂roots/∂x (rows: root keys 0..len-1) at ``values(kind, i)``, in one numpy evaluation."""
-    from robofish.codegen import ad
-    from robofish.codegen.trace import evaluate, leaf
+    from .codegen import ad
+    from .codegen.trace import evaluate, leaf
 
     tan = ad.forward(roots, lambda a: leaf("dir", a.args[0]) if a.op == "x" else 0.0)
     eye = np.eye(nx)
@@ -81,10 +81,10 @@ def sampled_loop(layout, t: float, x=None, u=None, dt: float = 1e-3, seed: int =
     finds it: simulated to t with the commands ``u`` held when ``x`` is None)."""
     from scipy.linalg import expm
 
-    from robofish.codegen import ad
-    from robofish.codegen.derivatives import element_names
-    from robofish.codegen.trace import extending, trace_layout
-    from robofish.linearize import derivatives, operating_point
+    from .codegen import ad
+    from .codegen.derivatives import element_names
+    from .codegen.trace import extending, trace_layout
+    from .linearize import derivatives, operating_point
 
     xx, uu, p = operating_point(layout, t, x, u, dt, seed)
     y_in = derivatives(layout, "numpy").signals(uu)

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robofish import units
-from robofish.diagram import Ref
+from . import units
+from .diagram import Ref
 
 #: units a plot or read-out shows instead of the internal ones
 DISPLAY_UNIT = {"rad": "deg", "rad/s": "deg/s"}

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from robofish.framework import kernel_helper as register_jitable  # numba's, once numba is imported
+from .framework import kernel_helper as register_jitable  # numba's, once numba is imported
 
 GAMMA = 0x9E3779B97F4A7C15  # 2^64 / golden ratio, SplitMix64's increment
 MIX1, MIX2 = 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
@@ -111,7 +111,7 @@ def __getattr__(name):
     """``normal_nb``: the scalar form for compiled code, ``normal_nb(seed, block, sample, k)`` (all four
     np.uint64), compiled on first use (None without numba)."""
     if name == "normal_nb":
-        from robofish.framework import numba_module
+        from .framework import numba_module
 
         numba = numba_module()
         globals()["normal_nb"] = numba.njit(cache=True, inline="always")(_normal_kernel) if numba else None

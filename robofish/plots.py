@@ -106,7 +106,7 @@ def robust_range(values, k: float = 3.0):
 # ----------------------------------------------------------------------------------- saving
 def save_figure(fig, path, dpi: int = 100) -> None:
     """Write atomically (an existing file is replaced in one rename, never half-written)."""
-    from robofish.io import atomic_path
+    from .io import atomic_path
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, format=Path(path).suffix.lstrip(".") or "png")
@@ -143,7 +143,7 @@ def run_figure(result, layout=None, *, assembly: str | None = None, commands: di
     """The figure of one run (member ``member``): top and side views (waypoints drawn), attitude,
     velocities, fin angles; for a closed loop one panel per controller (set-point, measured, true)
     and one of the controllers' commands."""
-    from robofish.loops import control_loops, waypoints
+    from .loops import control_loops, waypoints
 
     cols = result.member(member) if hasattr(result, "member") else dict(result)
     t = np.asarray(cols["t"])

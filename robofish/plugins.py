@@ -14,8 +14,8 @@ import sys
 import traceback
 from pathlib import Path
 
-from robofish.errors import AssemblyError
-from robofish.framework import registry
+from .errors import AssemblyError
+from .framework import registry
 
 ENTRY_POINT_GROUP = "robofish.blocks"
 _entry_points_loaded = False

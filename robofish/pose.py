@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from .errors import RobofishError
 
 POSE_KEYS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz")
 
@@ -66,7 +66,7 @@ def pose_states(pose: dict, position, V, omega) -> dict:
 def pose_initial_values(diagram, prefix: str, pose: dict) -> None:
     """An assembly's ``init:`` pose of component ``prefix``: {key: (value, where)} onto the initial
     values of its rigid body."""
-    from robofish.errors import AssemblyError
+    from .errors import AssemblyError
 
     where = next(iter(pose.values()))[1] if pose else ""
     values = {k: v for k, (v, _) in pose.items()}

@@ -17,6 +17,6 @@ def run_columns(result, member: int = 0) -> dict:
 
 def write_run_csv(path, result, member: int = 0) -> None:
     """Write one member's CSV atomically."""
-    from robofish.io import write_csv
+    from .io import write_csv
 
     write_csv(path, run_columns(result, member))

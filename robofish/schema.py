@@ -13,7 +13,7 @@ from pathlib import Path
 
 import yaml
 
-from robofish.errors import RobofishError
+from .errors import RobofishError
 
 
 # ------------------------------------------------------------------------------ YAML with lines

@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robofish.kernel_rules import check_kernel_rules
-from robofish import backends, integrators, noise
-from robofish.errors import CommandError, RobofishError, SimulationError, StopRequested
-from robofish.layout import Layout
+from .kernel_rules import check_kernel_rules
+from . import backends, integrators, noise
+from .errors import CommandError, RobofishError, SimulationError, StopRequested
+from .layout import Layout
 
 INTEGRATORS = ("rk4", "adaptive")
 VERSION = 2  # of SimState: 2 = counter-based noise (seeds + sample counters)

@@ -8,7 +8,7 @@ import math
 import os
 from pathlib import Path
 
-from robofish.errors import RobofishError
+from .errors import RobofishError
 
 #: longest run the CLI accepts, in integration steps and in recorded rows (guards against typos like 1e9)
 MAX_STEPS = 10**9
@@ -111,7 +111,7 @@ def integer(lo=None, hi=None):
 
 # ------------------------------------------------------------------------------ paths
 def _writable_target(text: str) -> Path:
-    from robofish.io import check_writable
+    from .io import check_writable
     if not str(text).strip():
         raise argparse.ArgumentTypeError("an empty file name")
     try:

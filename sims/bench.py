@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 COMMAND = {"f": 1.0, "P3": 15.0}
 MANEUVER = {"f": 1.2, "P1": 20.0, "P2": 10.0, "P3": 25.0, "O1": -30.0, "O2": 20.0, "O3": 10.0}
@@ -116,7 +116,7 @@ def _say(*a):
 
 # ---------------------------------------------------------------------------------- parts
 def one_fish(layout, duration: float, repeats: int, backend: str = "auto") -> dict:
-    from robofish.simulator import Simulator
+    from ..simulator import Simulator
 
     t0 = time.perf_counter()
     warm = Simulator(layout, batch=1, backend=backend)          # loads (or compiles) the generated code
@@ -136,7 +136,7 @@ def one_fish(layout, duration: float, repeats: int, backend: str = "auto") -> di
 
 
 def baseline_fish(duration: float) -> dict:
-    from robofish.sims import baseline
+    from . import baseline
 
     t0 = time.perf_counter()
     t, d = baseline.simulate(duration, f=COMMAND["f"], P=(0.0, 0.0, COMMAND["P3"]), record_dt=0.01)
@@ -146,7 +146,7 @@ def baseline_fish(duration: float) -> dict:
 
 def accuracy(layout, duration: float, dts=(1e-3, 2e-3, 4e-3, 5e-3)) -> list[dict]:
     """Position error after ``duration`` (and its max over the run) against dt = 0.5 ms RK4."""
-    from robofish.simulator import Simulator
+    from ..simulator import Simulator
 
     def run(dt):
         sim = Simulator(layout, batch=2, dt=dt)
@@ -175,7 +175,7 @@ def grid_members(n: int) -> list[dict]:
 
 def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str | None = "auto") -> dict:
     """``backend=None``: run_batch's default."""
-    from robofish.sims.runner import run_batch
+    from .runner import run_batch
 
     members = grid_members(n)
     out = None
@@ -201,9 +201,9 @@ def default_backends(layout=None) -> dict:
     "batch_asked": run_batch's}."""
     import inspect
 
-    from robofish.backends import resolve
-    from robofish.simulator import Simulator
-    from robofish.sims.runner import run_batch
+    from ..backends import resolve
+    from ..simulator import Simulator
+    from .runner import run_batch
 
     asked = inspect.signature(Simulator).parameters["backend"].default
     batch_asked = inspect.signature(run_batch).parameters["backend"].default
@@ -234,7 +234,7 @@ def parallel_efficiency(n: int, duration: float) -> dict:
         import numba
     except ImportError:  # pragma: no cover
         return {}
-    from robofish.sims.runner import run_batch
+    from .runner import run_batch
 
     members = grid_members(n)
     threads = numba.get_num_threads()
@@ -250,7 +250,7 @@ def parallel_efficiency(n: int, duration: float) -> dict:
 
 
 def baseline_batch(n: int, duration: float) -> dict:
-    from robofish.sims import baseline
+    from . import baseline
 
     ms = grid_members(n)
     t0 = time.perf_counter()
@@ -264,7 +264,7 @@ def fmu(duration: float, fmu_path: str | None, workdir: str) -> dict:
     """(d): both FMU kinds (native C and Python-backed) beside the native simulator, built here unless a
     Python-backed FMU is given; a dict with 'skipped' otherwise."""
     try:
-        from robofish.fmu_export.bench import bench_kinds
+        from ..fmu_export.bench import bench_kinds
         return bench_kinds(workdir, duration, 0.01, python_fmu=fmu_path)
     except Exception as e:  # a broken FMU toolchain: report, do not crash the bench
         return {"skipped": f"FMU bench failed: {type(e).__name__}: {e}"}
@@ -273,7 +273,7 @@ def fmu(duration: float, fmu_path: str | None, workdir: str) -> dict:
 # ---------------------------------------------------------------------------------- report
 def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool = False,
               n_large: int = 10000, skip_simd: bool = False) -> dict:
-    from robofish.assembly import load_layout
+    from ..assembly import load_layout
 
     span_one = 10.0 if quick else 60.0
     span_base = 5.0 if quick else 60.0
@@ -339,10 +339,10 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
         elif shutil.which(os.environ.get("CC", "gcc")) is None:
             _say("(e) vector C batch: skipped (no C compiler: install gcc or set CC)")
         else:
-            from robofish.sims.bench_simd import run_simd
+            from .bench_simd import run_simd
             report["simd"] = run_simd(layout, report, quick, tmp, n_large)
         report.pop("_one_fish_result", None)
-        from robofish.envs.bench import run_rl
+        from ..envs.bench import run_rl
         report["rl"] = run_rl(quick, _say)            # (f): the Gymnasium vector env (robofish/envs/bench.py)
         if skip_fmu:
             d = {"skipped": "--no-fmu"}
@@ -352,11 +352,11 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
     if "skipped" in d:
         _say(f"(d) FMUs: skipped: {d['skipped']}")
     else:
-        from robofish.fmu_export.bench import format_rows
+        from ..fmu_export.bench import format_rows
         for line in format_rows(d):
             _say(line)
 
-    from robofish.codegen.derivatives_bench import say_jvp_cost  # (f): what J·v costs beside f
+    from ..codegen.derivatives_bench import say_jvp_cost  # (f): what J·v costs beside f
     report["derivatives"] = say_jvp_cost(layout, _say)
     ok = {f"default path, one fish >= {TARGETS['default_realtime']:.0f}x real time (median of 5)":
           default["one_fish"]["median_fish_s_per_s"] >= TARGETS["default_realtime"],
@@ -368,7 +368,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
           "N = 10 000 x 60 s recording < 4 GiB (streamed)": big["anon_peak_mib"] < TARGETS["memory_gib"] * 1024}
     ok.update(report.get("simd", {}).get("targets", {}))
     if "skipped" not in d:
-        from robofish.fmu_export.bench import targets as fmu_targets
+        from ..fmu_export.bench import targets as fmu_targets
         ok.update(fmu_targets(d))
     report["targets"] = ok
     report["machine"]["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]
@@ -383,7 +383,7 @@ def plot(report: dict, path: str):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from robofish.io import atomic_path
+    from ..io import atomic_path
 
     labels, fast, slow = [], [], []
     for r in report["batches"]:
@@ -414,7 +414,7 @@ def plot(report: dict, path: str):
 
 # ---------------------------------------------------------------------------------- CLI
 def add_arguments(p: argparse.ArgumentParser):
-    from robofish import validate as V
+    from .. import validate as V
 
     p.add_argument("--quick", action="store_true", help="shorter spans (about a minute)")
     p.add_argument("--fmu", metavar="PATH", type=V.input_file,
@@ -429,8 +429,8 @@ def add_arguments(p: argparse.ArgumentParser):
 
 
 def run(args) -> int:
-    from robofish.io import all_or_nothing, atomic_path
-    from robofish.validate import UsageError
+    from ..io import all_or_nothing, atomic_path
+    from ..validate import UsageError
 
     if args.fmu and args.no_fmu:
         raise UsageError("--fmu times an FMU and --no-fmu skips it: give one of them")
@@ -446,7 +446,7 @@ def run(args) -> int:
         if args.plot:
             plot(report, args.plot)
         if args.scaling_plot and "simd" in report:
-            from robofish.sims.bench_simd import plot_scaling
+            from .bench_simd import plot_scaling
             plot_scaling(report, args.scaling_plot)
     for path in (args.json, args.plot, args.scaling_plot if "simd" in report else None):
         if path:
@@ -455,7 +455,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    from robofish.validate import Parser
+    from ..validate import Parser
 
     p = Parser(prog="robofish bench", description=__doc__.split("\n")[0])
     try:

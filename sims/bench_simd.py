@@ -28,7 +28,7 @@ def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 def agreement_numpy(layout, members, duration: float) -> dict:
     """The same members through the numpy path and the vector C (the numpy path is slow: short)."""
-    from robofish.sims.runner import run_batch
+    from .runner import run_batch
 
     slow = run_batch("robofish", members, duration, record_dt=0.01, backend="numpy", progress=False)
     fast = run_batch("robofish", members, duration, record_dt=0.01, backend="simd", progress=False)
@@ -39,8 +39,8 @@ def isolated_kernel(layout, steps: int = 2000) -> dict:
     """CPU ns per fish-step of the C alone: one 8-lane chunk (and one 4-lane chunk, what a single
     fish runs) in cache, no recording, from a swimming state (the first steps from rest also pay the
     one-time symbol binding)."""
-    from robofish.codegen.simd_batch import simd_batch
-    from robofish.simulator import Simulator
+    from ..codegen.simd_batch import simd_batch
+    from ..simulator import Simulator
 
     sb = simd_batch(layout)
     out = {}
@@ -61,8 +61,8 @@ def isolated_kernel(layout, steps: int = 2000) -> dict:
 
 
 def hardware_ceiling(layout) -> dict:
-    from robofish.codegen.simd_ceiling import ceiling, op_counts, throughputs
-    from robofish.codegen.simd_batch import simd_batch
+    from ..codegen.simd_ceiling import ceiling, op_counts, throughputs
+    from ..codegen.simd_batch import simd_batch
 
     counts = op_counts(layout)
     out = {"ops": {k: dict(v) for k, v in counts.items()}}
@@ -75,7 +75,7 @@ def hardware_ceiling(layout) -> dict:
 
 def scaling(spans: dict, stream_dir: str, reuse: dict) -> list[dict]:
     """fish·s/s of the vector C over N (``reuse``: rows already measured, by N)."""
-    from robofish.sims.bench import batch
+    from .bench import batch
 
     rows = []
     for n, dur in spans.items():
@@ -89,7 +89,7 @@ def scaling(spans: dict, stream_dir: str, reuse: dict) -> list[dict]:
 
 def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
     """Part (e); reads (a), (b) and (c) from ``report`` for the ratios.  Returns its own report."""
-    from robofish.sims.bench import TARGETS, batch, grid_members, one_fish
+    from .bench import TARGETS, batch, grid_members, one_fish
 
     out = {}
     a = one_fish(layout, 10.0 if quick else 60.0, repeats=3, backend="simd")
@@ -182,7 +182,7 @@ def plot_scaling(report: dict, path: str):
     import matplotlib.pyplot as plt
     from pathlib import Path
 
-    from robofish.io import atomic_path
+    from ..io import atomic_path
 
     e = report["simd"]
     fig, ax = plt.subplots(figsize=(6.4, 4))

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.sims import identify as ident
+from . import identify as ident
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT_YAML = ROOT / "assemblies" / "robofish-calibrated.yaml"
@@ -87,7 +87,7 @@ def target_run(inertial=False) -> ident.Run:
 
 
 def fit_stage(stage, starts, explore, seed, progress) -> tuple:
-    from robofish.assembly import load_layout
+    from ..assembly import load_layout
 
     layout = load_layout("robofish")
     params = ident.parse_params(stage["params"], layout, stage["bounds"])
@@ -120,7 +120,7 @@ def _steady(res, name, window):
 
 def checks(sets: dict, progress=False) -> dict:
     """The paper's stated values and trends that are not fitted, for each parameter set."""
-    from robofish.sims.runner import run_batch
+    from .runner import run_batch
 
     offsets = [10.0, 30.0, 50.0, 70.0, 90.0]
     cases = [("ascend", ASCEND, DURATION)]
@@ -162,7 +162,7 @@ def checks(sets: dict, progress=False) -> dict:
 
 # ---------------------------------------------------------------------------------- outputs
 def write_yaml(chosen, path=OUT_YAML):
-    from robofish.io import atomic_path
+    from ..io import atomic_path
 
     reached = "reaches the targets" if chosen["reached"] else "does NOT reach the targets (the closest found)"
     command = "python -m robofish.sims.calibrate" + (" --inertial" if INERTIAL else "")
@@ -215,8 +215,8 @@ def plot_stages(summary: dict, path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from robofish.io import atomic_path
-    from robofish.sims.runner import run_batch
+    from ..io import atomic_path
+    from .runner import run_batch
 
     sets = [("printed (Table III)", {})] + [
         (f"{r['stage']}{' (shipped)' if r['stage'] == summary['shipped_stage'] else ''}", overrides_of(r))
@@ -262,7 +262,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     global INERTIAL
-    from robofish.io import atomic_path
+    from ..io import atomic_path
 
     if args.from_json:
         summary = json.loads(Path(args.json).read_text(encoding="utf-8"))

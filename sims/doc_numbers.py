@@ -66,7 +66,7 @@ def fill(text: str, numbers: dict, where: str) -> str:
 
 
 def claims_table(numbers: dict) -> str:
-    from robofish.sims.report import claims_markdown
+    from .report import claims_markdown
 
     return claims_markdown(numbers["rows"], numbers["labels"])
 
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     folder = args.report
     if folder is None:
-        from robofish.cli import main as robofish
+        from ..cli import main as robofish
 
         folder = Path(tempfile.mkdtemp(prefix="robofish-report-"))
         if robofish(["report", "--quiet", "--out", str(folder)]) != 0:

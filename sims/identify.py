@@ -25,18 +25,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from robofish.sims.identify_data import (ANGLES, SIGMA, Run, check_schedule, load_csv_run,  # noqa: F401
+from .identify_data import (ANGLES, SIGMA, Run, check_schedule, load_csv_run,  # noqa: F401
                                          load_manifest, parse_run_args)
-from robofish.sims.identify_methods import (check_grid_size, grid_search, identify,  # noqa: F401
+from .identify_methods import (check_grid_size, grid_search, identify,  # noqa: F401
                                             least_squares_fit, uncertainty)
-from robofish.sims.identify_params import (GROUPS, PAPER_STEP, TABLE_II, FitParam,  # noqa: F401
+from .identify_params import (GROUPS, PAPER_STEP, TABLE_II, FitParam,  # noqa: F401
                                            IdentifyError, parse_params, parse_ranges, parse_steps)
-from robofish.sims.identify_problem import Problem  # noqa: F401
-from robofish.sims.identify_report import format_report, plot_fit, report_dict  # noqa: F401
+from .identify_problem import Problem  # noqa: F401
+from .identify_report import format_report, plot_fit, report_dict  # noqa: F401
 
 
 def add_arguments(p):
-    from robofish import validate as V
+    from .. import validate as V
 
     p.add_argument("--assembly", default="robofish", help="assembly YAML or shipped name (default robofish)")
     p.add_argument("--run", nargs="+", action="append", metavar="ARG",
@@ -68,10 +68,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from robofish.commands import parse_assignments
-    from robofish.sims.runner import cached_layout
-    from robofish.io import all_or_nothing, atomic_path
-    from robofish.validate import UsageError, finite_values, run_times
+    from ..commands import parse_assignments
+    from .runner import cached_layout
+    from ..io import all_or_nothing, atomic_path
+    from ..validate import UsageError, finite_values, run_times
 
     if args.out and args.plot and Path(args.out).resolve() == Path(args.plot).resolve():
         raise UsageError(f"--plot {args.plot} is the same file as --out")

@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from robofish.errors import RobofishError
-from robofish.io import read_yaml
-from robofish.sims.identify_params import IdentifyError
+from ..errors import RobofishError
+from ..io import read_yaml
+from .identify_params import IdentifyError
 
 #: default measurement accuracy per channel (residual scale).  Angles and rates: the paper's IMU
 #: (yaw 2°, pitch/roll 1°, rates 0.5°/s).  Positions/speeds: not stated; our choice (vision tracking
@@ -36,7 +36,7 @@ class Run:
 
 def load_csv_run(path, commands: dict, channels=None, name=None, layout=None, **extra) -> Run:
     """A CSV like ``robofish simulate`` writes; ``channels`` (default: every known column) are fitted."""
-    from robofish.io import read_csv
+    from ..io import read_csv
 
     path = Path(path)
     if not path.is_file():
@@ -75,7 +75,7 @@ def load_csv_run(path, commands: dict, channels=None, name=None, layout=None, **
 def load_manifest(path, layout) -> list:
     """A YAML (or JSON) list of runs; see the module docstring and docs/calibration.md."""
     path = Path(path)
-    from robofish import schema
+    from .. import schema
 
     raw = read_yaml(path, IdentifyError, schema.MANIFEST, "manifest")
     runs = raw.get("runs") if isinstance(raw, dict) else raw
@@ -151,7 +151,7 @@ def _manifest_run(entry, base: Path, where, layout, i) -> Run:
 
 
 def check_schedule(schedule, duration, where) -> None:
-    from robofish.validate import schedule_times
+    from ..validate import schedule_times
     schedule_times(schedule, duration, f"{where}: schedule", None, IdentifyError)
 
 
@@ -172,7 +172,7 @@ def _manifest_schedule(sched, where) -> list:
 
 def parse_run_args(groups, layout, channels=None) -> list:
     """``--run data.csv f=1 P3=15`` (repeatable) -> [Run]."""
-    from robofish.commands import parse_assignments
+    from ..commands import parse_assignments
 
     runs = []
     for g in groups or ():

@@ -6,9 +6,9 @@ import itertools
 import math
 
 import numpy as np
-from robofish.sims.identify_params import IdentifyError
-from robofish.sims.identify_problem import Problem
-from robofish.sims.identify_report import report_dict
+from .identify_params import IdentifyError
+from .identify_problem import Problem
+from .identify_report import report_dict
 
 def check_grid_size(params, max_points: int) -> None:
     """Count the grid's points from the bounds and steps (before building it, before any simulation)."""

@@ -6,7 +6,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 #: Table II: bounds of the hydrodynamic parameters (the same for both fin kinds)
 TABLE_II = {"c_L1": (-1.0, 1.0), "c_L2": (-3.0, 3.0), "c_D0": (-1.0, 1.0), "c_D1": (-1.0, 1.0),

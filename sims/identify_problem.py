@@ -4,8 +4,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from robofish.sims.identify_data import ANGLES, SIGMA, Run
-from robofish.sims.identify_params import FitParam, IdentifyError
+from .identify_data import ANGLES, SIGMA, Run
+from .identify_params import FitParam, IdentifyError
 
 _PENALTY = 1e3  # residual (in sigmas) given to every sample of a diverged simulation
 
@@ -15,8 +15,8 @@ class Problem:
 
     def __init__(self, assembly, runs, params, *, overrides=(), dt=1e-3, record_dt=0.02, sigma=None,
                  chunk_size=None, scheduler=None, underdetermined_ok=False):
-        from robofish.commands import check_commands
-        from robofish.sims.runner import cached_layout
+        from ..commands import check_commands
+        from .runner import cached_layout
 
         if not runs:
             raise IdentifyError("no data: give --run CSV COMMANDS... or --manifest FILE")
@@ -55,8 +55,8 @@ class Problem:
     def _init_states(self, pose: dict):
         if not pose:
             return None
-        from robofish.pose import apply_pose, rigid_body_name
-        from robofish.simulator import Simulator
+        from ..pose import apply_pose, rigid_body_name
+        from ..simulator import Simulator
 
         sim = Simulator(self.layout, batch=1, backend="numpy")
         apply_pose(sim, pose)
@@ -80,7 +80,7 @@ class Problem:
         return out
 
     def simulate(self, run: Run, thetas, progress=False):
-        from robofish.sims.runner import run_batch
+        from .runner import run_batch
 
         members = [{**run.commands, **m} for m in self.members(thetas)]
         duration = math.ceil(run.duration / self.record_dt - 1e-9) * self.record_dt

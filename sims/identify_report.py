@@ -4,9 +4,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from robofish.sims.identify_data import ANGLES
-from robofish.sims.identify_params import TABLE_II
-from robofish.sims.identify_problem import Problem
+from .identify_data import ANGLES
+from .identify_params import TABLE_II
+from .identify_problem import Problem
 
 def report_dict(problem, method, best, grid, lsq, unc) -> dict:
     x = np.asarray(best["x"], float)
@@ -71,7 +71,7 @@ def fit_figure(problem: Problem, report: dict):
     fitted values and the channels left out."""
     import textwrap
 
-    from robofish.plots import command_text, depth_axis, informative, new_figure
+    from ..plots import command_text, depth_axis, informative, new_figure
 
     x = np.array([p["value"] for p in report["params"]])
     sims = {run.name: problem.simulate(run, np.stack([problem.default, x])) for run in problem.runs}
@@ -127,7 +127,7 @@ def fit_figure(problem: Problem, report: dict):
 
 def plot_fit(problem: Problem, report: dict, path) -> None:
     """Save :func:`fit_figure` to ``path`` (atomically)."""
-    from robofish.plots import save_figure
+    from ..plots import save_figure
 
     save_figure(fit_figure(problem, report), path)
 

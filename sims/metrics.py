@@ -268,7 +268,7 @@ def summarize(cols: dict, f: float, names=None) -> dict:
         if name == "t_steady":
             continue
         if name not in get:
-            from robofish.errors import RobofishError
+            from ..errors import RobofishError
             raise RobofishError(f"unknown metric '{name}' (metrics: {', '.join(METRICS)})")
         with np.errstate(all="ignore"):
             out[name] = float(get[name]())

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.sims import scenarios as S
-from robofish.sims import sweep as W
-from robofish.sims.metrics import METRICS
+from . import scenarios as S
+from . import sweep as W
+from .metrics import METRICS
 
 ROOT = Path(__file__).resolve().parent.parent
 PRINTED = "robofish"
@@ -29,7 +29,7 @@ QUICK_SCENARIO_S = 15.0
 
 def parameter_sets(names=None) -> list[tuple[str, str]]:
     """(label, assembly) pairs: the printed set, and the calibrated one when it is shipped."""
-    from robofish.assembly import find_assembly, list_assemblies
+    from ..assembly import find_assembly, list_assemblies
 
     if names:
         for n in names:
@@ -168,7 +168,7 @@ def write_report(tmp: Path, scen, results, quick: bool, started: float) -> None:
             W.plot_part(prs, m, tmp / fn, labels, [results[lab]["assembly"] for lab in labels])
             sweep_figs.append((pr.part, m, fn))
     # data
-    from robofish.io import write_csv
+    from ..io import write_csv
     for lab in labels:
         for pr in results[lab]["sweeps"]:
             write_csv(tmp / f"sweep-{pr.part.name}-{slug[lab]}.csv", W.table_csv(pr))
@@ -271,7 +271,7 @@ def write_report(tmp: Path, scen, results, quick: bool, started: float) -> None:
 
 # ------------------------------------------------------------------------------------- CLI
 def add_arguments(p):
-    from robofish.validate import output_dir
+    from ..validate import output_dir
 
     p.add_argument("--out", default="report", type=output_dir, help="output directory (default report)")
     p.add_argument("--quick", action="store_true", help="coarse grids and 15 s runs (a smoke test, several times faster than the full report)")

@@ -24,9 +24,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from robofish.errors import RobofishError
-from robofish.io import read_yaml
-from robofish.sims.metrics import METRICS, summarize
+from ..errors import RobofishError
+from ..io import read_yaml
+from .metrics import METRICS, summarize
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 CSV_COLUMNS = ("X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy", "wz",
@@ -81,11 +81,11 @@ def find_scenario(name) -> Path:
 
 def load_scenario(name) -> Scenario:
     """Read and check a scenario; every error names the file and the key."""
-    from robofish.pose import POSE_KEYS
+    from ..pose import POSE_KEYS
 
     path = find_scenario(name)
-    from robofish import schema
-    from robofish.validate import schedule_times
+    from .. import schema
+    from ..validate import schedule_times
 
     data = read_yaml(path, ScenarioError, schema.SCENARIO, "scenario")
 
@@ -152,7 +152,7 @@ def load_scenario(name) -> Scenario:
 
 def check_against(sc: Scenario, layout) -> None:
     """Commands and schedule against the assembly's inputs (before anything runs)."""
-    from robofish.commands import check_commands
+    from ..commands import check_commands
 
     check_commands(sc.commands, layout.diagram.inputs, 0.0, f"{sc.path}: commands: ")
     for t, cmds in sc.schedule:
@@ -163,8 +163,8 @@ def check_against(sc: Scenario, layout) -> None:
 
 def pose_init(layout, pose: dict) -> dict:
     """Pose keys (m, deg, m/s, deg/s) -> {block.state: value} for run_batch's ``init``."""
-    from robofish.pose import apply_pose, rigid_body_name
-    from robofish.simulator import Simulator
+    from ..pose import apply_pose, rigid_body_name
+    from ..simulator import Simulator
 
     if not pose:
         return {}
@@ -192,8 +192,8 @@ def run_scenario(sc: Scenario, assembly="robofish", overrides=(), label=None, pr
                  duration=None, strict=True) -> Run:
     """Run one scenario.  A diverging run raises SimulationError, or with ``strict=False`` comes back
     with NaN metrics, every claim not reproduced and ``failure`` saying where it diverged."""
-    from robofish.assembly import load_layout
-    from robofish.sims.runner import run_batch
+    from ..assembly import load_layout
+    from .runner import run_batch
 
     layout = load_layout(assembly, list(overrides))
     name = layout.diagram.name  # titles and the JSON say the assembly's name, not its file's
@@ -242,7 +242,7 @@ def evaluate_claims(claims, metrics: dict) -> list[dict]:
 def scenario_figure(runs: list[Run], title: str = ""):
     """The panels of the paper's figure; several runs (e.g. printed vs calibrated) overlaid.  The
     title says the figure, the assembly (labels) and the commands and schedule."""
-    from robofish.plots import depth_axis, figure_title, new_figure
+    from ..plots import depth_axis, figure_title, new_figure
 
     sc = runs[0].scenario
     n = len(sc.panels)
@@ -298,7 +298,7 @@ def scenario_figure(runs: list[Run], title: str = ""):
 
 def _inputs_of(assembly) -> dict:
     """The system inputs (units) of an assembly, for titles; {} if it cannot be read here."""
-    from robofish.assembly import load_assembly
+    from ..assembly import load_assembly
 
     try:
         return load_assembly(assembly).inputs if assembly else {}
@@ -307,14 +307,14 @@ def _inputs_of(assembly) -> dict:
 
 
 def plot_scenario(runs: list[Run], path, title: str = "") -> None:
-    from robofish.plots import save_figure
+    from ..plots import save_figure
 
     save_figure(scenario_figure(runs, title), path)
 
 
 def write_run(run: Run, out_dir: Path) -> list[Path]:
     """CSV, figure and metrics JSON of one run into ``out_dir`` (each file written atomically)."""
-    from robofish.io import atomic_path, write_csv
+    from ..io import atomic_path, write_csv
 
     name = run.scenario.name
     csv_path, png_path, json_path = (out_dir / f"{name}{ext}" for ext in (".csv", ".png", ".json"))
@@ -331,7 +331,7 @@ def write_run(run: Run, out_dir: Path) -> list[Path]:
 
 # ------------------------------------------------------------------------------ CLI
 def add_arguments(p):
-    from robofish import validate as V
+    from .. import validate as V
 
     p.add_argument("scenario", nargs="?", help=f"scenario name or YAML file (shipped: {', '.join(list_scenarios())})")
     p.add_argument("--assembly", default="robofish", help="assembly YAML or shipped name (default robofish)")
@@ -348,8 +348,8 @@ def run(args) -> int:
             sc = load_scenario(name)
             print(f"{name:12s} {sc.figure:14s} {sc.title}")
         return 0
-    from robofish.io import all_or_nothing
-    from robofish.validate import run_times, schedule_times
+    from ..io import all_or_nothing
+    from ..validate import run_times, schedule_times
 
     sc = load_scenario(args.scenario)
     out = Path(args.out)

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.errors import RobofishError
-from robofish.sims.metrics import METRICS, summarize
-from robofish import backends
+from ..errors import RobofishError
+from .metrics import METRICS, summarize
+from .. import backends
 
 CHANNELS = ["X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wz"]
 DEFAULT_METRICS = ["Vx", "Vz", "turn_rate", "turn_radius", "climb_rate", "pitch_mean", "roll_mean"]
@@ -166,7 +166,7 @@ class PartResult:
 def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.0, record_dt=0.05,
               progress=True, scheduler=None, backend="auto") -> list[PartResult]:
     """Every member of every part in ONE batch; metrics per member."""
-    from robofish.sims.runner import run_batch
+    from .runner import run_batch
 
     members, spans = [], []
     for p in parts:
@@ -203,7 +203,7 @@ def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.
 
 def axis_units(assembly, overrides, keys) -> dict:
     """Each axis key's unit from the assembly: a command's input unit, a parameter's declared unit."""
-    from robofish.sims.runner import cached_layout
+    from .runner import cached_layout
 
     layout = cached_layout(assembly, tuple(overrides))
     out = {}
@@ -327,7 +327,7 @@ def part_figure(prs, metric: str, labels=None, assembly: str | None = None):
     result has two varying axes.  Outliers beyond Tukey's far-out fences do not set the scale:
     they are drawn as triangles at the edge (lines) or saturate the colour map (heat map), and
     the clipped range is said in the title or the colour bar."""
-    from robofish.plots import command_text, new_figure, robust_range
+    from ..plots import command_text, new_figure, robust_range
 
     prs = prs if isinstance(prs, list) else [prs]
     labels = labels or [""] * len(prs)
@@ -395,14 +395,14 @@ def part_figure(prs, metric: str, labels=None, assembly: str | None = None):
 
 
 def plot_part(prs, metric: str, path, labels=None, assembly=None) -> None:
-    from robofish.plots import save_figure
+    from ..plots import save_figure
 
     save_figure(part_figure(prs, metric, labels, assembly), path)
 
 
 def plotted_metrics(prs) -> tuple[list, list]:
     """(metrics worth a figure, metrics zero or constant at every grid point of every result)."""
-    from robofish.plots import informative
+    from ..plots import informative
 
     prs = prs if isinstance(prs, list) else [prs]
     keep = [m for m in prs[0].part.metrics if any(informative(pr.table[m]) for pr in prs)]
@@ -449,7 +449,7 @@ def staging(out, marker: str) -> _Staging:
 
 def write_part(pr: PartResult, out_dir: Path, assembly: str | None = None) -> list[Path]:
     """The part's tidy CSV and one figure per metric that varies (``pr.skipped``: those that do not)."""
-    from robofish.io import write_csv
+    from ..io import write_csv
 
     files = [out_dir / f"{pr.part.name}.csv"]
     write_csv(files[0], table_csv(pr))
@@ -462,7 +462,7 @@ def write_part(pr: PartResult, out_dir: Path, assembly: str | None = None) -> li
 
 # --------------------------------------------------------------------------------- CLI
 def add_arguments(p):
-    from robofish import validate as V
+    from .. import validate as V
 
     p.add_argument("items", nargs="*", metavar="[ASSEMBLY] KEY=lo:hi:step",
                    help="assembly (default robofish), then axes: KEY=lo:hi:step (inclusive), KEY=v1,v2 or "
@@ -515,10 +515,10 @@ def run(args) -> int:
             if m.rpartition(".")[2] not in METRICS:  # fish2.Vx: the metric of one fish of several
                 raise SweepError(f"--metric: unknown metric '{m}' (metrics: {', '.join(METRICS)})")
     duration = args.duration or DURATION[bool(args.quick)]
-    from robofish.validate import run_times
+    from ..validate import run_times
     run_times(duration, 1e-3, 0.05)
     # check keys and values on one member before anything runs (a clear error, nothing written)
-    from robofish.sims.runner import run_batch  # noqa: F401  (import errors surface here)
+    from .runner import run_batch  # noqa: F401  (import errors surface here)
     n = sum(len(p.members()) for p in parts)
     with staging(args.out, "sweep.csv") as tmp:
         t0 = time.perf_counter()
@@ -530,7 +530,7 @@ def run(args) -> int:
             files += write_part(pr, tmp, assembly)
         claims = evaluate_trends(results)
         # sweep.csv: every part in one tidy table (marks the directory as a sweep output)
-        from robofish.io import write_csv
+        from ..io import write_csv
         keys = []
         for pr in results:
             for k in table_csv(pr):

@@ -15,9 +15,9 @@ from collections import deque
 
 import numpy as np
 
-from robofish.errors import CommandError, SimulationError
-from robofish.loops import control_loops, position_readings, sensor_channels, waypoints
-from robofish.web_viewer.scene import FishScene, LoopMarkers, Replay, school_frame, school_geometry
+from ..errors import CommandError, SimulationError
+from ..loops import control_loops, position_readings, sensor_channels, waypoints
+from .scene import FishScene, LoopMarkers, Replay, school_frame, school_geometry
 
 # The paper's maneuvers (Section IV).  Signs checked against the model (10 s runs from rest):
 # O3 = +30° yaws the nose to starboard (ψ grows, Z-down frame) = a right turn; O1 = O2 = -45° lifts
@@ -71,7 +71,7 @@ class ViewerApp:
         self.replay = Replay(replay, self.geoms) if replay else None
         self.sim = None
         if self.replay is None:
-            from robofish.simulator import Simulator
+            from ..simulator import Simulator
             self.sim = Simulator(layout, batch=1, dt=dt, backend=backend)
             self.geoms = school_geometry(layout, self.sim.PAR[0])
         self.geom = self.geoms[0]

@@ -5,11 +5,11 @@ import sys
 import threading
 import time
 
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 
 def add_arguments(p):
-    from robofish import validate as V
+    from .. import validate as V
 
     p.add_argument("assembly", nargs="?", default="robofish",
                    help="assembly YAML file or shipped name (default robofish); in replay mode it gives the geometry")
@@ -28,9 +28,9 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from robofish.assembly import load_layout
-    from robofish.commands import check_commands, parse_assignments
-    from robofish.web_viewer.app import ViewerApp
+    from ..assembly import load_layout
+    from ..commands import check_commands, parse_assignments
+    from .app import ViewerApp
 
     if args.replay and not os.path.isfile(args.replay):
         raise RobofishError(f"--replay {args.replay}: no such file")

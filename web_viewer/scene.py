@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robofish.errors import RobofishError
-from robofish.pose import euler_to_quaternion, rigid_body_name, with_role
+from ..errors import RobofishError
+from ..pose import euler_to_quaternion, rigid_body_name, with_role
 
 #: 180° about X: maps the Z-down inertial frame onto viser's Z-up world (x, y, z) -> (x, -y, -z)
 Z_DOWN_TO_UP = (0.0, 1.0, 0.0, 0.0)
@@ -284,7 +284,7 @@ class Replay:
     NEEDED = ("t", "X", "Y", "Z")
 
     def __init__(self, path, geom):
-        from robofish.io import read_csv
+        from ..io import read_csv
         cols = read_csv(path)
         self.geoms = list(geom) if isinstance(geom, (list, tuple)) else [geom]
         self.path, self.geom = path, self.geoms[0]

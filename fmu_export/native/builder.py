@@ -27,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-import robofish
-from robofish.assembly import find_assembly, load_layout
-from robofish.codegen.c import CFLAGS as C_BACKEND_FLAGS
-from robofish.fmu_export import interface
-from robofish.fmu_export.builder import FmuBuildError, _IDENT, model_identifier
-from robofish.fmu_export.native import xml as mdxml
-from robofish.io import atomic_path, check_writable
+from ... import __version__
+from ...assembly import find_assembly, load_layout
+from ...codegen.c import CFLAGS as C_BACKEND_FLAGS
+from .. import interface
+from ..builder import FmuBuildError, _IDENT, model_identifier
+from . import xml as mdxml
+from ...io import atomic_path, check_writable
 
 HERE = Path(__file__).resolve().parent
 CORE = ("rf_fmu.h", "rf_fmu.c", "rf_models.h", "rf_models.c")
@@ -62,8 +62,8 @@ def fmi_headers(fmi: int) -> dict[str, str]:
 
 def generated_model(layout, events_at_end: bool = True) -> dict[str, str]:
     """rf_model.h / rf_model.c of the diagram from the scheduler's C backend."""
-    from robofish.codegen.c import model_sources
-    from robofish.errors import RobofishError
+    from ...codegen.c import model_sources
+    from ...errors import RobofishError
 
     try:
         return model_sources(layout, events_at_end=events_at_end)
@@ -133,7 +133,7 @@ def lanes_model(layout, events_at_end: bool = True) -> str:
     renamed rf_lanes_* and its libmvec calls bound to libmvec's AVX2 kernels (the ones glibc's
     dispatcher picks for the C simulator on an AVX2 CPU); empty unless compiled with RF_FMU_LANES, so
     that a build from the sources alone still compiles."""
-    from robofish.codegen.c import VECTOR_CALLS, model_sources
+    from ...codegen.c import VECTOR_CALLS, model_sources
 
     text = model_sources(layout, vector=True, events_at_end=events_at_end)["rf_model.c"]
     renames = [f"#define {f} {f.replace('rf_', 'rf_lanes_', 1)}" for f in LANE_NAMES]
@@ -224,7 +224,7 @@ def build_native_fmu(assembly, out, fmi: int = 2, name: str | None = None, overr
     deps = {"outputs": interface.output_dependencies(layout, through_samplers=not events_at_step_end),
             "initial": interface.initial_dependencies(layout, variables)}
     meta = dict(ident=ident, token=token, description=f"robofish assembly {layout.diagram.name} (native C)",
-                version=getattr(robofish, "__version__", ""), stop_time=stop_time, step_size=step_size,
+                version=__version__, stop_time=stop_time, step_size=step_size,
                 sources=c_files, how="A native co-simulation FMU exported by robofish export-fmu --native: the model "
                 "is C code generated from the block diagram's kernels; the binary needs only libc and libm.")
     text = mdxml.model_description(fmi, variables, deps, meta)
@@ -250,7 +250,7 @@ def build_native_fmu(assembly, out, fmi: int = 2, name: str | None = None, overr
 
 def initial_signals(layout, u_start: dict) -> np.ndarray:
     """The signals after initialisation with the start values (the outputs' start values)."""
-    from robofish.simulator import Simulator
+    from ...simulator import Simulator
 
     sim = Simulator(layout, batch=1, backend="numpy")
     sim.set_inputs(**u_start)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import html
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
-from robofish.fmu_export.interface import model_structure
-from robofish.fmu_export.units import base_unit
+from ..interface import model_structure
+from ..units import base_unit
 
 
 def _num(x) -> str:

@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 #: the names a user can give (``compiled`` is accepted too: the numba backend's older name)
 NAMES = ("auto", "c", "simd", "numba", "numpy")
@@ -57,7 +57,7 @@ class NumpyBackend:
 
     def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
                 rec_base):
-        from robofish import integrators
+        from .. import integrators
         integrators.advance_numpy(self.outputs, self.rhs, t0, dt, n_steps, X, Y, PAR, self.layout.unit_norm,
                                   failed, fail_time, rec, probe, step0, rec_every, rec_base)
 
@@ -95,7 +95,7 @@ class NumbaBackend(_Compiled):
     name = "numba"
 
     def _build(self):
-        from robofish.backends.numba_glue import compiled_glue
+        from .numba_glue import compiled_glue
         _, _, advance, all_outputs = compiled_glue(self.layout)
         return advance, all_outputs
 
@@ -104,7 +104,7 @@ class CBackend(_Compiled):
     name = "c"
 
     def _build(self):
-        from robofish.codegen.c_library import batch_library
+        from ..codegen.c_library import batch_library
         lib = batch_library(self.layout)
         return lib.advance, lib.all_outputs
 
@@ -113,7 +113,7 @@ class SimdBackend(_Compiled):
     name = "simd"
 
     def _build(self):
-        from robofish.codegen.simd_batch import simd_batch
+        from ..codegen.simd_batch import simd_batch
         lib = simd_batch(self.layout)
         return lib.advance, lib.all_outputs
 
@@ -172,7 +172,7 @@ def resolve(name: str = "auto", batch: int = 1, layout=None) -> str:
               if getattr(b, "native", True) is False]
     if python:
         return _without_c(f"block {python[0]} runs Python code that C cannot call")
-    from robofish.codegen.toolchain import c_compiler, missing_reason
+    from ..codegen.toolchain import c_compiler, missing_reason
     if c_compiler() is not None:
         return "c" if batch == 1 else "simd"
     return _without_c(missing_reason())
@@ -190,7 +190,7 @@ def prepare(layout, name: str = "auto", batch: int = 1) -> Backend:
         try:
             backend = _KINDS[kind](layout).prepare()
         except RobofishError as e:  # a kernel the C generator cannot translate: auto says why
-            from robofish.codegen import CodegenError
+            from ..codegen import CodegenError
             if ALIASES.get(name, name) != "auto" or kind not in ("c", "simd") or not isinstance(e, CodegenError):
                 raise
             kind = _without_c(str(e).split(": cannot be translated")[0] + " cannot be generated as C")

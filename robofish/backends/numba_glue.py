@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from robofish.framework import jit_kernel
+from ..framework import jit_kernel
 
 
 def _kernel_fingerprint(layout) -> str:
@@ -26,8 +26,8 @@ def _kernel_fingerprint(layout) -> str:
 def compiled_glue(layout):
     """(outputs, rhs, advance, all_outputs), all compiled, for ``layout`` (once per process)."""
     import numba
-    from robofish import integrators
-    from robofish.io import cache_dir
+    from .. import integrators
+    from ..io import cache_dir
 
     ns = layout.glue_namespace(jit_kernel)
     key = _kernel_fingerprint(layout)

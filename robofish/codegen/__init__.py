@@ -10,7 +10,7 @@ chunks of members, and ``simd_batch`` builds and drives that (``Simulator(backen
 it to a diagram's right-hand side and outputs (C, sparsity, an in-process callable).
 Nothing here knows about fish.
 """
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 
 class CodegenError(RobofishError):

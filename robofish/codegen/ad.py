@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import math
 
-from robofish.codegen.c_emit import ordered_nodes
-from robofish.codegen.trace import BOOL_OPS, LEAVES, Expr, node
+from .c_emit import ordered_nodes
+from .trace import BOOL_OPS, LEAVES, Expr, node
 
 #: operations whose derivative is zero wherever it exists
 _FLAT = {"floor", "ceil", "rint", "sign"} | BOOL_OPS

@@ -22,12 +22,12 @@ bits; libmvec's calls differ from libm's in the last ulp).
 """
 from __future__ import annotations
 
-from robofish.codegen import CodegenError, slp
+from . import CodegenError, slp
 # the statement writer, re-exported here for the code that reads them from robofish.codegen.c
-from robofish.codegen.c_emit import (PRELUDE, VECTOR_CALLS, c_const, emit_statements,  # noqa: F401
+from .c_emit import (PRELUDE, VECTOR_CALLS, c_const, emit_statements,  # noqa: F401
                                      ordered_nodes)
-from robofish.codegen.toolchain import CFLAGS, compile_shared, vector_flags  # noqa: F401  (re-exported)
-from robofish.codegen.trace import Expr, trace_layout
+from .toolchain import CFLAGS, compile_shared, vector_flags  # noqa: F401  (re-exported)
+from .trace import Expr, trace_layout
 
 
 def _dim(n: int) -> int:  # C arrays of the model struct have at least one element
@@ -73,7 +73,7 @@ def _noise_source(trace) -> str:
     if not any(u.states for u in trace.updates):
         return ""
     try:
-        from robofish import noise
+        from .. import noise
     except ImportError:  # pragma: no cover
         raise CodegenError("the diagram draws noise but robofish.noise is missing") from None
     return noise.C_SOURCE
@@ -111,7 +111,7 @@ def _functions(layout, trace, vector: bool = False) -> str:
 def _step_function(layout, trace, load, vector, seeds, inv, sizes) -> str:
     """``rf_rk4_step``: one RK4 step of h from t as straight-line code (:mod:`robofish.codegen.step`);
     0 ok, 1 non-finite (x is then left as it was)."""
-    from robofish.codegen.step import rk4_step
+    from .step import rk4_step
 
     g = rk4_step(layout, trace)
     if vector:  # the diagram's groups at every stage, and the stage updates of vector states
@@ -134,7 +134,7 @@ def _diagnosis_function(layout, trace, load, inv) -> str:
     and the descriptions it returns an index into.  One stage is generated and run four times; it
     runs only after a failure, so it is compiled for size and speed of compilation."""
     import json
-    from robofish.codegen.trace import extending, node
+    from .trace import extending, node
 
     checks = []  # (description, nodes that must all be finite), for one stage at state x and time t
     for bname in layout.order:
@@ -188,7 +188,7 @@ def _diagnosis_function(layout, trace, load, inv) -> str:
 
 def _block_key(name: str) -> int:
     try:
-        from robofish.noise import block_key
+        from ..noise import block_key
     except ImportError:  # pragma: no cover - before the noise module existed
         return 0
     return int(block_key(name)) & 0xFFFFFFFFFFFFFFFF

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 
-from robofish.codegen import CodegenError, slp
-from robofish.codegen.trace import LEAVES, Expr
+from . import CodegenError, slp
+from .trace import LEAVES, Expr
 
 _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "gt": ">", "ge": ">=", "lt": "<", "le": "<=",
            "eq": "==", "ne": "!=", "and": "&", "or": "|"}

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.codegen.c import model_fields, model_sources
-from robofish.codegen.toolchain import CFLAGS, compile_shared, vector_flags
+from .c import model_fields, model_sources
+from .toolchain import CFLAGS, compile_shared, vector_flags
 
 _P = ctypes.POINTER
 _D, _I64 = ctypes.c_double, ctypes.c_int64
@@ -56,8 +56,8 @@ def batch_library(layout) -> BatchLibrary:
     """The layout compiled as a batch library (cached on disk by source hash, and per layout): one
     member at a time; where the CPU has AVX2 + FMA its isomorphic parts run in 4-lane vectors
     (robofish.codegen.slp) and its remaining independent libm calls four at a time."""
-    from robofish.codegen.source_key import remember, remembered, source_key
-    from robofish.codegen.trace import trace_layout
+    from .source_key import remember, remembered, source_key
+    from .trace import trace_layout
 
     lib = _LIBS.get(id(layout))
     if lib is None or lib[0] is not layout:

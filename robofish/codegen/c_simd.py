@@ -205,8 +205,8 @@ _SAME_BITS_AT_EVERY_WIDTH = """\
 
 def graph_ops(trace) -> set:
     """The operations of the derivatives' and outputs' graphs."""
-    from robofish.codegen.c_emit import ordered_nodes
-    from robofish.codegen.trace import LEAVES
+    from .c_emit import ordered_nodes
+    from .trace import LEAVES
 
     nodes = ordered_nodes(list(trace.derivs.values()) + list(trace.outputs.values()))
     return {n.op for n in nodes} - LEAVES
@@ -220,8 +220,8 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     """C source of the vector batch of ``layout`` with W = ``width`` lanes; ``trace`` is
     ``robofish.codegen.trace.trace_layout(layout)``.  ``mixed_widths``: the batch also runs chunks of
     another width, whose members must get the same bits (asin then goes through atan2)."""
-    from robofish.codegen.c_emit import PRELUDE, emit_statements
-    from robofish.codegen.step import rk4_step
+    from .c_emit import PRELUDE, emit_statements
+    from .step import rk4_step
 
     outputs = emit_statements({f"y[{i} * W + l]": node for i, node in sorted(trace.outputs.items())
                                if not _is_leaf(node, "y", i)}, _lane)

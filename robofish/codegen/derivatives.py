@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robofish.codegen import ad
-from robofish.codegen.c_emit import PRELUDE, c_const, emit_statements
-from robofish.codegen.trace import DiagramTrace, Expr, evaluate, extending, leaf, node, trace_layout
+from . import ad
+from .c_emit import PRELUDE, c_const, emit_statements
+from .trace import DiagramTrace, Expr, evaluate, extending, leaf, node, trace_layout
 
 
 @dataclass
@@ -237,7 +237,7 @@ class Derivatives:
         self.shape = g.shape
         self._lib = None
         if backend == "c":
-            from robofish.codegen.toolchain import compile_shared
+            from .toolchain import compile_shared
 
             self._lib = lib = ctypes.CDLL(str(compile_shared(c_sources(layout, g), tag="deriv")))
             for fn in ("rf_f", "rf_jvp", "rf_vjp", "rf_jacobian"):

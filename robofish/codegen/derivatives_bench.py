@@ -39,8 +39,8 @@ KINDS = ("f", "jvp", "vjp", "jacobian")
 def jvp_cost(layout, x=None, u=None, t: float = 0.0, repeats: int = 7, budget_s: float = 0.05) -> dict:
     """Seconds per call of f, J v, wᵀ J and J (medians of ``repeats``, each ~``budget_s``) and their
     ratios to f, at (t, x, u) (default: the initial state and the inputs' starts)."""
-    from robofish.codegen.toolchain import compile_shared
-    from robofish.codegen.derivatives import c_sources, derivative_graph
+    from .toolchain import compile_shared
+    from .derivatives import c_sources, derivative_graph
 
     g = derivative_graph(layout)
     files = dict(c_sources(layout, g), **{"rf_deriv_bench.c": _HARNESS})
@@ -74,8 +74,8 @@ def jvp_cost(layout, x=None, u=None, t: float = 0.0, repeats: int = 7, budget_s:
 
 def say_jvp_cost(layout, say=print, **kw) -> dict:
     """:func:`jvp_cost` at a forward swim (1 s of f = 1 Hz, P3 = 15°, from rest), printed in one line."""
-    from robofish.codegen import CodegenError
-    from robofish.simulator import Simulator
+    from . import CodegenError
+    from ..simulator import Simulator
 
     sim = Simulator(layout)
     names = list(layout.diagram.inputs)

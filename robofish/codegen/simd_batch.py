@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robofish.codegen.toolchain import compile_shared, cpu_flags  # noqa: F401  (cpu_flags: read here)
-from robofish.errors import RobofishError
+from .toolchain import compile_shared, cpu_flags  # noqa: F401  (cpu_flags: read here)
+from ..errors import RobofishError
 
 _BASE_FLAGS = ["-O3", "-fopenmp", "-fno-math-errno", "-fno-trapping-math", "-fno-tree-pre", "-fPIC"]
 _LIBS = ("-lmvec", "-lm")
@@ -65,7 +65,7 @@ class _Library:
     """The diagram's vector C compiled for one lane count W."""
 
     def __init__(self, layout, trace, width: int, mixed_widths: bool = True):
-        from robofish.codegen.c_simd import simd_source
+        from .c_simd import simd_source
 
         self.W, isa = vector_isa(width)
         self.source = simd_source(layout, trace, self.W, mixed_widths)
@@ -111,11 +111,11 @@ class SimdBatch:
     agree (c_simd.WIDTH_SAFE_OPS) runs all its members in 8-lane chunks."""
 
     def __init__(self, layout, width: int | None = None):
-        from robofish.codegen.trace import trace_layout
+        from .trace import trace_layout
 
         self.layout = layout
         trace = trace_layout(layout, updates=False)  # sample hits run in the simulator
-        from robofish.codegen.c_simd import WIDTH_SAFE_OPS, graph_ops
+        from .c_simd import WIDTH_SAFE_OPS, graph_ops
 
         W = vector_isa(width)[0]
         mix = W == 8 and width is None and graph_ops(trace) <= WIDTH_SAFE_OPS

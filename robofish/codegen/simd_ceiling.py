@@ -68,8 +68,8 @@ _OPS_PER_ELEMENT = {"simple": 64}
 
 def op_counts(layout) -> dict:
     """{"derivs": Counter(class -> count), "outputs": Counter(...)} of the diagram's expression graph."""
-    from robofish.codegen.c_emit import ordered_nodes
-    from robofish.codegen.trace import trace_layout
+    from .c_emit import ordered_nodes
+    from .trace import trace_layout
 
     tr = trace_layout(layout)
     out = {}
@@ -86,7 +86,7 @@ def throughputs(width: int | None = None, seconds: float = 0.05) -> dict:
     processes on the cores stretch wall time, not this)."""
     import time
 
-    from robofish.codegen.simd_batch import _BASE_FLAGS, build, vector_isa
+    from .simd_batch import _BASE_FLAGS, build, vector_isa
 
     W, isa = vector_isa(width)
     lib = ctypes.CDLL(str(build(_SOURCE, _BASE_FLAGS + isa, tag="ceiling")))

@@ -19,7 +19,7 @@ a packed node has the bits of the scalar one (only the libm calls go through lib
 calls of :func:`robofish.codegen.c_emit.emit_statements` do)."""
 from __future__ import annotations
 
-from robofish.codegen.trace import LEAVES, Expr
+from .trace import LEAVES, Expr
 
 #: operations a pack can hold: those with an exact vector form (libmvec calls: see VECTOR_CALLS)
 _SIMPLE = {"add", "sub", "mul", "div", "neg", "abs", "square", "sqrt", "where", "min", "max",

@@ -30,7 +30,7 @@ def _tree_digest(folder: Path) -> bytes:
 
 def compiler_identity() -> str:
     """The C compiler's identity (resolved path, size, mtime): a new compiler is a new key."""
-    from robofish.codegen.toolchain import c_compiler
+    from .toolchain import c_compiler
 
     cc = c_compiler()
     return cc.identity if cc is not None else "no compiler"
@@ -100,7 +100,7 @@ def _filled(cell) -> bool:
 
 def remembered(kind: str, key: str) -> Path | None:
     """The library stored under ``key`` by :func:`remember`, if it is still in the cache."""
-    from robofish.io import cache_dir
+    from ..io import cache_dir
 
     try:
         name = (cache_dir("c") / f"{kind}_{key}.key").read_text(encoding="utf-8").strip()
@@ -111,7 +111,7 @@ def remembered(kind: str, key: str) -> Path | None:
 
 
 def remember(kind: str, key: str, library: Path) -> None:
-    from robofish.io import cache_dir
+    from ..io import cache_dir
 
     ptr = cache_dir("c") / f"{kind}_{key}.key"
     tmp = ptr.with_suffix(f".{os.getpid()}.tmp")

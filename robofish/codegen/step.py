@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from robofish.codegen.c_emit import ordered_nodes
-from robofish.codegen.trace import LEAVES, Expr, extending, leaf, node
+from .c_emit import ordered_nodes
+from .trace import LEAVES, Expr, extending, leaf, node
 
 
 @dataclass

@@ -11,8 +11,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from robofish.codegen import CodegenError
-from robofish.io import cache_dir
+from . import CodegenError
+from ..io import cache_dir
 
 #: the C backend's flags: no fast-math, no FMA contraction (-std=c99 implies -ffp-contract=off)
 CFLAGS = ["-O2", "-fno-math-errno", "-fPIC", "-std=c99"]

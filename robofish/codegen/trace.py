@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robofish.codegen import CodegenError
-from robofish.framework import Block
+from . import CodegenError
+from ..framework import Block
 
 _TABLE: dict | None = None  # the hash-cons table of the trace in progress
 

@@ -18,7 +18,7 @@ def make(assembly=None, task: str = "Cruise", **kwargs):
     """A :class:`~robofish.envs.env.FishEnv` of ``task`` with ``assembly`` as the plant (a name or a
     YAML path; default the task's); ``num_envs=N`` gives a :class:`~robofish.envs.vector.FishVectorEnv`."""
     if "num_envs" in kwargs:
-        from robofish.envs.vector import FishVectorEnv
+        from .vector import FishVectorEnv
         return FishVectorEnv(task=task, assembly=assembly, **kwargs)
-    from robofish.envs.env import FishEnv
+    from .env import FishEnv
     return FishEnv(task=task, assembly=assembly, **kwargs)

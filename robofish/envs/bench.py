@@ -33,7 +33,7 @@ def _median_rate(step, blocks: int, per_block: int, cpu: list | None = None) -> 
 
 
 def vector_figures(n: int, task: str = "Cruise", blocks: int = 7, per_block: int = 20) -> dict:
-    from robofish.envs.vector import FishVectorEnv
+    from .vector import FishVectorEnv
 
     env = FishVectorEnv(n, task=task)
     env.reset(seed=0)
@@ -51,7 +51,7 @@ def vector_figures(n: int, task: str = "Cruise", blocks: int = 7, per_block: int
 
 
 def single_figures(task: str = "Cruise", blocks: int = 7, per_block: int = 200) -> dict:
-    from robofish.envs.env import FishEnv
+    from .env import FishEnv
 
     env = FishEnv(task=task, max_episode_steps=10 ** 9)
     env.reset(seed=0)

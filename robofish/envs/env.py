@@ -9,8 +9,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from robofish.envs.episodes import CONTROL_PERIOD, DT, Episodes
-from robofish.envs.spaces import RATE_LIMIT, EnvError, check_actions, check_seed
+from .episodes import CONTROL_PERIOD, DT, Episodes
+from .spaces import RATE_LIMIT, EnvError, check_actions, check_seed
 
 RENDER_MODES = ("rgb_array", "human")
 
@@ -80,7 +80,7 @@ class FishEnv(gym.Env):
         if self.render_mode is None:
             return
         if self._renderer is None:
-            from robofish.envs.render import make_renderer
+            from .render import make_renderer
             self._renderer = make_renderer(self.render_mode, self.core)
         self._renderer.record()
         if self.render_mode == "human":
@@ -91,7 +91,7 @@ class FishEnv(gym.Env):
             gym.logger.warn(f"{self.env_id}: render() without a render_mode (give render_mode='rgb_array' or 'human')")
             return None
         if self._renderer is None:
-            from robofish.envs.render import make_renderer
+            from .render import make_renderer
             self._renderer = make_renderer(self.render_mode, self.core)
         return self._renderer.frame() if self.render_mode == "rgb_array" else self._renderer.show()
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.envs.plant import Plant
-from robofish.envs.spaces import RATE_LIMIT, EnvError, check_options, commands_of
-from robofish.envs.tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
+from .plant import Plant
+from .spaces import RATE_LIMIT, EnvError, check_options, commands_of
+from .tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
 
 OBS_KINDS = ("state", "sensors")
 CONTROL_PERIOD = 0.05   # s
@@ -32,7 +32,7 @@ class Episodes:
     def __init__(self, task, n: int, assembly=None, obs: str = "state", control_period: float = CONTROL_PERIOD,
                  dt: float = DT, rate_limit: float = RATE_LIMIT, max_episode_steps: int | None = None,
                  backend: str = "simd", set: dict | None = None, env_id: str | None = None):
-        from robofish.api import load
+        from ..api import load
 
         self.task = resolve_task(task)()
         self.env_id = env_id or f"robofish/{self.task.name}-v0"

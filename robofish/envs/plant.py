@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from robofish.envs.spaces import EnvError
-from robofish.errors import SimulationError
+from .spaces import EnvError
+from ..errors import SimulationError
 
 
 def _block_of_type(layout, type_name: str, prefix: str = "") -> str | None:
@@ -46,7 +46,7 @@ class Plant:
 
     def __init__(self, layout, n: int, period: float, dt: float, backend: str = "simd", fish: str = "",
                  leader: str | None = None):
-        from robofish.simulator import Simulator
+        from ..simulator import Simulator
 
         steps = period / dt
         if not (period > 0 and math.isfinite(period)) or abs(steps - round(steps)) > 1e-9 or round(steps) < 1:

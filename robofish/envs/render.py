@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.envs.tasks import TANK_MAX, TANK_MIN
+from .tasks import TANK_MAX, TANK_MIN
 
 
 def make_renderer(mode: str, core):
@@ -100,7 +100,7 @@ class ViserView(_Trail):
         try:
             import viser
         except ImportError:
-            from robofish.envs.spaces import EnvError
+            from .spaces import EnvError
             raise EnvError("render_mode='human' needs viser (pip install 'robofish[viewer]')") from None
         self.server = viser.ViserServer(host="127.0.0.1", port=int(os.environ.get("ROBOFISH_VIEWER_PORT", "8080")))
         lo, hi = TANK_MIN * [1, 1, -1], TANK_MAX * [1, 1, -1]   # viser: z up

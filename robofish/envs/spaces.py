@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robofish.errors import RobofishError
+from ..errors import RobofishError
 
 #: default rate limit: a command moves at most this fraction of its range per second
 RATE_LIMIT = 2.0

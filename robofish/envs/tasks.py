@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.envs.spaces import EnvError, option_vector
+from .spaces import EnvError, option_vector
 
 TANK_MIN = np.array([-2.0, -1.0, 0.0])
 TANK_MAX = np.array([2.0, 1.0, 0.9])

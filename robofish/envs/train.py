@@ -46,7 +46,7 @@ _ENVS: dict = {}
 
 def vector(task: str, **kw):
     """A maker of vector envs of ``n`` members (one per size, reused: reset(seed) restarts it)."""
-    from robofish.envs.vector import FishVectorEnv
+    from .vector import FishVectorEnv
 
     def make(n):
         key = (task, n, tuple(sorted(kw.items())))
@@ -196,7 +196,7 @@ def plot(results: list, path: str):
 
 
 def main(argv=None) -> int:
-    from robofish.envs.registration import TASK_IDS
+    from .registration import TASK_IDS
 
     tasks = [t.split("/")[1].split("-")[0] for t in TASK_IDS]
     p = argparse.ArgumentParser(prog="python -m robofish.envs.train", description=__doc__.split("\n")[0])

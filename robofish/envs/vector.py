@@ -12,9 +12,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from robofish.envs.env import spaces_of
-from robofish.envs.episodes import CONTROL_PERIOD, DT, Episodes
-from robofish.envs.spaces import RATE_LIMIT, EnvError, check_actions, check_seed
+from .env import spaces_of
+from .episodes import CONTROL_PERIOD, DT, Episodes
+from .spaces import RATE_LIMIT, EnvError, check_actions, check_seed
 
 
 class FishVectorEnv(gym.vector.VectorEnv):
