@@ -47,3 +47,15 @@ def test_package_modules_import_robofish_relatively():
     bad = [hit for f in files for hit in absolute_self_imports(f.read_text(encoding="utf-8"), str(f.relative_to(ROOT)))]
     assert not bad, "absolute robofish imports in package code (write them relatively):\n" + "\n".join(bad)
 
+
+
+def test_every_package_folder_is_listed_for_installation():
+    """A folder of modules missing from [tool.setuptools] packages is absent from a wheel (an editable
+    install still finds it, so nothing else would notice)."""
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    listed = set(cfg["packages"])
+    for name, folder in cfg["package-dir"].items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder).parts
+            assert ".".join((name, *rel)) in listed, f"{init.parent}: add {'.'.join((name, *rel))!r} to packages"
+
