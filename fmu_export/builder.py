@@ -1,18 +1,21 @@
 """Build a Python-backed co-simulation FMU from an assembly.
 
 The FMU carries its own copy of robofish (the core, the blocks, the assemblies and the FMU model)
-as a private package ``robofish_fmu_<hash of the code>`` whose imports are rewritten to that name,
-so it coexists with a host that imports robofish itself and with other robofish FMUs; the assembly
-(and its ``extends`` chain) goes to ``resources/assembly/``.  Third-party packages (numpy, scipy,
+as a private package ``robofish_fmu_<hash of the code>``, its files copied as they are (robofish
+imports itself relatively), so it coexists with a host that imports robofish itself and with other robofish FMUs; the assembly
+(and its ``extends`` chain) goes to ``resources/assembly/``; the entry script is
+``templates/entry.py.in`` filled in.  Third-party packages (numpy, scipy,
 networkx, PyYAML and, for the compiled backend, numba) come from the host's Python environment.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import os
 import re
 import shutil
+import string
 import subprocess
 import sys
 import tempfile
@@ -38,15 +41,9 @@ class FmuBuildError(RobofishError):
 
 
 # ------------------------------------------------------------------------------- the package
-def _rewrite(text: str, pkg: str) -> str:
-    """Point every robofish import (and module-name string) at the private package."""
-    text = re.sub(r"\bfrom robofish import\b", f"from {pkg} import", text)
-    text = re.sub(r"^(\s*)import robofish\b(?!\.)", rf"\1import {pkg}", text, flags=re.M)
-    return re.sub(r"(?<![\w/.-])robofish\.(?=[A-Za-z_])(?!(yaml|yml|fmu|csv|egg)\b)", f"{pkg}.", text)
-
-
 def _package_files() -> dict[str, str]:
-    """Relative path -> source text of everything the FMU needs from robofish (not yet rewritten)."""
+    """Relative path -> source text of everything the FMU needs from robofish, as it is (robofish
+    imports itself relatively, so the copy works under the private package's name)."""
     here = Path(__file__).resolve().parent
     trees = {"": Path(errors.__file__).parent, "blocks": Path(blocks.__file__).parent,
              "backends": Path(errors.__file__).parent / "backends"}
@@ -80,8 +77,33 @@ def write_package(dest: Path) -> str:
     for rel, text in files.items():
         path = dest / pkg / rel
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(_rewrite(text, pkg) if rel.endswith(".py") else text, encoding="utf-8")
+        path.write_text(text, encoding="utf-8")
     return pkg
+
+
+def private_imports(source: str, pkg: str) -> str:
+    """A user's block module with its ``robofish`` import statements pointed at the private package
+    ``pkg`` (found in the syntax tree: strings, comments and line numbers stay as they are).  The
+    package's own files need none of this: they import themselves relatively."""
+    lines = source.splitlines(keepends=True)
+    for node in ast.walk(ast.parse(source)):
+        own = [a.name == "robofish" or a.name.startswith("robofish.") for a in getattr(node, "names", ())]
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and \
+                (node.module == "robofish" or node.module.startswith("robofish.")):
+            new = f"from {pkg}{node.module[len('robofish'):]} import"
+            pattern = r"from\s+" + re.escape(node.module) + r"\s+import"
+        elif isinstance(node, ast.Import) and any(own):  # import robofish[.x]: bind robofish to the package
+            names = [f"{pkg} as {a.asname or 'robofish'}" if a.name == "robofish" else
+                     f"{pkg}{a.name[len('robofish'):]} as {a.asname}" if mine and a.asname else
+                     f"{pkg} as robofish, {pkg}{a.name[len('robofish'):]}" if mine else
+                     a.name + (f" as {a.asname}" if a.asname else "") for a, mine in zip(node.names, own)]
+            new = "import " + ", ".join(names)
+            pattern = r"import\s+[\w.]+(\s+as\s+\w+)?(\s*,\s*[\w.]+(\s+as\s+\w+)?)*"
+        else:
+            continue
+        i, c = node.lineno - 1, node.col_offset
+        lines[i] = lines[i][:c] + re.sub(pattern, new, lines[i][c:], count=1)
+    return "".join(lines)
 
 
 def write_assembly(path: Path, dest: Path, pkg: str) -> str:
@@ -89,7 +111,8 @@ def write_assembly(path: Path, dest: Path, pkg: str) -> str:
     into ``dest`` (one folder), so the FMU needs nothing outside itself; returns the top file's name.
 
     ``extends:`` lines are pointed at the copies (a shipped name or a ROBOFISH_PATH file would not
-    resolve inside the FMU); imported modules get their robofish imports rewritten to ``pkg``."""
+    resolve inside the FMU); the user's imported modules get their robofish import statements pointed
+    at ``pkg`` (:func:`private_imports`), so their blocks register with the FMU's own copy."""
     from ..assembly import load_assembly
     from ..plugins import local_module
 
@@ -115,89 +138,19 @@ def write_assembly(path: Path, dest: Path, pkg: str) -> str:
                     sorted(local.rglob("*.py")) if local is not None else []):
             target = dest / src.relative_to(local.parent)
             target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_text(_rewrite(src.read_text(encoding="utf-8"), pkg), encoding="utf-8")
+            target.write_text(private_imports(src.read_text(encoding="utf-8"), pkg), encoding="utf-8")
     return names[diagram.files[-1]]
 
 
 # --------------------------------------------------------------------------------- the entry
-_ENTRY = '''"""FMU entry of the robofish assembly {title!r} (generated by robofish export-fmu; do not edit)."""
-import importlib
-import os
-import shutil
-import sys
-from pathlib import Path
-
-_PKG = {pkg!r}
-# pythonfmu re-runs this file at every instantiation and then drops one reference to this module's
-# dict too many (findClass: Py_DECREF of the borrowed PyModule_GetDict); one more reference per run
-# keeps the dict alive (without it the third instance in a process crashes).
-globals().setdefault("_DICT_REFS", []).append(globals())
-_REQUIRES = {requires!r}  # import name -> requirement (robofish's own pins); numba is optional
+ENTRY_TEMPLATE = Path(__file__).resolve().parent / "templates" / "entry.py.in"
 
 
-def _check_host():
-    """One message naming every missing module and the requirement (instead of pythonfmu's
-    "Failed to instantiate model")."""
-    import importlib.util
-
-    missing = [req for mod, req in _REQUIRES.items() if mod != "numba" and importlib.util.find_spec(mod) is None]
-    if sys.version_info < (3, 10) or missing:
-        raise ImportError("robofish FMU: the host's Python must be >= 3.10 (it is {{}}) with {{}}; missing: {{}}. "
-                          "Install them with: pip install -r <FMU>/resources/requirements.txt "
-                          "(or export the FMU with --native: no Python needed)".format(
-                              sys.version.split()[0], ", ".join(_REQUIRES.values()), ", ".join(missing) or "none"))
-
-
-def _cache_root() -> Path:
-    """ROBOFISH_CACHE or ~/.cache/robofish; a per-user temporary folder when that cannot be written
-    (an unwritable HOME), exported as ROBOFISH_CACHE so numba's glue cache goes there too."""
-    root = Path(os.environ.get("ROBOFISH_CACHE", Path.home() / ".cache" / "robofish"))
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-        probe = root / f".probe.{{os.getpid()}}"
-        probe.write_text("", encoding="utf-8")
-        probe.unlink()
-        return root
-    except OSError:
-        import tempfile
-
-        root = Path(tempfile.gettempdir()) / f"robofish-cache-{{os.getuid() if hasattr(os, 'getuid') else 'user'}}"
-        root.mkdir(parents=True, exist_ok=True)
-        os.environ["ROBOFISH_CACHE"] = str(root)
-        return root
-
-
-def _package_path():
-    """A per-user copy of the private package (so numba's on-disk cache survives across runs);
-    the FMU's resources folder when that cannot be written."""
-    here = Path(__file__).resolve().parent
-    try:
-        cache = _cache_root() / "fmu" / _PKG
-        if not (cache / "COMPLETE").exists():
-            tmp = cache.with_name(f"{{_PKG}}.{{os.getpid()}}.tmp")
-            shutil.rmtree(tmp, ignore_errors=True)
-            shutil.copytree(here / _PKG, tmp / _PKG, ignore=shutil.ignore_patterns("__pycache__"))
-            (tmp / "COMPLETE").write_text("complete", encoding="utf-8")
-            try:
-                os.replace(tmp, cache)
-            except OSError:  # another process got there first
-                shutil.rmtree(tmp, ignore_errors=True)
-        return str(cache)
-    except OSError:
-        return str(here)
-
-
-_check_host()
-if _PKG not in sys.modules:
-    _path = _package_path()
-    if _path not in sys.path:
-        sys.path.insert(0, _path)
-_fmi = importlib.import_module(_PKG + ".fmu_export.{face}")
-
-
-class {cls}({bases}):
-    CONFIG = {config}
-'''
+def entry_source(title: str, pkg: str, face: str, cls: str, bases: str, config: dict, requires: dict) -> str:
+    """The FMU's entry script (pythonfmu's slave class): templates/entry.py.in filled in."""
+    template = string.Template(ENTRY_TEMPLATE.read_text(encoding="utf-8"))
+    return template.substitute(title=repr(title), pkg=repr(pkg), face=face, cls=cls, bases=bases,
+                               config=repr(config), requires=repr(requires))
 
 
 #: the third-party modules the FMU imports at run time -> their distribution names
@@ -404,8 +357,7 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
         face, base = ("fmi2", "FishFmi2") if fmi == 2 else ("fmi3", "FishFmi3")
         # pythonfmu3 finds the class by a regex that wants "Fmi3Slave" among the written bases
         bases = f"_fmi.{base}" if fmi == 2 else f"_fmi.{base}, _fmi.Fmi3Slave"
-        entry.write_text(_ENTRY.format(title=layout.diagram.name, pkg=pkg, face=face, cls=ident, bases=bases,
-                                       config=repr(config), requires=requires), encoding="utf-8")
+        entry.write_text(entry_source(layout.diagram.name, pkg, face, ident, bases, config, requires), encoding="utf-8")
         (stage / "requirements.txt").write_text(requirements_txt(requires), encoding="utf-8")
         saved_path = list(sys.path)
         try:

@@ -1,8 +1,7 @@
 """The FMU's model: one robofish Simulator (batch = 1) behind the FMI co-simulation calls.
 
-This file travels inside every exported FMU as ``<private package>/fmu_export/slave.py`` (its ``robofish``
-imports are rewritten to the private package name), so it must import nothing from the host's
-robofish.  The interface is read from the diagram's declarations (system inputs, output channels,
+This file travels inside every exported FMU as ``<private package>/fmu_export/slave.py`` (copied as it
+is: its imports of robofish are relative), so it must import nothing from the host's robofish.  The interface is read from the diagram's declarations (system inputs, output channels,
 every block output, every block parameter, the rigid body's initial pose, the step size): nothing
 here knows about fish.
 

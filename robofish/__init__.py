@@ -12,12 +12,12 @@ The public API (stable; imported lazily, so ``import robofish`` stays cheap):
 """
 __version__ = "0.1.0"
 
-#: public name -> module that defines it
+#: public name -> module that defines it (relative: a copy of the package under another name finds its own)
 _EXPORTS = {
     **dict.fromkeys(("Block", "Port", "State", "Param", "register", "registry", "where", "clip",
-                     "kernel_helper", "ALL"), "robofish.framework"),
-    **dict.fromkeys(("load", "Model", "Run"), "robofish.api"),
-    **dict.fromkeys(("RobofishError", "AssemblyError", "CommandError", "SimulationError"), "robofish.errors"),
+                     "kernel_helper", "ALL"), ".framework"),
+    **dict.fromkeys(("load", "Model", "Run"), ".api"),
+    **dict.fromkeys(("RobofishError", "AssemblyError", "CommandError", "SimulationError"), ".errors"),
 }
 __all__ = sorted(_EXPORTS)
 
@@ -25,13 +25,13 @@ __all__ = sorted(_EXPORTS)
 def __getattr__(name):
     if name == "envs":  # the subpackage, on first use (robofish.envs.make)
         import importlib
-        return importlib.import_module("robofish.envs")
+        return importlib.import_module(".envs", __name__)
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'robofish' has no attribute '{name}'")
     import importlib
 
-    value = getattr(importlib.import_module(module), name)
+    value = getattr(importlib.import_module(module, __name__), name)
     globals()[name] = value
     return value
 

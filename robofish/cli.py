@@ -12,26 +12,26 @@ from .validate import Parser
 DESCRIPTION = ("robofish simulates a fin-actuated robotic fish in 3D (the paper's model as composable "
                "blocks) and exports it as FMI co-simulation units; each command below has its own --help.")
 
-#: name -> (module, one-line help)
+#: name -> (module relative to this package, one-line help)
 SUBCOMMANDS = {
-    "simulate": ("robofish.cli_simulate", "simulate an assembly and write a CSV (and a plot)"),
-    "graph": ("robofish.cli_graph", "print the blocks, connections and evaluation order"),
-    "params": ("robofish.cli_params", "list every parameter: value, unit, bounds, where it was set"),
-    "scenario": ("robofish.sims.scenarios", "run one of the paper's experiments (Section IV)"),
-    "sweep": ("robofish.sims.sweep", "sweep commands or parameters over a grid, as one batch"),
-    "identify": ("robofish.sims.identify", "fit model parameters to motion data (CSV)"),
-    "report": ("robofish.sims.report", "rerun the paper's experiments and write report/index.html"),
-    "linearize": ("robofish.cli_linearize", "linearise about a run at time T: A, B, C, D from exact derivatives"),
-    "bench": ("robofish.sims.bench", "benchmark robofish against a plain numpy implementation"),
-    "export-fmu": ("robofish.fmu_export.cli", "export an assembly as an FMI co-simulation FMU"),
-    "export-ssp": ("robofish.fmu_export.ssp", "export an assembly as an SSP system of FMUs (ecos, fmpy)"),
-    "view": ("robofish.web_viewer.cli", "live 3D viewer in the browser (viser)"),
+    "simulate": (".cli_simulate", "simulate an assembly and write a CSV (and a plot)"),
+    "graph": (".cli_graph", "print the blocks, connections and evaluation order"),
+    "params": (".cli_params", "list every parameter: value, unit, bounds, where it was set"),
+    "scenario": (".sims.scenarios", "run one of the paper's experiments (Section IV)"),
+    "sweep": (".sims.sweep", "sweep commands or parameters over a grid, as one batch"),
+    "identify": (".sims.identify", "fit model parameters to motion data (CSV)"),
+    "report": (".sims.report", "rerun the paper's experiments and write report/index.html"),
+    "linearize": (".cli_linearize", "linearise about a run at time T: A, B, C, D from exact derivatives"),
+    "bench": (".sims.bench", "benchmark robofish against a plain numpy implementation"),
+    "export-fmu": (".fmu_export.cli", "export an assembly as an FMI co-simulation FMU"),
+    "export-ssp": (".fmu_export.ssp", "export an assembly as an SSP system of FMUs (ecos, fmpy)"),
+    "view": (".web_viewer.cli", "live 3D viewer in the browser (viser)"),
 }
 
 
 def _load(spec: str):
     mod, _, attr = spec.partition(":")
-    m = importlib.import_module(mod)
+    m = importlib.import_module(mod, __package__)
     return getattr(m, attr) if attr else m
 
 

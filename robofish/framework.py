@@ -338,7 +338,7 @@ class BlockRegistry:
     plugins are (robofish.plugins), so that the layers below the blocks never import them."""
 
     types: dict[str, type] = field(default_factory=dict)
-    providers: tuple = ("robofish.blocks",)
+    providers: tuple = (f"{__package__}.blocks",)
     _loaded: bool = False
 
     def register(self, cls: type) -> type:

@@ -165,5 +165,5 @@ def all_outputs(t, X, Y, PAR):
 def compiled_entry_points() -> str:
     """Source of the compiled entry points appended to a diagram's glue module."""
     import inspect
-    return ("\n\nimport numba\nimport numpy as np\nfrom robofish.integrators import raw_view\n\n\n"
+    return ("\n\nimport numba\nimport numpy as np\nfrom " + __name__ + " import raw_view\n\n\n"
             + inspect.getsource(advance) + "\n\n" + inspect.getsource(all_outputs))

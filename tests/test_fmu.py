@@ -108,8 +108,11 @@ def test_private_package_and_status_shim_inside(fmu):
     assert len(pkg) == 1
     pkg = pkg.pop()
     assert f"resources/{pkg}/blocks/cpg.py" in names and "resources/assembly/robofish.yaml" in names
-    src = zipfile.ZipFile(fmu).read(f"resources/{pkg}/simulator.py").decode()
-    assert "from robofish." not in src and f"from {pkg}.errors import" in src
+    # copied as they are: robofish imports itself relatively, so the copy needs no rewriting
+    repo = Path(__file__).resolve().parents[1]
+    for rel, source in (("simulator.py", "robofish/simulator.py"), ("blocks/cpg.py", "blocks/cpg.py"),
+                        ("fmu_export/slave.py", "fmu_export/slave.py")):
+        assert zipfile.ZipFile(fmu).read(f"resources/{pkg}/{rel}") == (repo / source).read_bytes(), rel
     assert {"binaries/linux64/Robofish.so", "binaries/linux64/Robofish_pythonfmu.so"} <= set(names)
 
 

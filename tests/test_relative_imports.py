@@ -3,6 +3,8 @@ plain copy of the package under another name (the Python-backed FMU's private pa
 rewriting.  Imports inside strings (docstrings, generated source, examples) are not statements and
 stay absolute."""
 import ast
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -59,3 +61,37 @@ def test_every_package_folder_is_listed_for_installation():
             rel = init.parent.relative_to(ROOT / folder).parts
             assert ".".join((name, *rel)) in listed, f"{init.parent}: add {'.'.join((name, *rel))!r} to packages"
 
+
+
+def test_a_plain_copy_under_another_name_runs_without_importing_robofish(tmp_path):
+    """The Python FMU's private package, as the builder writes it (files copied as they are), loads the
+    shipped fish and runs it under its own name, with ``robofish`` itself unimportable."""
+    from robofish.assembly import load_layout
+    from robofish.fmu_export.builder import write_package
+    from robofish.simulator import Simulator
+
+    pkg = write_package(tmp_path)
+    assert (tmp_path / pkg / "layout.py").read_bytes() == (ROOT / "robofish" / "layout.py").read_bytes()
+    yaml = ROOT / "assemblies" / "robofish.yaml"
+    code = f"""
+import importlib, sys
+
+class NoRobofish:
+    def find_spec(self, name, path=None, target=None):
+        if name == "robofish" or name.startswith("robofish."):
+            raise ImportError("the copy imported " + name)
+
+sys.meta_path.insert(0, NoRobofish())
+sys.path.insert(0, {str(tmp_path)!r})
+layout = importlib.import_module("{pkg}.assembly").load_layout({str(yaml)!r})
+sim = importlib.import_module("{pkg}.simulator").Simulator(layout, batch=1, backend="numpy")
+sim.set_input("f", 1.0)
+sim.set_input("P3", 20.0)
+print(repr(float(sim.simulate(0.3)["yaw"][-1, 0])))
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    sim = Simulator(load_layout(str(yaml)), batch=1, backend="numpy")
+    sim.set_input("f", 1.0)
+    sim.set_input("P3", 20.0)
+    assert float(res.stdout.strip()) == float(sim.simulate(0.3)["yaw"][-1, 0]) != 0.0

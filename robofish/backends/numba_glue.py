@@ -8,16 +8,18 @@ import os
 import sys
 from pathlib import Path
 
+from .. import framework, integrators
 from ..framework import jit_kernel
 
 
 def _kernel_fingerprint(layout) -> str:
     """The glue's source and every file its kernels may come from: the blocks' modules and the other
-    modules of their folders (shared kernel helpers), the framework and the integrators."""
-    h = hashlib.sha256(layout.source.encode())
+    modules of their folders (shared kernel helpers), the framework and the integrators, and the name
+    of this package (the glue imports from it: a copy under another name, an FMU's, has its own glue)."""
+    h = hashlib.sha256((__package__ + "\0" + layout.source).encode())
     homes = {Path(sys.modules[type(b).__module__].__file__) for b in layout.blocks.values()}
     files = {f for home in homes for f in home.parent.glob("*.py")} | homes
-    files |= {Path(sys.modules[m].__file__) for m in ("robofish.framework", "robofish.integrators", __name__)}
+    files |= {Path(framework.__file__), Path(integrators.__file__), Path(__file__)}
     for mod in sorted(files):
         h.update(Path(mod).read_bytes())
     return h.hexdigest()[:20]
@@ -26,7 +28,6 @@ def _kernel_fingerprint(layout) -> str:
 def compiled_glue(layout):
     """(outputs, rhs, advance, all_outputs), all compiled, for ``layout`` (once per process)."""
     import numba
-    from .. import integrators
     from ..io import cache_dir
 
     ns = layout.glue_namespace(jit_kernel)
