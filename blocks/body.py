@@ -3,7 +3,7 @@ buoyancy (eqs. 12-13)."""
 import numpy as np
 
 from .quaternion import gravity_in_body
-from ..framework import Block, Param, Port, kernel_helper, register, where
+from ..framework import Block, Param, Port, const, kernel_helper, register, where
 
 STRIKE_OFF, STRIKE_REGULARISED, STRIKE_LITERAL = 0.0, 1.0, 2.0
 
@@ -13,7 +13,7 @@ def _over_abs(a, b, mode, eps):
     """Eq. 16's a/|b|: 0 (off), a|b|/(b² + ε²) (regularised, canonical) or a/sqrt(b² + ε²) (literal)."""
     regularised = a * np.abs(b) / (b * b + eps * eps)
     literal = a / np.sqrt(b * b + eps * eps)
-    return where(mode == STRIKE_OFF, 0.0 * a, where(mode == STRIKE_REGULARISED, regularised, literal))
+    return where(mode == STRIKE_OFF, const(0.0, like=a), where(mode == STRIKE_REGULARISED, regularised, literal))
 
 
 @register

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .sensors import Sampled, wrap_angle
-from ..framework import Block, Param, Port, State, clip, register, where
+from ..framework import Block, Param, Port, State, clip, kernel_helper, register, where
 
 DEG = np.pi / 180.0
 
@@ -63,7 +63,7 @@ class PIDController(Sampled):
         self._sampling(rate, offset)
         (rn, ru, rd), (_, mu, _), (on, ou, od) = self.ref_port, self.meas_port, self.out_port
         self.inputs = (Port(rn, 1, ru, rd), self._meas_input())
-        self.outputs = (Port(on, 1, ou, od),)
+        self.outputs = (Port(on, 1, ou, od, state="out"),)  # the held command
         d = self.defaults
         per = f"{ou}/{mu}" if ou != mu else "1"
         self.params = (
@@ -120,11 +120,8 @@ class PIDController(Sampled):
         xn.primed[0] = 1.0
         xn.out[0] = clip(trim + p.kp * e + p.ki * integral - p.kd * rate, p.out_min, p.out_max)
 
-    @staticmethod
-    def output(t, x, u, p, y):
-        y[0][0] = x.out[0]  # the single output port, whatever a subclass names it
 
-
+@kernel_helper
 def _unwrapped(a):
     return a
 
@@ -141,7 +138,7 @@ class Pursuit(Block):
 
     @staticmethod
     def output(t, x, u, p, y):
-        y.yaw_ref[0] = np.arctan2(u.target[1] - u.own[1], u.target[0] - u.own[0])
+        y.yaw_ref = np.arctan2(u.target[1] - u.own[1], u.target[0] - u.own[0])
 
 
 @register
@@ -196,6 +193,7 @@ class SpeedHold(PIDController):
         return p.ff * u.speed_ref
 
 
+@kernel_helper
 def _waypoint(waypoints, idx, n):
     """(X, Y, Z) of waypoint min(idx, n - 1) from the flattened list: one where() per candidate,
     since idx is a value (it differs per member)."""
@@ -208,6 +206,7 @@ def _waypoint(waypoints, idx, n):
     return X, Y, Z
 
 
+@kernel_helper
 def _distance(a, b):
     """|a - b| of two 3-vectors given by components."""
     d0, d1, d2 = a[0] - b[0], a[1] - b[1], a[2] - b[2]
@@ -226,12 +225,12 @@ class WaypointGuidance(Sampled):
         Port("xy", 2, "m", "estimated X, Y (e.g. kalman.xy)"),
         Port("depth", 1, "m", "measured depth (e.g. pressure.depth)"),
     )
-    outputs = (
-        Port("yaw_ref", 1, "rad", "heading to the current waypoint"),
-        Port("depth_ref", 1, "m", "depth of the current waypoint"),
-        Port("speed_ref", 1, "m/s", "speed set-point"),
-        Port("index", 1, "1", "current waypoint (0-based); = n when the mission is done"),
-        Port("distance", 1, "m", "3D distance to the current waypoint"),
+    outputs = (  # the held states
+        Port("yaw_ref", 1, "rad", "heading to the current waypoint", state="yaw_ref"),
+        Port("depth_ref", 1, "m", "depth of the current waypoint", state="depth_ref"),
+        Port("speed_ref", 1, "m/s", "speed set-point", state="speed_ref"),
+        Port("index", 1, "1", "current waypoint (0-based); = n when the mission is done", state="index"),
+        Port("distance", 1, "m", "3D distance to the current waypoint", state="distance"),
     )
 
     def __init__(self, n=2, rate=5.0, offset=0.0):
@@ -262,11 +261,3 @@ class WaypointGuidance(Sampled):
         xn.depth_ref[0] = goal[2]
         xn.speed_ref[0] = where(active, p.speed, 0.0)
         xn.distance[0] = _distance(goal, here)
-
-    @staticmethod
-    def output(t, x, u, p, y):
-        y.yaw_ref[0] = x.yaw_ref[0]
-        y.depth_ref[0] = x.depth_ref[0]
-        y.speed_ref[0] = x.speed_ref[0]
-        y.index[0] = x.index[0]
-        y.distance[0] = x.distance[0]

@@ -1,14 +1,14 @@
 """Central pattern generator (eq. 1): one amplitude/offset/phase oscillator per fin."""
 import numpy as np
 
-from ..framework import Block, Param, Port, State, kernel_helper, register
+from ..framework import Block, Param, Port, State, const, kernel_helper, register
 
 
 @kernel_helper
 def _rates(x, u, p, i):
     """(ṗ_i, ȯ_i, τ̇_i) of eq. 1a-1c for oscillator i."""
     n = x.tau.shape[0]
-    coupling = 0.0 * x.tau[i]
+    coupling = const(0.0, like=x.tau[i])
     for j in range(n):
         coupling = coupling + p.mu[i * n + j] * (x.tau[j] - x.tau[i] - p.phi[i * n + j])
     dp = p.kappa[i] * (u.P[i] - x.p[i])  # (1a)

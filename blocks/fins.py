@@ -5,7 +5,7 @@ variant can move, remove or add a fin.  Body frame: x forward, y starboard, z do
 """
 import numpy as np
 
-from ..framework import Block, Param, Port, clip, kernel_helper, register, where
+from ..framework import Block, Param, Port, clip, const, kernel_helper, register, where
 
 _BODY_MOTION = (
     Port("zeta", 1, "rad", "fin angle ζ_i"),
@@ -58,9 +58,9 @@ class PectoralFin(Block):
         ly = p.side * (p.b + p.r_y)
         lz = p.c + p.z_sign * p.r_x * s
         zd = u.zeta_dot  # (4)
-        _fin_velocity(u, lx, ly, lz, p.r_x * zd * s, 0.0 * zd, -p.r_x * zd * c, y)
+        _fin_velocity(u, lx, ly, lz, p.r_x * zd * s, const(0.0, like=zd), -p.r_x * zd * c, y)
         y.n[0] = s  # (8)
-        y.n[1] = 0.0 * s
+        y.n[1] = const(0.0, like=s)
         y.n[2] = -c
 
 
@@ -83,12 +83,12 @@ class CaudalFin(Block):
         s, c = np.sin(u.zeta), np.cos(u.zeta)
         lx = -(p.a + p.r_c * c)  # (3)
         ly = p.b + p.r_c * s
-        lz = p.c + 0.0 * s
+        lz = p.c + const(0.0, like=s)
         zd = u.zeta_dot  # (4)
-        _fin_velocity(u, lx, ly, lz, p.r_c * zd * s, p.r_c * zd * c, 0.0 * zd, y)
+        _fin_velocity(u, lx, ly, lz, p.r_c * zd * s, p.r_c * zd * c, const(0.0, like=zd), y)
         y.n[0] = s  # (8)
         y.n[1] = c
-        y.n[2] = 0.0 * s
+        y.n[2] = const(0.0, like=s)
 
 
 @register
@@ -139,4 +139,4 @@ class FinHydrodynamics(Block):
         y.M[0] = ry * Fz - rz * Fy  # (11)
         y.M[1] = rz * Fx - rx * Fz
         y.M[2] = rx * Fy - ry * Fx
-        y.alpha[0] = alpha
+        y.alpha = alpha

@@ -1,5 +1,5 @@
 """Generic signal blocks: sums, constants, gains."""
-from ..framework import Block, Param, Port, register
+from ..framework import Block, Param, Port, const, register
 
 
 @register
@@ -27,8 +27,8 @@ class WrenchSum(Block):
     def output(t, x, u, p, y):
         n = len(u) // 2
         for k in range(3):
-            F = 0.0 * u[0][k]
-            M = 0.0 * u[0][k]
+            F = const(0.0, like=u[0][k])
+            M = const(0.0, like=u[0][k])
             for i in range(n):
                 F = F + u[i][k]
                 M = M + u[n + i][k]
@@ -39,7 +39,7 @@ class WrenchSum(Block):
 @register
 class Sum(Block):
     """The flow rule at a node: an input wired to a list of sources gets their sum, added in the
-    list's order from 0·u_0 as WrenchSum adds (so a diagram without WrenchSum sums bit for bit the
+    list's order from 0 as WrenchSum adds (so a diagram without WrenchSum sums bit for bit the
     same).  The assembly loader inserts it; ``n`` terms of a ``size``-vector in ``unit``."""
 
     summary = "Sum of n sources on one input, y = Σ u_i"
@@ -55,7 +55,7 @@ class Sum(Block):
     @staticmethod
     def output(t, x, u, p, y):
         for k in range(y.y.shape[0]):
-            s = 0.0 * u[0][k]
+            s = const(0.0, like=u[0][k])
             for i in range(len(u)):
                 s = s + u[i][k]
             y.y[k] = s

@@ -11,12 +11,12 @@ class RigidBody(Block):
         Port("F", 3, "N", "total external force at the C.M. (body frame)"),
         Port("M", 3, "N*m", "total external moment about the C.M. (body frame)"),
     )
-    outputs = (
-        Port("position", 3, "m", "inertial position X, Y, Z (Z down)"),
-        Port("q", 4, "1", "attitude quaternion q0..q3, body to inertial"),
+    outputs = (  # the states themselves (state output ports, copied by the framework) and the Euler angles
+        Port("position", 3, "m", "inertial position X, Y, Z (Z down)", state="position"),
+        Port("q", 4, "1", "attitude quaternion q0..q3, body to inertial", state="q"),
         Port("euler", 3, "rad", "roll φ, pitch θ (nose up +), yaw ψ; Z-Y-X"),
-        Port("V", 3, "m/s", "body linear velocity Vx, Vy, Vz"),
-        Port("omega", 3, "rad/s", "body angular velocity ωx, ωy, ωz"),
+        Port("V", 3, "m/s", "body linear velocity Vx, Vy, Vz", state="V"),
+        Port("omega", 3, "rad/s", "body angular velocity ωx, ωy, ωz", state="omega"),
     )
     connectors = {"wrench": ("F", "M"), "motion": ("V", "omega")}
     feedthrough = {}  # every output is a function of the state
@@ -33,12 +33,6 @@ class RigidBody(Block):
 
     @staticmethod
     def output(t, x, u, p, y):
-        for i in range(3):
-            y.position[i] = x.position[i]
-            y.V[i] = x.V[i]
-            y.omega[i] = x.omega[i]
-        for i in range(4):
-            y.q[i] = x.q[i]
         y.euler[0], y.euler[1], y.euler[2] = euler_from_q(x.q)  # (20)-(22)
 
     @staticmethod

@@ -18,11 +18,12 @@ from __future__ import annotations
 import numpy as np
 
 from .quaternion import euler_from_q, gravity_in_body  # noqa: F401  (also read from here)
-from ..framework import Block, Param, Port, State, register, where
+from ..framework import Block, Param, Port, State, kernel_helper, register, where
 
 DEG = np.pi / 180.0
 
 
+@kernel_helper
 def _reading(true, bias, std, quantum, z):
     """true + bias + std·z (z a standard normal draw), then rounded to a multiple of ``quantum``
     (0: not rounded; np.round rounds half to even)."""
@@ -31,11 +32,13 @@ def _reading(true, bias, std, quantum, z):
     return where(quantum > 0, np.round(v / q) * q, v)
 
 
+@kernel_helper
 def wrap_angle(angle):
     """Angle into [-π, π)."""
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
+@kernel_helper
 def _cross(a, b):
     """a × b of two 3-vectors given by components."""
     return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
@@ -70,10 +73,10 @@ class IMU(Sampled):
         Port("V", 3, "m/s", "body linear velocity"),
         Port("F", 3, "N", "total force on the body (body frame), e.g. body.F (what feeds it)"),
     )
-    outputs = (
-        Port("attitude", 3, "rad", "measured roll, pitch, yaw"),
-        Port("rate", 3, "rad/s", "measured body angular rate"),
-        Port("accel", 3, "m/s^2", "measured specific force (V̇ + ω×V − Rᵀg), body frame"),
+    outputs = (  # the held readings
+        Port("attitude", 3, "rad", "measured roll, pitch, yaw", state="attitude"),
+        Port("rate", 3, "rad/s", "measured body angular rate", state="rate"),
+        Port("accel", 3, "m/s^2", "measured specific force (V̇ + ω×V − Rᵀg), body frame", state="accel"),
     )
     discrete_states = (
         State("attitude", 3, "rad", "held attitude reading"),
@@ -112,13 +115,6 @@ class IMU(Sampled):
             xn.rate[i] = _reading(w[i], p.rate_bias[i], p.rate_std[i], p.rate_quantum, rng.normal(3 + i))
             xn.accel[i] = _reading(specific, p.accel_bias[i], p.accel_std[i], p.accel_quantum, rng.normal(6 + i))
 
-    @staticmethod
-    def output(t, x, u, p, y):
-        for i in range(3):
-            y.attitude[i] = x.attitude[i]
-            y.rate[i] = x.rate[i]
-            y.accel[i] = x.accel[i]
-
 
 @register
 class PressureSensor(Sampled):
@@ -128,7 +124,7 @@ class PressureSensor(Sampled):
     uses_rng = True
     inputs = (Port("depth", 1, "m", "true depth h of the sensor (inertial Z, down positive)"),)
     outputs = (
-        Port("pressure", 1, "Pa", "measured absolute pressure"),
+        Port("pressure", 1, "Pa", "measured absolute pressure", state="pressure"),
         Port("depth", 1, "m", "depth estimate (p - p_atm) / (ρ g)"),
     )
     discrete_states = (State("pressure", 1, "Pa", "held pressure reading", start=101325.0),)
@@ -150,8 +146,7 @@ class PressureSensor(Sampled):
 
     @staticmethod
     def output(t, x, u, p, y):
-        y.pressure[0] = x.pressure[0]
-        y.depth[0] = (x.pressure[0] - p.p_atm) / (p.rho * p.g)
+        y.depth = (x.pressure[0] - p.p_atm) / (p.rho * p.g)
 
 
 @register
@@ -163,9 +158,9 @@ class OverheadCamera(Sampled):
     summary = "Overhead camera: planar X, Y at the frame rate inside the tank (noisy, held)"
     uses_rng = True
     inputs = (Port("xy", 2, "m", "true inertial X, Y"),)
-    outputs = (
-        Port("xy", 2, "m", "measured X, Y"),
-        Port("visible", 1, "1", "1 if the last frame saw the fish, else 0"),
+    outputs = (  # the held readings
+        Port("xy", 2, "m", "measured X, Y", state="xy"),
+        Port("visible", 1, "1", "1 if the last frame saw the fish, else 0", state="visible"),
     )
     discrete_states = (
         State("xy", 2, "m", "held X, Y reading"),
@@ -189,12 +184,6 @@ class OverheadCamera(Sampled):
             reading = _reading(u.xy[i], p.bias[i], p.std, p.quantum, rng.normal(i))
             xn.xy[i] = where(seen, reading, x.xy[i])
         xn.visible[0] = where(seen, 1.0, 0.0)
-
-    @staticmethod
-    def output(t, x, u, p, y):
-        y.xy[0] = x.xy[0]
-        y.xy[1] = x.xy[1]
-        y.visible[0] = x.visible[0]
 
 
 # ------------------------------------------------------------------------------- Kalman filter
@@ -268,4 +257,4 @@ class TrackKalman(Sampled):
         y.v[0] = x.s[1]
         y.xy[1] = x.s[2]
         y.v[1] = x.s[3]
-        y.course[0] = np.arctan2(x.s[3], x.s[1])
+        y.course = np.arctan2(x.s[3], x.s[1])

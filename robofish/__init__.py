@@ -3,7 +3,7 @@
 The public API (stable; imported lazily, so ``import robofish`` stays cheap):
 
 * blocks of your own: :class:`Block`, :class:`Port`, :class:`State`, :class:`Param`, :func:`register`,
-  :data:`ALL`, and for kernels :func:`where`, :func:`clip`, :func:`kernel_helper`
+  :data:`ALL`, and for kernels :func:`where`, :func:`clip`, :func:`const`, :func:`kernel_helper`
   (``docs/blocks.md``);
 * models: :func:`load` -> :class:`Model` with ``simulate`` -> :class:`Run` (``docs/api.md``);
 * errors: :class:`RobofishError` and its subclasses;
@@ -14,7 +14,7 @@ __version__ = "0.1.0"
 
 #: public name -> module that defines it (relative: a copy of the package under another name finds its own)
 _EXPORTS = {
-    **dict.fromkeys(("Block", "Port", "State", "Param", "register", "registry", "where", "clip",
+    **dict.fromkeys(("Block", "Port", "State", "Param", "register", "registry", "where", "clip", "const",
                      "kernel_helper", "ALL"), ".framework"),
     **dict.fromkeys(("load", "Model", "Run"), ".api"),
     **dict.fromkeys(("RobofishError", "AssemblyError", "CommandError", "SimulationError"), ".errors"),

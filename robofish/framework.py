@@ -61,9 +61,24 @@ def clip(x, lo, hi):
     return np.minimum(np.maximum(x, lo), hi)
 
 
+def const(value, like):
+    """The constant ``value`` shaped like ``like``: one per member on the numpy path, a float under
+    numba and the tracer.  It never depends on what ``like`` holds: a NaN in ``like`` still gives
+    ``value``, on every backend (``0.0 * x`` is arithmetic instead: NaN stays NaN on numpy and
+    numba, while the C tracer folds it to 0)."""
+    if isinstance(like, np.ndarray) and like.ndim:
+        return np.full(like.shape, float(value))
+    return float(value)
+
+
+where.kernel_helper = clip.kernel_helper = const.kernel_helper = True  # numba overloads them (numba_module)
+
+
 def kernel_helper(fn):
     """Mark ``fn`` as callable from kernels: numba compiles it with them (numba's register_jitable,
-    applied when numba is first imported)."""
+    applied when numba is first imported).  Every Python function a kernel (``output``,
+    ``derivative`` or ``update``) refers to must be one: loading checks it (robofish.kernel_rules)."""
+    fn.kernel_helper = True
     if numba is not None:
         from numba.extending import register_jitable
         register_jitable(fn)
@@ -96,6 +111,12 @@ def numba_module():
                 return lambda x, lo, hi: min(max(x, lo), hi)
             return lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi)
 
+        @overload(const)
+        def _const_nb(value, like):
+            if isinstance(like, nbtypes.Array):
+                return lambda value, like: np.full(like.shape, float(value))
+            return lambda value, like: float(value)
+
         for fn in _HELPERS:
             register_jitable(fn)
         _HELPERS.clear()
@@ -113,9 +134,13 @@ class Port:
     unit: str = "1"
     description: str = ""
     vector: bool = False  # size-1 inputs reach kernels as scalars unless declared a vector
+    #: an output that is a state of the block (Drake's state output port): the framework copies the
+    #: state ``state`` (same size) to it before the output kernel runs; it feeds through no input
+    state: str | None = None
 
     @property
     def scalar(self) -> bool:
+        """Size 1 and not declared a vector: read as a scalar (inputs), written as one (outputs)."""
         return self.size == 1 and not self.vector
 
 
@@ -218,6 +243,18 @@ class Block:
     #: simulator calls the three hooks below from reset, get_state and set_state
     external: bool = False
 
+    def __init_subclass__(cls, **kwargs):
+        """An ``output`` kernel that writes size-1 outputs as scalars (``y.alpha = v``) is lowered
+        once, here, so that the class's own ``output`` is what every backend runs (called directly
+        too); which ports those are is checked per instance (:meth:`kernel`)."""
+        super().__init_subclass__(**kwargs)
+        written = cls.__dict__.get("output")
+        fn = getattr(written, "__func__", written)
+        if callable(fn) and hasattr(fn, "__code__"):
+            lowered, _ = lowered_output(fn, (), cls.__qualname__)
+            if lowered is not fn:
+                cls.output = staticmethod(lowered)
+
     def __init__(self, **structure):
         if structure:
             raise TypeError(f"{type(self).__name__} takes no structural arguments, got {sorted(structure)}")
@@ -246,6 +283,43 @@ class Block:
             self._xn_type = _ntuple(f"{type(self).__name__}_xn", [s.name for s in self.discrete_states])
         return self._xn_type
 
+    # ------------------------------------------------------------- kernels as the backends run them
+    def state_outputs(self) -> tuple[tuple[str, str], ...]:
+        """(output port, state) of every state output port; a KernelError for a port naming a state
+        the block lacks or of another size."""
+        states = {s.name: s for s in tuple(self.states) + tuple(self.discrete_states)}
+        pairs = []
+        for q in self.outputs:
+            if q.state is not None:
+                s = states.get(q.state)
+                if s is None or s.size != q.size:
+                    raise KernelError(f"{type(self).__name__}: output {q.name} declares state={q.state!r}, but the block "
+                                      + (f"has no state {q.state!r}" if s is None else
+                                         f"state {q.state} has {s.size} elements, the port {q.size}"))
+                pairs.append((q.name, q.state))
+        return tuple(pairs)
+
+    def kernel(self, kind: str):
+        """The ``output``, ``derivative`` or ``update`` kernel as every backend runs it, None when the
+        block has none.  ``output`` is the one written, lowered (:func:`lowered_output`): size-1
+        outputs stored as scalars (``y.alpha = v``) and the state output ports copied first."""
+        if kind == "update":
+            return self.update if type(self).update is not Block.update else None
+        written = getattr(type(self), kind)
+        copies = self.state_outputs() if kind == "output" else ()
+        if written is getattr(Block, kind) and not copies:
+            return None
+        if kind != "output":
+            return written
+        fn, stored = lowered_output(written, copies, type(self).__qualname__)
+        for name, where_ in stored.items():
+            port = self.port("output", name)
+            if port is None or not port.scalar:
+                raise KernelError(f"{where_}: y.{name} = ... stores a scalar, but " + (
+                    f"{type(self).__name__} has no output {name}" if port is None else
+                    f"output {name} has {port.size} elements: write y.{name}[i] = ..."))
+        return fn
+
     # ------------------------------------------------ state outside the state vector (external)
     def external_reset(self, name: str, batch: int):
         """Forget the external state; ``batch`` members follow (``name``: the block's, for messages)."""
@@ -258,6 +332,9 @@ class Block:
 
     # --------------------------------------------------------------------------- introspection
     def feeds_through(self, output: str, input_: str) -> bool:
+        port = self.port("output", output)
+        if port is not None and port.state is not None:
+            return False
         if self.feedthrough is ALL:
             return True
         return input_ in self.feedthrough.get(output, ())
@@ -305,6 +382,77 @@ class Block:
     def __repr__(self):
         s = ", ".join(f"{k}={v!r}" for k, v in self.structure.items())
         return f"{type(self).__name__}({s})"
+
+
+# ------------------------------------------------------------------------- lowering output kernels
+class KernelError(ValueError):
+    """A kernel or a port declaration the framework cannot turn into what the backends run."""
+
+
+_LOWERED: dict[tuple, tuple] = {}
+
+
+def lowered_output(fn: Callable, copies: tuple = (), owner: str = ""):
+    """(the output kernel ``fn`` as the backends run it, {name: "file:line"} of its scalar stores).
+
+    Each store ``y.NAME = v`` becomes ``y.NAME[0] = v`` (a size-1 output written as a scalar, like a
+    size-1 input is read) and the state output ports ``copies`` ((port, state) pairs) are copied from
+    the state first: the same source for numpy, numba and the tracer.  ``fn`` itself when there is
+    nothing to lower (or its source cannot be read)."""
+    if not copies and hasattr(fn, "scalar_stores"):  # lowered already (at class creation)
+        return fn, fn.scalar_stores
+    key = (fn, copies)
+    if key not in _LOWERED:
+        _LOWERED[key] = _lower(fn, copies, owner)
+    return _LOWERED[key]
+
+
+def _lower(fn, copies, owner):
+    import ast
+    import inspect
+    import textwrap
+
+    try:
+        lines, first = inspect.getsourcelines(fn)
+        filename = inspect.getsourcefile(fn) or fn.__code__.co_filename
+    except (OSError, TypeError):
+        return fn, {}
+    tree = ast.parse(textwrap.dedent("".join(lines)))
+    ast.increment_lineno(tree, first - 1)
+    fdef = tree.body[0]
+    xname, yname = [a.arg for a in fdef.args.args][1:5:3]
+    stored: dict[str, str] = {}
+
+    class ScalarStores(ast.NodeTransformer):
+        def visit_Attribute(self, node):
+            if isinstance(node.ctx, ast.Store) and isinstance(node.value, ast.Name) and node.value.id == yname:
+                stored.setdefault(node.attr, f"{filename}:{node.lineno}")
+                port = ast.Attribute(value=ast.Name(id=yname, ctx=ast.Load()), attr=node.attr, ctx=ast.Load())
+                return ast.copy_location(ast.Subscript(value=port, slice=ast.Constant(0), ctx=ast.Store()), node)
+            return self.generic_visit(node)
+
+    ScalarStores().visit(fdef)
+    if not stored and not copies:
+        return fn, {}
+    if fn.__code__.co_freevars:
+        raise KernelError(f"{filename}:{first}: an output kernel that uses variables of an enclosing function "
+                          "cannot be lowered (define it at class or module level)")
+    copy = "".join(f"for _i in range({xname}.{s}.shape[0]):\n    {yname}.{q}[_i] = {xname}.{s}[_i]\n"
+                   for q, s in copies)
+    prologue = ast.parse(copy).body
+    for stmt in prologue:
+        for n in ast.walk(stmt):
+            ast.copy_location(n, fdef)
+    fdef.body = prologue + fdef.body
+    fdef.decorator_list = []
+    ast.fix_missing_locations(tree)
+    namespace: dict = {}
+    exec(compile(tree, filename, "exec", dont_inherit=True), fn.__globals__, namespace)
+    lowered = namespace[fdef.name]
+    # its own name: numba's cache tells functions apart by file, name and line
+    lowered.__qualname__ = f"{owner or fn.__qualname__}.output" + "".join(f"_{q}" for q, _ in copies)
+    lowered.scalar_stores = stored
+    return lowered, stored
 
 
 _NT_CACHE: dict[tuple, type] = {}

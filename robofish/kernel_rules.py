@@ -5,11 +5,22 @@ A construct outside the rules (a Python ``if`` on a value, an unsupported numpy 
 under numba and in a one-member numpy run, and fails only on a numpy batch or in C.  The C backend's
 tracer (:func:`robofish.codegen.trace.trace_layout`) names the block, the kernel and the line, so
 loading runs it once: the good message comes first, for every backend.
+
+One rule is read from the source instead: every plain Python function a kernel (``output``,
+``derivative``, ``update``) refers to, directly or through another helper, is a ``@kernel_helper``
+(numba compiles only those; the numpy path and the tracer would run any function and hide it).
 """
 from __future__ import annotations
 
+import ast
+import inspect
+import textwrap
+import types
+
 #: blocks (class, sizes) whose kernels have passed: a layout made only of these needs no new trace
 _PASSED: set = set()
+#: block classes whose kernels refer to no undecorated helper
+_HELPERS_CHECKED: set = set()
 
 
 def _signature(block) -> tuple:
@@ -24,6 +35,7 @@ def check_kernel_rules(layout) -> None:
     a block that runs plain Python (an FMU block) are left to their backend: the tracer takes whole
     diagrams only."""
     blocks = list(layout.blocks.values())
+    check_helpers(layout)
     if any(getattr(b, "native", True) is False for b in blocks):
         return
     signatures = {_signature(b) for b in blocks}
@@ -42,3 +54,67 @@ def check_kernel_rules(layout) -> None:
         raise CodegenError(str(e).replace("cannot be translated to C: ",
                                           "breaks the kernel rules (every backend runs this kernel): ")) from None
     _PASSED.update(signatures)
+
+
+def check_helpers(layout) -> None:
+    """Every plain Python function the native blocks' kernels refer to is a ``@kernel_helper``; else a
+    :class:`robofish.codegen.CodegenError` naming the block, the kernel, the helper and the line."""
+    for bname, b in layout.blocks.items():
+        cls = type(b)
+        if cls in _HELPERS_CHECKED or getattr(b, "native", True) is False:
+            continue
+        from .framework import Block
+
+        for kind in ("output", "derivative", "update"):
+            fn = getattr(cls, kind)
+            if fn is getattr(Block, kind):
+                continue
+            bad = _undecorated(fn, cls if kind == "update" else None, set())
+            if bad:
+                from .codegen import CodegenError
+
+                name, at, via = bad
+                raise CodegenError(f"block {bname} ({cls.__name__}), kernel {kind}: {at}: {name}() is not a "
+                                   f"@kernel_helper{via} (every function a kernel calls must be decorated "
+                                   "@kernel_helper: docs/blocks.md)")
+        _HELPERS_CHECKED.add(cls)
+
+
+def _undecorated(fn, cls, seen: set, via: str = ""):
+    """(name, "file:line", " (called from ...)") of the first undecorated function ``fn`` refers to
+    (``cls``: the block class, for an update method that calls ``self.<method>``), else None."""
+    if fn in seen:
+        return None
+    seen.add(fn)
+    try:
+        lines, first = inspect.getsourcelines(fn)
+        filename = inspect.getsourcefile(fn) or fn.__code__.co_filename
+    except (OSError, TypeError):
+        return None
+    fdef = ast.parse(textwrap.dedent("".join(lines))).body[0]
+    params = [a.arg for a in fdef.args.args]
+    local = set(params) | {n.id for n in ast.walk(fdef) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+    local |= {n.name for n in ast.walk(fdef) if isinstance(n, (ast.FunctionDef, ast.Lambda)) and n is not fdef
+              and hasattr(n, "name")}
+    me = params[0] if cls is not None and params else None
+    body = [n for stmt in fdef.body for n in ast.walk(stmt)]  # not the decorators
+    for node in body:
+        method, value = False, None
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load) and node.id not in local:
+            name, value = node.id, fn.__globals__.get(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == me:
+            name, value, method = f"self.{node.attr}", inspect.getattr_static(cls, node.attr, None), True
+            value = getattr(value, "__func__", value)  # a staticmethod's function
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id not in local:
+            owner = fn.__globals__.get(node.value.id)
+            if isinstance(owner, (types.ModuleType, type)):
+                name, value = f"{node.value.id}.{node.attr}", getattr(owner, node.attr, None)
+        if not isinstance(value, types.FunctionType) or (value.__module__ or "").split(".")[0] == "numpy":
+            continue
+        at = f"{filename}:{first + node.lineno - 1}"
+        if not (method or getattr(value, "kernel_helper", False)):
+            return name, at, via
+        found = _undecorated(value, cls if method else None, seen, via or f" (called from {name} at {at})")
+        if found:
+            return found
+    return None

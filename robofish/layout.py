@@ -10,7 +10,7 @@ import numpy as np
 from . import units
 from .diagram import Diagram, Ref
 from .errors import AlgebraicLoopError, AssemblyError
-from .framework import Block
+from .framework import Block, KernelError
 
 #: the kernels' namedtuple arguments, in call order: states, inputs, parameters, outputs, derivatives
 ARG_KINDS = ("x", "u", "p", "y", "dx")
@@ -279,9 +279,9 @@ class Layout:
         for bname in self.order:
             b = self.blocks[bname]
             x, u, p, y, dx = self._call_text(bname)
-            if b.outputs and type(b).output is not Block.output:
+            if b.outputs and self.kernel(bname, "output") is not None:
                 out.append(f"    {self.kernel_name(bname, 'output')}(t, {x}, {u}, {p}, {y})  # {bname}")
-            if b.states and type(b).derivative is not Block.derivative:
+            if b.states and self.kernel(bname, "derivative") is not None:
                 der.append(f"    {self.kernel_name(bname, 'derivative')}(t, {x}, {u}, {p}, {dx})  # {bname}")
         zero = [f"    for i in range({o}, {o + s.size}):\n        dx[i] = 0.0 * x[i]  # discrete: held"
                 for bname, b in self.blocks.items() for s in b.discrete_states
@@ -292,9 +292,21 @@ class Layout:
                 "def rhs(t, x, y, par, dx):\n    outputs(t, x, y, par)\n"
                 + ("\n".join(der + zero) or "    pass") + "\n")
 
+    def kernel(self, bname: str, kind: str):
+        """Block ``bname``'s ``output`` / ``derivative`` / ``update`` kernel as every backend runs it
+        (:meth:`Block.kernel`), None when it has none; what cannot be lowered is an AssemblyError
+        naming the block and the kernel."""
+        try:
+            return self.blocks[bname].kernel(kind)
+        except KernelError as e:
+            raise AssemblyError(f"block {bname} ({type(self.blocks[bname]).__name__}), kernel {kind}: {e}") from None
+
     def kernel_name(self, bname: str, kind: str) -> str:
-        """The glue's name of a block type's ``output`` / ``derivative`` kernel."""
-        return f"_{kind}_{type(self.blocks[bname]).__name__}"
+        """The glue's name of a block type's ``output`` / ``derivative`` kernel (with the state output
+        ports it copies: they may differ between two structures of one type)."""
+        b = self.blocks[bname]
+        copies = b.state_outputs() if kind == "output" else ()
+        return f"_{kind}_{type(b).__name__}" + "".join(f"__{q}" if q == s_ else f"__{q}_{s_}" for q, s_ in copies)
 
     def glue_namespace(self, wrap=lambda fn: fn) -> dict:
         """What the glue source refers to: the namedtuple types and the kernels (each ``wrap(fn)``)."""
@@ -303,7 +315,9 @@ class Layout:
             for kind_, t in zip(ARG_KINDS, b.tuple_types()):
                 ns[self._tname(bname, kind_)] = t
             for kind in ("output", "derivative"):
-                ns[self.kernel_name(bname, kind)] = wrap(getattr(type(b), kind))
+                fn = self.kernel(bname, kind)
+                if fn is not None:
+                    ns[self.kernel_name(bname, kind)] = wrap(fn)
         return ns
 
     def glue(self, compiled: bool = False):
