@@ -21,7 +21,7 @@ import yaml
 
 from ..errors import RobofishError
 from .interface import element_names
-from ..graph import Ref
+from ..diagram import Ref
 
 
 def _plain(v):

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..errors import RobofishError
 from .interface import element_names
-from ..graph import Ref
+from ..diagram import Ref
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",

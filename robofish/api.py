@@ -8,7 +8,7 @@
     runs.to_xarray()                                                 # member x time, one variable a channel
 
 One run goes through :class:`robofish.simulator.Simulator`, members through
-:func:`robofish.sims.runner.run_batch` (chunks, threads, optionally dask); the pose keys of ``init``
+:func:`robofish.batch.run_batch` (chunks, threads, optionally dask); the pose keys of ``init``
 through :mod:`robofish.pose`, schedules through :mod:`robofish.commands`.  pandas and xarray are
 optional (``pip install 'robofish[api]'``).
 """
@@ -128,7 +128,7 @@ class Model:
         if members is None:
             return self._single(duration, cmd, init or {}, sched, dt, record_dt, channels, integrator, backend,
                                 seed, progress)
-        from .sims.runner import run_batch
+        from .batch import run_batch
 
         if not isinstance(members, (list, tuple)) or not members:
             raise RobofishError("members= takes a non-empty list of dicts")

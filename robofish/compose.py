@@ -330,7 +330,7 @@ def _ports(block, ref, kind: str, where: str, text: str):
 def _fed_by(d, ref):
     """An input port used as a source (``imu.F: body.F``) stands for the signal that feeds it:
     that Ref (with the selections composed), or None while it is not wired yet."""
-    from .graph import Ref
+    from .diagram import Ref
 
     for c in d.connections:
         if (c.dest.block, c.dest.port) == (ref.block, ref.port):
@@ -346,7 +346,7 @@ def _fed_by(d, ref):
 def _side(d, text: str, kind: str, where: str, groups: dict):
     """What one side of a connection stands for: (connector name or None, {port name: Ref}).
     A component's connector (``fish1.motion``, in ``groups``) maps its members' port names to them."""
-    from .graph import Ref
+    from .diagram import Ref
 
     ref = Ref.parse(text, where)
     key = f"{ref.block}.{ref.port}"
@@ -359,7 +359,7 @@ def _side(d, text: str, kind: str, where: str, groups: dict):
 def _group_ports(d, key: str, kind: str, groups: dict, ref=None, text=None, where=None) -> dict:
     """{port name: Ref} of the members of component connector ``key`` used as ``kind``s (``ref``:
     how a connection wrote it, with an element selection for each of its ports)."""
-    from .graph import Ref
+    from .diagram import Ref
 
     members, declared = groups[key]
     where = declared if where is None else where
@@ -389,7 +389,7 @@ def _group_ports(d, key: str, kind: str, groups: dict, ref=None, text=None, wher
 def check_connectors(d, groups: dict) -> None:
     """Every declared component connector names ports (or connectors) of its blocks, all inputs
     or all outputs, no port name twice."""
-    from .graph import Ref
+    from .diagram import Ref
 
     for key, (members, where) in groups.items():
         kinds = {"input", "output"}
@@ -415,7 +415,7 @@ def connect(d, dest: str, src, where: str, cut=(), groups=None) -> bool:
     source reads what feeds it; False when that is not wired yet (call again later).  ``cut``: the
     ``block.port`` names a variant disconnected (``hull.V: null``) out of a connector's connection.
     ``groups``: the components' connectors, ``{"fish1.motion": ([member refs], where)}``."""
-    from .graph import Ref
+    from .diagram import Ref
     from . import units
 
     groups = groups or {}

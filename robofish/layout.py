@@ -3,7 +3,6 @@ the system inputs' columns, the evaluation order (a topological sort of the feed
 that calls the block kernels in that order.  The backends (:mod:`robofish.backends`) run it."""
 from __future__ import annotations
 
-import inspect
 
 import numpy as np
 
@@ -320,11 +319,9 @@ class Layout:
                     ns[self.kernel_name(bname, kind)] = wrap(fn)
         return ns
 
-    def glue(self, compiled: bool = False):
+    def glue(self):
         """(outputs, rhs): the glue as Python over batched, transposed arrays (the numpy path; the
         numba backend compiles the same source, robofish.backends.numba_glue)."""
-        if compiled:
-            raise TypeError("Layout.glue(compiled=True) moved to robofish.backends (backend 'numba')")
         if self._numpy_glue is None:
             ns = self.glue_namespace()
             exec(compile(self.source, f"<glue {self.diagram.name}>", "exec"), ns)
@@ -408,10 +405,6 @@ def describe(layout: Layout) -> str:
               "  " + " -> ".join(layout.order)]
     lines += ["", f"sizes: {layout.x_size} states, {layout.y_size} signals, {layout.par_size} parameters"]
     return "\n".join(lines)
-
-
-def kernel_source(block: Block) -> str:
-    return inspect.getsource(type(block))
 
 
 def _as_written(v) -> float:

@@ -175,7 +175,7 @@ def grid_members(n: int) -> list[dict]:
 
 def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, backend: str | None = "auto") -> dict:
     """``backend=None``: run_batch's default."""
-    from .runner import run_batch
+    from ..batch import run_batch
 
     members = grid_members(n)
     out = None
@@ -203,7 +203,7 @@ def default_backends(layout=None) -> dict:
 
     from ..backends import resolve
     from ..simulator import Simulator
-    from .runner import run_batch
+    from ..batch import run_batch
 
     asked = inspect.signature(Simulator).parameters["backend"].default
     batch_asked = inspect.signature(run_batch).parameters["backend"].default
@@ -234,7 +234,7 @@ def parallel_efficiency(n: int, duration: float) -> dict:
         import numba
     except ImportError:  # pragma: no cover
         return {}
-    from .runner import run_batch
+    from ..batch import run_batch
 
     members = grid_members(n)
     threads = numba.get_num_threads()

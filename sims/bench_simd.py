@@ -28,7 +28,7 @@ def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 def agreement_numpy(layout, members, duration: float) -> dict:
     """The same members through the numpy path and the vector C (the numpy path is slow: short)."""
-    from .runner import run_batch
+    from ..batch import run_batch
 
     slow = run_batch("robofish", members, duration, record_dt=0.01, backend="numpy", progress=False)
     fast = run_batch("robofish", members, duration, record_dt=0.01, backend="simd", progress=False)

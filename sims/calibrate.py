@@ -120,7 +120,7 @@ def _steady(res, name, window):
 
 def checks(sets: dict, progress=False) -> dict:
     """The paper's stated values and trends that are not fitted, for each parameter set."""
-    from .runner import run_batch
+    from ..batch import run_batch
 
     offsets = [10.0, 30.0, 50.0, 70.0, 90.0]
     cases = [("ascend", ASCEND, DURATION)]
@@ -216,7 +216,7 @@ def plot_stages(summary: dict, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from ..io import atomic_path
-    from .runner import run_batch
+    from ..batch import run_batch
 
     sets = [("printed (Table III)", {})] + [
         (f"{r['stage']}{' (shipped)' if r['stage'] == summary['shipped_stage'] else ''}", overrides_of(r))

@@ -69,7 +69,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..commands import parse_assignments
-    from .runner import cached_layout
+    from ..batch import cached_layout
     from ..io import all_or_nothing, atomic_path
     from ..validate import UsageError, finite_values, run_times
 

@@ -16,7 +16,7 @@ class Problem:
     def __init__(self, assembly, runs, params, *, overrides=(), dt=1e-3, record_dt=0.02, sigma=None,
                  chunk_size=None, scheduler=None, underdetermined_ok=False):
         from ..commands import check_commands
-        from .runner import cached_layout
+        from ..batch import cached_layout
 
         if not runs:
             raise IdentifyError("no data: give --run CSV COMMANDS... or --manifest FILE")
@@ -80,7 +80,7 @@ class Problem:
         return out
 
     def simulate(self, run: Run, thetas, progress=False):
-        from .runner import run_batch
+        from ..batch import run_batch
 
         members = [{**run.commands, **m} for m in self.members(thetas)]
         duration = math.ceil(run.duration / self.record_dt - 1e-9) * self.record_dt

@@ -193,7 +193,7 @@ def run_scenario(sc: Scenario, assembly="robofish", overrides=(), label=None, pr
     """Run one scenario.  A diverging run raises SimulationError, or with ``strict=False`` comes back
     with NaN metrics, every claim not reproduced and ``failure`` saying where it diverged."""
     from ..assembly import load_layout
-    from .runner import run_batch
+    from ..batch import run_batch
 
     layout = load_layout(assembly, list(overrides))
     name = layout.diagram.name  # titles and the JSON say the assembly's name, not its file's

@@ -166,7 +166,7 @@ class PartResult:
 def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.0, record_dt=0.05,
               progress=True, scheduler=None, backend="auto") -> list[PartResult]:
     """Every member of every part in ONE batch; metrics per member."""
-    from .runner import run_batch
+    from ..batch import run_batch
 
     members, spans = [], []
     for p in parts:
@@ -203,7 +203,7 @@ def run_parts(parts: list[Part], assembly="robofish", overrides=(), duration=40.
 
 def axis_units(assembly, overrides, keys) -> dict:
     """Each axis key's unit from the assembly: a command's input unit, a parameter's declared unit."""
-    from .runner import cached_layout
+    from ..batch import cached_layout
 
     layout = cached_layout(assembly, tuple(overrides))
     out = {}
@@ -518,7 +518,7 @@ def run(args) -> int:
     from ..validate import run_times
     run_times(duration, 1e-3, 0.05)
     # check keys and values on one member before anything runs (a clear error, nothing written)
-    from .runner import run_batch  # noqa: F401  (import errors surface here)
+    from ..batch import run_batch  # noqa: F401  (import errors surface here)
     n = sum(len(p.members()) for p in parts)
     with staging(args.out, "sweep.csv") as tmp:
         t0 = time.perf_counter()

@@ -46,7 +46,7 @@ def test_the_compiler_probe_follows_path_and_cc(monkeypatch, tmp_path):
 _SCRIPT = """
 import sys
 from robofish.cli import main
-from robofish.sims.runner import run_batch
+from robofish.batch import run_batch
 code = main(["simulate", "robofish", "--duration", "0.05", "--cmd", "f=1", "P3=15", "--out", sys.argv[1]])
 res = run_batch("robofish", [{"f": 1.0}, {"f": 2.0}], 0.05, record_dt=0.01, progress=False)
 print("exit", code, "members", res.data.shape[1], "numba" in sys.modules)

@@ -2,7 +2,7 @@
 import numpy as np
 
 from robofish.sims import baseline
-from robofish.sims.runner import run_batch
+from robofish.batch import run_batch
 
 
 def test_spec_notes_hand_check():

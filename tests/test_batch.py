@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from robofish.simulator import Simulator
-from robofish.sims import runner
-from robofish.sims.runner import MemberError, run_batch
+from robofish import batch as runner
+from robofish.batch import MemberError, run_batch
 
 # members that exercise every fin, offsets, a parameter change and the strike-moment model
 MEMBERS = [

@@ -8,7 +8,7 @@ from robofish.codegen.c import model_sources
 from robofish.codegen.c_library import ModelLibrary
 from robofish.codegen.trace import evaluate, trace_layout
 from robofish.framework import Block, Param, Port, State, register
-from robofish.graph import Diagram
+from robofish.diagram import Diagram
 from robofish.simulator import Simulator
 
 SWIM = dict(f=1.2, P1=12.0, P2=8.0, P3=18.0, O1=10.0, O2=-5.0, O3=15.0)
@@ -32,7 +32,7 @@ def test_trace_evaluates_like_the_numpy_glue():
     y = np.zeros(L.y_size)
     for name, i in L.input_index.items():
         y[i] = rng.uniform(0.1, 0.5)
-    outputs, rhs = L.glue(compiled=False)
+    outputs, rhs = L.glue()
     Y = y[:, None].copy()
     dx = np.zeros((L.x_size, 1))
     rhs(0.3, x[:, None], Y, par[:, None], dx)

@@ -6,7 +6,7 @@ import pytest
 from robofish.assembly import load_layout
 from robofish.blocks.control import DepthHold, HeadingHold, Mux, WaypointGuidance
 from robofish.blocks.math import Constant
-from robofish.graph import Diagram, Ref, SystemInput, SystemOutput
+from robofish.diagram import Diagram, Ref, SystemInput, SystemOutput
 from robofish.simulator import Simulator
 
 DEG = np.pi / 180

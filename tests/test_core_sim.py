@@ -4,7 +4,7 @@ import pytest
 
 from robofish.errors import AssemblyError, CommandError, RobofishError, SimulationError
 from robofish.framework import Block, Param, Port, State
-from robofish.graph import Diagram, Ref, SystemInput, SystemOutput
+from robofish.diagram import Diagram, Ref, SystemInput, SystemOutput
 from robofish.simulator import SimState, Simulator
 
 CMD = dict(f=1.9, P1=25, P2=10, O1=30, O2=30, P3=15, O3=10)

@@ -6,7 +6,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from robofish.sims.runner import run_batch  # noqa: E402
+from robofish.batch import run_batch  # noqa: E402
 
 GRID = [{"f": f, "P3": p, "O3": o} for f in (0.8, 1.4) for p in (10.0, 25.0) for o in (0.0, 20.0)]
 GRID.insert(3, {"f": 1.0, "P3": 15.0, "hydro3.c_L1": 1e12})   # diverges: must keep its index

@@ -8,7 +8,7 @@ from robofish.assembly import load_layout
 from robofish.cli import main
 from robofish.io import write_csv
 from robofish.sims import identify as ident
-from robofish.sims.runner import run_batch
+from robofish.batch import run_batch
 
 TURN = {"f": 1.0, "P3": 20.0, "O3": 20.0}          # a tail-driven turn: yaw and yaw rate respond to the tail
 TRUE = {"hydro3.c_L1": 0.6, "hydro3.c_D2": 1.5}     # "unknown" coefficients (printed: 0.8, 2.5)

@@ -8,7 +8,7 @@ import yaml
 from robofish.assembly import load_layout
 
 from robofish.sims import calibrate
-from robofish.sims.runner import run_batch
+from robofish.batch import run_batch
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULT = json.loads((ROOT / "sims" / "calibration_result.json").read_text(encoding="utf-8"))

@@ -127,7 +127,7 @@ def test_every_backend_runs_the_shuffled_assembly_by_name(files, ref, backend, b
 
 def test_batches_keep_other_members_commands(files, ref):
     """A batch column for one input keeps every other input at its start value."""
-    from robofish.sims.runner import run_batch
+    from robofish.batch import run_batch
     path = files["robofish-dorsal"][1]
     res = run_batch(path, [{"P4": 20.0}, {"O1": 3.0}], DURATION, record_dt=H, backend="numpy", progress=False)
     r = ref["robofish-dorsal"]

@@ -19,7 +19,7 @@ SWIM = {"f": 1.0, "P3": 15.0}
 def glue_f(layout, t, x, u):
     """[ẋ of the continuous states; the output channels] from the numpy glue the simulator runs,
     for a batch of points (columns of x and u; u in the declared units, diagram order)."""
-    outputs, rhs = layout.glue(compiled=False)
+    outputs, rhs = layout.glue()
     n = x.shape[1]
     y = np.zeros((layout.y_size, n))
     for k, name in enumerate(layout.diagram.inputs):

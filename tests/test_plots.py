@@ -233,7 +233,7 @@ def test_a_tall_genuine_peak_is_drawn_not_clipped():
 
 
 def test_scenario_title_names_the_assembly_not_its_file(tmp_path, monkeypatch):
-    import robofish.sims.runner as runner
+    import robofish.batch as runner
     from robofish.sims.scenarios import load_scenario, run_scenario, scenario_figure
 
     batch = runner.run_batch  # on numpy: a new diagram's numba compile is not what this test is about

@@ -9,7 +9,7 @@ from robofish.blocks.math import Constant
 from robofish.blocks.sensors import IMU, OverheadCamera, PressureSensor, TrackKalman, euler_from_q
 from robofish.errors import AssemblyError
 from robofish.framework import Block, Param, Port, State
-from robofish.graph import Diagram, Ref, SystemOutput
+from robofish.diagram import Diagram, Ref, SystemOutput
 from robofish.pose import euler_to_quaternion
 from robofish.simulator import SimState, Simulator
 

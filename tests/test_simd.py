@@ -8,7 +8,7 @@ import pytest
 
 from robofish.errors import RobofishError
 from robofish.simulator import Simulator
-from robofish.sims.runner import run_batch
+from robofish.batch import run_batch
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="the simd backend needs gcc")
 
@@ -75,7 +75,7 @@ def test_a_diverging_lane_is_reported_and_spares_its_chunk(layout):
 
 
 def test_recording_streams_into_a_memmap_piece_by_piece(tmp_path, monkeypatch):
-    from robofish.sims import runner
+    from robofish import batch as runner
 
     whole = run_batch("robofish", MEMBERS, 1.0, record_dt=0.01, backend="simd", progress=False)
     monkeypatch.setattr(runner, "PIECE_BYTES", 8 * 19 * 3 * 7)        # 7 rows per piece: 15 pieces

@@ -9,7 +9,7 @@ from robofish.codegen.c_library import batch_library
 from robofish.codegen.step import rk4_step
 from robofish.codegen.trace import Expr, evaluate, trace_layout
 from robofish.framework import Block, Port, State, clip, register, where
-from robofish.graph import Diagram
+from robofish.diagram import Diagram
 from robofish.integrators import advance_numpy
 
 needs_avx2 = pytest.mark.skipif(vector_flags() is None, reason="the packed build needs AVX2 + FMA")
@@ -36,7 +36,7 @@ def test_the_traced_rk4_step_is_the_integrators_step():
     leaves = {"x": x, "par": par, "y": y}
     got = evaluate(dict(enumerate(g.new_state)),
                    lambda kind, i: t if kind == "t" else h if kind == "h" else leaves[kind][i])
-    outputs, rhs = L.glue(compiled=False)
+    outputs, rhs = L.glue()
     X, Y, PAR = x[None].copy(), y[None].copy(), par[None].copy()
     failed, fail_time = np.zeros(1, bool), np.zeros(1)
     advance_numpy(outputs, rhs, t, h, 1, X, Y, PAR, L.unit_norm, failed, fail_time)
@@ -122,7 +122,7 @@ def test_packed_arithmetic_gives_the_numpy_bits_on_special_values():
     Y = np.zeros((N, L.y_size))
     PAR = np.tile(L.default_params(), (N, 1)) if L.par_size else np.zeros((N, 0))
     batch_library(L).all_outputs(0.0, X, Y, PAR)
-    outputs, _ = L.glue(compiled=False)
+    outputs, _ = L.glue()
     want = np.zeros((L.y_size, N))
     with np.errstate(all="ignore"):
         outputs(0.0, X.T.copy(), want, PAR.T.copy())

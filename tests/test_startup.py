@@ -39,7 +39,7 @@ def test_the_cli_and_a_simulate_run_import_none_of_the_heavy_libraries(tmp_path)
 def test_a_batch_on_the_c_backends_imports_none_of_the_heavy_libraries():
     if not (shutil.which("cc") or shutil.which("gcc")):
         pytest.skip("the C backends need a C compiler")
-    code = ("from robofish.sims.runner import run_batch\n"
+    code = ("from robofish.batch import run_batch\n"
             "for b in ('simd', 'c'):\n"
             "    r = run_batch('robofish', [{'f': 1.0, 'P3': 15.0}, {'f': 1.5}], 0.05, backend=b, progress=False)\n"
             "    assert r.data.shape[1] == 2\n")

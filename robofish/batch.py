@@ -1,6 +1,6 @@
 """Batched runs of one assembly over many members, in-process or on a dask.distributed cluster.
 
-    from robofish.sims.runner import run_batch
+    from robofish.batch import run_batch
     res = run_batch("robofish", [{"f": 1.0, "P3": p} for p in (10, 20, 30)], 10.0)
     res["X"][-1]                                   # final X of each member, in member order
 
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..backends import resolve as resolve_backend
-from ..errors import CommandError, RobofishError
-from ..simulator import Failure, Result, Simulator
+from .backends import resolve as resolve_backend
+from .errors import CommandError, RobofishError
+from .simulator import Failure, Result, Simulator
 
 MAX_CHUNK = 1024              # members per chunk: enough to fill the cores, small enough to move around
 PIECE_BYTES = 32 * 2 ** 20    # a chunk records at most this much before handing the rows on
@@ -61,7 +61,7 @@ class _Job:
 
 def cached_layout(assembly, overrides=()):
     """The layout of ``assembly`` with ``overrides``, loaded once per process (the one every batch uses)."""
-    from ..assembly import load_layout
+    from .assembly import load_layout
 
     key = (str(assembly), tuple(overrides))
     if key not in _LAYOUTS:
