@@ -27,8 +27,8 @@ from pathlib import Path
 
 from robofish.sims.identify_data import (ANGLES, SIGMA, Run, check_schedule, load_csv_run,  # noqa: F401
                                          load_manifest, parse_run_args)
-from robofish.sims.identify_methods import (check_grid_size, grid_search, identify,  # noqa: F401
-                                            least_squares_fit, uncertainty)
+from robofish.sims.identify_methods import (check_grid_size, default_method, grid_search,  # noqa: F401
+                                            identify, least_squares_fit, uncertainty)
 from robofish.sims.identify_params import (GROUPS, PAPER_STEP, TABLE_II, FitParam,  # noqa: F401
                                            IdentifyError, parse_params, parse_ranges, parse_steps)
 from robofish.sims.identify_problem import Problem  # noqa: F401
@@ -48,12 +48,15 @@ def add_arguments(p):
     p.add_argument("--bounds", nargs="+", default=[], metavar="NAME=LO:HI", help="override Table II bounds")
     p.add_argument("--channels", nargs="+", metavar="NAME", help="CSV columns to fit (default: all known)")
     p.add_argument("--sigma", nargs="+", default=[], metavar="NAME=S", help="channel accuracies (residual scale)")
-    p.add_argument("--method", choices=("grid", "lsq", "both"), default="lsq",
-                   help="grid (the paper's exhaustive search), lsq (bounded least squares) or both")
+    p.add_argument("--method", choices=("gradient", "lsq", "grid", "both"), default="auto",
+                   help="gradient (least squares with exact forward sensitivities in C; the default where "
+                   "they can be generated), lsq (least squares, finite-difference Jacobian), grid (the "
+                   "paper's exhaustive search) or both (grid, then lsq)")
     p.add_argument("--grid-step", nargs="+", default=[], metavar="STEP",
                    help="grid step for all parameters, or NAME=STEP (default: the paper's 0.1 / 0.05)")
     p.add_argument("--max-grid", type=V.integer(1, 10**7), default=20000, help="refuse grids larger than this (default 20000)")
-    p.add_argument("--starts", type=V.integer(1, 1000), default=3, help="least-squares starts (default 3)")
+    p.add_argument("--starts", type=V.integer(1, 1000), default=None,
+                   help="least-squares starts (default 3; 1 with --method gradient)")
     p.add_argument("--explore", type=V.integer(0, 100_000), default=0, metavar="K",
                    help="pick the random starts as the best of K random points (one batch)")
     p.add_argument("--seed", type=V.integer(0, 2**63 - 1), default=0, help="seed of the random starts")
@@ -98,7 +101,9 @@ def run(args) -> int:
         run_times(run_.duration, args.dt, args.record_dt, names=(f"run {run_.name}'s duration", "--dt", "--record-dt"))
     problem = Problem(args.assembly, runs, params, overrides=args.set, dt=args.dt, record_dt=args.record_dt,
                       sigma=sigma, scheduler=args.scheduler)
-    report = identify(problem, args.method, args.starts, args.seed, args.max_grid, progress=not args.quiet,
+    method = default_method(problem) if args.method == "auto" else args.method
+    starts = args.starts if args.starts is not None else 1 if method == "gradient" else 3
+    report = identify(problem, method, starts, args.seed, args.max_grid, progress=not args.quiet,
                       explore=args.explore)
     with all_or_nothing():  # the JSON and the plot replace the old ones together, or neither does
         if args.out:

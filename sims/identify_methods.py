@@ -87,35 +87,59 @@ def least_squares_fit(problem: Problem, starts=3, seed=0, x0=None, progress=True
     return {**best, "starts": fits}
 
 
-def uncertainty(problem: Problem, x) -> dict:
-    """cov = s² (JᵀJ)⁻¹ at ``x`` (J of the sigma-scaled residuals), with s² = Σr² / (m - p)."""
-    r = problem.residuals(x[None, :])[0]
-    J = _jacobian(problem, x, r)
-    m, p = J.shape
-    dof = max(m - p, 1)
-    # with no redundancy (m <= p) the residual says nothing about the noise: trust the given sigmas
-    s2 = float(r @ r / dof) if m > p else 1.0
-    JtJ = J.T @ J
-    cond = float(np.linalg.cond(JtJ)) if p else 0.0
-    cov = s2 * np.linalg.pinv(JtJ, rcond=1e-12)
-    std = np.sqrt(np.clip(np.diag(cov), 0, None))
-    d = np.where(std > 0, std, 1.0)
-    return {"residuals": r, "jacobian": J, "s2": s2, "dof": dof, "cov": cov, "std": std,
-            "corr": cov / np.outer(d, d), "cond": cond, "identifiable": bool(m >= p and cond < 1e12)}
+def uncertainty(problem: Problem, x, J=None, r=None) -> dict:
+    """cov = s² (JᵀJ)⁻¹ at ``x`` (J of the sigma-scaled residuals: the exact one when given, else
+    forward differences), with s² = Σr² / (m - p); and what the data do not determine
+    (:func:`robofish.sims.identify_stats.determination`)."""
+    if r is None:
+        r = problem.residuals(x[None, :])[0]
+    if J is None:
+        J = _jacobian(problem, x, r)
+    from robofish.sims.identify_stats import determination
+
+    return determination(J, r, x, problem.lo, problem.hi)
+
+
+METHODS = ("gradient", "lsq", "grid", "both")
+
+
+def default_method(problem: Problem) -> str:
+    """``gradient`` where the exact sensitivities can be generated (a C compiler, no sampled or
+    Python-only blocks), else ``lsq``."""
+    from robofish.sims.identify_gradient import gradient_available
+
+    return "gradient" if gradient_available(problem) is None else "lsq"
 
 
 def identify(problem: Problem, method="lsq", starts=3, seed=0, max_points=20000, progress=True,
              max_nfev=60, explore=0) -> dict:
-    """Run the chosen method(s); returns a JSON-ready report (see :func:`report_dict`)."""
-    if method not in ("grid", "lsq", "both"):
-        raise IdentifyError(f"unknown method '{method}' (grid, lsq or both)")
+    """Run the chosen method(s); returns a JSON-ready report (see :func:`report_dict`).
+    ``method``: gradient (exact Jacobian), lsq (finite differences), grid, both (grid then lsq),
+    or auto (:func:`default_method`)."""
+    import time
+
+    if method == "auto":
+        method = default_method(problem)
+    if method not in METHODS:
+        raise IdentifyError(f"unknown method '{method}' ({', '.join(METHODS)})")
+    t0 = time.perf_counter()
     grid = lsq = None
+    J = r = None
     if method in ("grid", "both"):
         grid = grid_search(problem, max_points, progress)
     if method in ("lsq", "both"):
         x0 = grid["x"] if grid is not None else None
         lsq = least_squares_fit(problem, starts if grid is None else 1, seed, x0, progress, max_nfev,
                                 explore if grid is None else 0)
+    if method == "gradient":
+        from robofish.sims.identify_gradient import gradient_fit
+
+        lsq = gradient_fit(problem, starts, seed, None, progress, max(max_nfev, 100), explore)
+        J, r = lsq["jacobian"], lsq["residuals"]
     best = lsq if lsq is not None else grid
-    unc = uncertainty(problem, np.asarray(best["x"], float))
-    return report_dict(problem, method, best, grid, lsq, unc)
+    unc = uncertainty(problem, np.asarray(best["x"], float), J, r)
+    out = report_dict(problem, method, best, grid, lsq, unc)
+    out["wall_s"] = time.perf_counter() - t0
+    if method == "gradient":
+        out["sensitivity_runs"] = lsq["evaluations"]
+    return out

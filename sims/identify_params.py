@@ -46,8 +46,16 @@ class FitParam:
         return self.slots[0][0].split(".", 1)[1]
 
 
+#: what no fit may return, whatever Table II allows: a fin's drag at zero angle of attack (c_D0)
+#: is never negative (Table II's [-1, 1] let the paper's search return c_D0 = -1)
+PHYSICAL = {"c_D0": (0.0, None)}
+#: the default search box: Table II, with c_D0, c_D1 >= 0 so that the drag c_D0 + c_D1 α + c_D2 α²
+#: (c_D2 >= 0 in Table II) is non-negative at every angle; widen c_D1 with --bounds if you must
+DEFAULT_BOUNDS = {**TABLE_II, "c_D0": (0.0, 1.0), "c_D1": (0.0, 1.0)}
+
+
 def _default_bounds(pname: str):
-    return TABLE_II.get(pname)
+    return DEFAULT_BOUNDS.get(pname)
 
 
 def parse_params(specs, layout, bounds=None, steps=None, default_step=None) -> list:
@@ -90,6 +98,9 @@ def parse_params(specs, layout, bounds=None, steps=None, default_step=None) -> l
         if lo >= hi:
             raise IdentifyError(f"bounds of '{name}': low {lo:g} must be below high {hi:g}")
         p_lo, p_hi = layout.param_decl(slots[0][0])[1].bounds
+        phys = PHYSICAL.get(pname, (None, None))
+        p_lo = phys[0] if p_lo is None else p_lo if phys[0] is None else max(p_lo, phys[0])
+        p_hi = phys[1] if p_hi is None else p_hi if phys[1] is None else min(p_hi, phys[1])
         if (p_lo is not None and lo < p_lo) or (p_hi is not None and hi > p_hi):
             raise IdentifyError(f"bounds of '{name}' [{lo:g}, {hi:g}] leave the parameter's physical range "
                                 f"[{p_lo if p_lo is not None else '-inf'}, {p_hi if p_hi is not None else 'inf'}]")

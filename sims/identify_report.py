@@ -16,9 +16,11 @@ def report_dict(problem, method, best, grid, lsq, unc) -> dict:
         params.append({
             "name": p.name, "slots": [f"{k}[{j}]" if j is not None else k for k, j in p.slots],
             "value": float(x[i]), "start": float(problem.default[i]),
-            # a std only where the data determine the parameters; else the pseudo-inverse's, marked so
-            "std": float(unc["std"][i]) if unc["identifiable"] else None,
-            "std_pseudo_inverse": None if unc["identifiable"] else float(unc["std"][i]),
+            # a std only where the data determine the parameter; else the pseudo-inverse's, marked so
+            "std": None if i in unc["free"] or not unc["identifiable"] and not unc["undetermined"]
+            else float(unc["std"][i]),
+            "std_pseudo_inverse": float(unc["std"][i]) if i in unc["free"] else None,
+            "unit": _unit(problem, p),
             "bounds": [p.lo, p.hi], "table_ii": list(tb) if tb else None,
             "at_bound": bool(np.isclose(x[i], p.lo, atol=1e-6 * (p.hi - p.lo))
                              or np.isclose(x[i], p.hi, atol=1e-6 * (p.hi - p.lo))),
@@ -30,6 +32,12 @@ def report_dict(problem, method, best, grid, lsq, unc) -> dict:
            "n_residuals": int(len(unc["residuals"])), "dof": unc["dof"], "s2": unc["s2"],
            "condition_JtJ": unc["cond"], "identifiable": unc["identifiable"],
            "correlation": np.round(unc["corr"], 4).tolist(), "runs": fit_runs,
+           "undetermined": [{"combination": {problem.params[k].name: round(float(c), 4)
+                                             for k, c in enumerate(u["combination"]) if abs(c) >= 1e-3},
+                             "parameters": [problem.params[k].name for k in u["involved"]],
+                             "std_relative_at_stated_accuracy": u["std_relative"]} for u in unc["undetermined"]],
+           "correlated": [{"parameters": [problem.params[a].name, problem.params[b].name], "correlation": c}
+                          for a, b, c in unc["correlated"]],
            "simulations": problem.evaluations}
     if grid is not None:
         out["grid"] = {"x": [float(v) for v in grid["x"]], "cost": grid["cost"], "points": len(grid["costs"]),
@@ -39,6 +47,11 @@ def report_dict(problem, method, best, grid, lsq, unc) -> dict:
                                 "starts": [{"start": [float(v) for v in f["start"]], "x": [float(v) for v in f["x"]],
                                             "cost": f["cost"], "nfev": f["nfev"]} for f in lsq["starts"]]}
     return out
+
+
+def _unit(problem: Problem, p) -> str:
+    key = p.slots[0][0]
+    return str(problem.layout.param_decl(key)[1].unit or "")
 
 
 def _run_summaries(problem: Problem, x) -> list:
@@ -133,17 +146,28 @@ def plot_fit(problem: Problem, report: dict, path) -> None:
 
 
 def format_report(report: dict) -> str:
-    lines = [f"{'parameter':32s} {'fit':>10s} {'± std':>9s} {'start':>8s}  bounds"]
+    lines = [f"{'parameter':32s} {'fit':>10s} {'± std':>9s} {'unit':>8s} {'start':>8s}  bounds"]
     for p in report["params"]:
         flag = "  (at bound)" if p["at_bound"] else ""
         if p["beyond_table_ii"]:
             flag += f"  ({p['beyond_table_ii']:.3g} beyond Table II)"
         std = f"{p['std']:9.2g}" if p["std"] is not None else f"{'n/a':>9s}"
-        lines.append(f"{p['name']:32s} {p['value']:10.4g} {std} {p['start']:8.3g}  "
+        unit = p.get("unit", "") if p.get("unit", "") not in ("", "1") else ""
+        lines.append(f"{p['name']:32s} {p['value']:10.4g} {std} {unit:>8s} {p['start']:8.3g}  "
                      f"[{p['bounds'][0]:g}, {p['bounds'][1]:g}]{flag}")
     lines.append(f"cost ½Σr² = {report['cost']:.4g} over {report['n_residuals']} residuals, "
                  f"s² = {report['s2']:.3g} (1 = fits to the stated accuracy), cond(JᵀJ) = "
                  f"{report['condition_JtJ']:.2g}{'' if report['identifiable'] else ' - NOT identifiable'}")
+    for u in report.get("undetermined", []):
+        combo = " ".join(f"{'+' if c >= 0 else '-'} {abs(c):.2f}·{n}" for n, c in u["combination"].items()
+                         if abs(c) >= 0.05).lstrip("+ ")
+        rel = u["std_relative_at_stated_accuracy"]
+        lines.append(f"  not determined by the data: {', '.join(u['parameters'])} (the relative change {combo} "
+                     f"is known to ± {'∞' if rel == float('inf') else f'{100 * rel:.3g} %'} at the stated "
+                     "accuracy): no ± for them; fix some with --set or add excitation")
+    for c in report.get("correlated", []):
+        lines.append(f"  strongly correlated: {c['parameters'][0]} ~ {c['parameters'][1]} "
+                     f"(corr {c['correlation']:+.4f})")
     for run in report["runs"]:
         for c, v in run["channels"].items():
             if "target" in v:
@@ -155,5 +179,7 @@ def format_report(report: dict) -> str:
     if "grid" in report:
         lines.append(f"grid: {report['grid']['points']} points, best cost {report['grid']['cost']:.4g} at "
                      + ", ".join(f"{v:.4g}" for v in report["grid"]["x"]))
-    lines.append(f"{report['simulations']} simulations")
+    lines.append(f"{report['simulations']} simulations" + (f", {report['sensitivity_runs']} runs with "
+                 "sensitivities" if report.get("sensitivity_runs") else "")
+                 + (f" ({report['method']}, {report['wall_s']:.3g} s)" if "wall_s" in report else ""))
     return "\n".join(lines)

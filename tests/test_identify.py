@@ -131,7 +131,10 @@ def test_bounds_low_above_high_is_one_clear_error(tmp_path, capsys, layout):
 def test_groups_follow_the_paper(layout):
     pect = ident.parse_params(ident.GROUPS["pectoral"], layout)
     assert [p.slots for p in pect][0] == [("hydro1.c_L1", None), ("hydro2.c_L1", None)]  # both pectorals tied
-    assert [(p.lo, p.hi) for p in pect] == [(-1, 1), (-3, 3), (-1, 1), (-1, 1), (0, 3)]   # Table II
+    # Table II, with the drag's c_D0, c_D1 >= 0 (issue 20: no negative drag comes out of a fit)
+    assert [(p.lo, p.hi) for p in pect] == [(-1, 1), (-3, 3), (0, 1), (0, 1), (0, 3)]
+    with pytest.raises(ident.IdentifyError, match="physical range"):
+        ident.parse_params(["hydro3.c_D0"], layout, bounds={"hydro3.c_D0": (-1, 1)})
     wide = ident.parse_params(ident.GROUPS["pectoral"], layout, bounds={"hydro2.c_D2": (0, 6)})
     assert (wide[4].lo, wide[4].hi) == (0, 6)   # a tied parameter's bounds under any of its slots
     yaw = ident.parse_params(ident.GROUPS["yaw"], layout)

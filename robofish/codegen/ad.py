@@ -124,9 +124,17 @@ def _sum(terms):
     return out
 
 
-def forward(roots: dict, tangent_of) -> dict:
+#: operations whose partial is infinite where the value is finite (√ at 0, asin at ±1, ...)
+_SINGULAR = {"sqrt", "asin", "acos", "pow", "hypot", "atan2"}
+
+
+def forward(roots: dict, tangent_of, guard: bool = False) -> dict:
     """The tangent of every root: ``tangent_of(leaf)`` gives each leaf's tangent (a node or 0.0).
-    Build inside :func:`robofish.codegen.trace.extending` of the roots' trace."""
+    Build inside :func:`robofish.codegen.trace.extending` of the roots' trace.
+
+    ``guard``: through an operation whose partial can be infinite (:data:`_SINGULAR`), a zero
+    incoming tangent stays zero instead of 0 · inf = NaN (√(v·v) of a fish at rest, whose
+    sensitivity is still zero)."""
     tan: dict = {}
 
     def d(a):
@@ -147,6 +155,8 @@ def forward(roots: dict, tangent_of) -> dict:
             if isinstance(p, _Select):
                 pair = selects.setdefault(p.cond.id, [p.cond, 0.0, 0.0])
                 pair[1 if p.taken else 2] = node("add", pair[1 if p.taken else 2], da)
+            elif guard and n.op in _SINGULAR:
+                terms.append(node("where", node("eq", da, 0.0), 0.0, _scale(da, p)))
             else:
                 terms.append(_scale(da, p))
         for cond, when_true, when_false in selects.values():

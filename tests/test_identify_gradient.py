@@ -1,0 +1,209 @@
+"""Gradient identification (issue 20, item 4): exact output sensitivities from the tangent system
+integrated in C, least squares on them, standard errors that cover the truth, and fits that name
+what the data do not determine."""
+import json
+
+import numpy as np
+import pytest
+
+from robofish.codegen.toolchain import c_compiler
+from robofish.sims import identify as ident
+from robofish.sims.identify_gradient import GradientProblem, gradient_available
+from robofish.sims.runner import cached_layout, run_batch
+
+pytestmark = pytest.mark.skipif(c_compiler() is None, reason="the sensitivities are compiled C")
+
+IMU = ["roll", "pitch", "yaw", "wx", "wy", "wz"]
+POSE = ["X", "Y", "Z", "Vx", "Vy", "Vz"]
+
+
+def _data(cmd, duration, channels, sets=(), schedule=None, dt=1e-3, record_dt=0.02):
+    res = run_batch("robofish", [dict(cmd)], duration, dt=dt, record_dt=record_dt, channels=channels,
+                    schedule=schedule, overrides=tuple(sets), progress=False)
+    return res.t, {c: res[c][:, 0].copy() for c in channels}
+
+
+def _problem(cmd, duration, names, bounds, start=(), channels=IMU + POSE, schedule=None, truth=()):
+    t, data = _data(cmd, duration, channels, truth, schedule)
+    run = ident.Run("synthetic", dict(cmd), float(t[-1]), t=t, data=data, schedule=list(schedule or []))
+    layout = cached_layout("robofish", tuple(start))
+    params = ident.parse_params(names, layout, bounds)
+    return ident.Problem("robofish", [run], params, overrides=list(start))
+
+
+# ------------------------------------------------------------------ sensitivities vs the simulator
+def test_sensitivities_match_central_differences_of_the_simulator():
+    """dY/dθ of every probed channel against (Y(θ + h) - Y(θ - h)) / 2h of the simulator itself,
+    for a fin coefficient, a tied pair (both pectorals), a vector element and a geometric one."""
+    cmd = {"f": 1.2, "P1": 25, "P2": 15, "P3": 20, "O3": 10, "O1": -10}
+    names = ["hydro3.c_D2", "hydro1.c_L1+hydro2.c_L1", "hull.C_v[1]", "weight.r_b[2]", "body.mass[0]"]
+    bounds = {"hull.C_v[1]": (0, 1), "weight.r_b[2]": (-0.02, 0.02), "body.mass[0]": (1, 5)}
+    problem = _problem(cmd, 4.0, names, bounds, schedule=[(2.0, {"O3": -15})])
+    G = GradientProblem(problem)
+    theta = problem.default.copy()
+    run = problem.runs[0]
+    x0, segments = G._setup[0]
+    t, Y, dY, fail = G.sens.run(G._par(theta), x0, segments, problem.dt, G.every)
+    assert fail is None and Y.shape == (len(t), len(G.channels))
+    for c, p in enumerate(problem.params):
+        h = 1e-5 * max(abs(theta[c]), 1e-2)
+        plus, minus = theta.copy(), theta.copy()
+        plus[c] += h
+        minus[c] -= h
+        res = problem.simulate(run, np.stack([plus, minus]))
+        for j, ch in enumerate(G.channels):
+            fd = (res[ch][:, 0] - res[ch][:, 1]) / (2 * h)
+            exact = dY[:, j, c] * G.scale[j]
+            scale = np.abs(fd).max()
+            if scale == 0:
+                assert np.abs(exact).max() == 0, (p.name, ch)
+                continue
+            assert np.abs(exact - fd).max() <= 1e-6 * scale + 1e-12, (p.name, ch, np.abs(exact - fd).max() / scale)
+
+
+def test_primal_of_the_sensitivity_run_is_the_simulator():
+    problem = _problem({"f": 1.0, "P3": 20, "O3": 15}, 3.0, ["hydro3.c_L1"], {})
+    G = GradientProblem(problem)
+    r, J = G.residuals_jacobian(problem.default)
+    assert np.allclose(r, problem.residuals(problem.default[None, :])[0], rtol=0, atol=1e-8)
+    assert J.shape == (len(r), 1) and np.isfinite(J).all()
+
+
+# --------------------------------------------------------------------------- recovery
+@pytest.fixture(scope="module")
+def six_parameter_fit():
+    """The issue's target: 30 s with caudal and pectoral fins beating and two turns, six
+    parameters from +-30 %, noise-free data."""
+    truth = {"hydro3.c_L1": 0.8, "hydro3.c_D2": 2.5, "hull.C_D": 0.672, "hull.C_w[2]": 0.02,
+             "hydro1.S": 0.0056, "weight.r_b[2]": -0.005}
+    bounds = {"hull.C_D": (0.1, 2.0), "hydro1.S": (0.001, 0.02), "weight.r_b[2]": (-0.02, 0.0)}
+    start = [f"{k}={v * f}" for (k, v), f in zip(truth.items(), (1.2, 0.7, 1.3, 0.7, 1.3, 0.7))]
+    cmd = {"f": 1.0, "P1": 20, "P2": 20, "P3": 20, "O1": -20, "O2": -20}
+    problem = _problem(cmd, 30.0, list(truth), bounds, start, schedule=[(10.0, {"O3": 20}), (20.0, {"O3": -10, "P2": 5})])
+    rep = ident.identify(problem, "gradient", starts=1, progress=False)
+    return truth, rep
+
+
+@pytest.mark.slow
+def test_recovers_six_parameters_of_a_30_s_turn(six_parameter_fit):
+    truth, rep = six_parameter_fit
+    assert rep["method"] == "gradient" and rep["identifiable"]
+    for p in rep["params"]:
+        assert abs(p["value"] / truth[p["name"]] - 1) <= 1e-6, p
+        assert p["std"] is not None and p["std"] < 1e-6 * abs(truth[p["name"]])  # noise-free: s² ~ 0
+    assert rep["s2"] < 1e-10
+
+
+@pytest.mark.parametrize("names, truth, bounds, cmd", [
+    (["hydro1.c_L1+hydro2.c_L1", "hull.C_w[0]"], {"hydro1.c_L1": 0.7, "hydro2.c_L1": 0.7, "hull.C_w[0]": 0.03},
+     {}, {"f": 1.5, "P1": 30, "P2": 10, "P3": 10, "O1": -30, "O2": 20}),
+    (["hull.C_v[2]", "hydro3.c_D0", "body.inertia[2]"], {"hull.C_v[2]": 0.08, "hydro3.c_D0": 0.2, "body.inertia[2]": 0.12},
+     {"body.inertia[2]": (0.01, 1.0)}, {"f": 1.0, "P3": 25, "O3": 20}),
+])
+def test_recovers_other_parameter_sets(names, truth, bounds, cmd):
+    """Other groups, tied slots and a body parameter, from the assembly's printed values."""
+    sets = [f"{k}={v}" for k, v in truth.items()]
+    problem = _problem(cmd, 10.0, names, bounds, truth=sets)
+    rep = ident.identify(problem, "gradient", starts=1, progress=False)
+    for name, p in zip(names, rep["params"]):
+        want = truth[name.split("+")[0]]
+        assert abs(p["value"] / want - 1) <= 1e-6, (name, p["value"], want)
+    assert rep["identifiable"]
+
+
+def test_standard_errors_cover_the_truth_over_20_noise_seeds():
+    """IMU noise at the stated accuracy: |θ̂ - θ| / σ̂ within 1.96 for ~95 % of 20 seeds x 2
+    parameters (at least 34 of 40, which an under-estimate of σ by 1.5x fails), and the mean
+    z² near 1."""
+    names = ["hydro3.c_L1", "hull.C_w[2]"]
+    truth = np.array([0.6, 0.03])
+    cmd = {"f": 1.0, "P3": 20, "O3": 20}
+    problem = _problem(cmd, 8.0, names, {}, truth=[f"{n}={v}" for n, v in zip(names, truth)], channels=IMU)
+    clean = {c: v.copy() for c, v in problem.runs[0].data.items()}
+    G = GradientProblem(problem)
+    z = []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        problem.runs[0].data = {c: v + rng.normal(0, ident.SIGMA[c], v.shape) for c, v in clean.items()}
+        fit = __import__("robofish.sims.identify_gradient", fromlist=["gradient_fit"]).gradient_fit(
+            problem, x0=truth * 1.1, progress=False, gradient=G)
+        unc = ident.uncertainty(problem, fit["x"], fit["jacobian"], fit["residuals"])
+        assert 0.8 < unc["s2"] < 1.25
+        z += list((fit["x"] - truth) / unc["std"])
+    z = np.abs(np.array(z))
+    assert np.sum(z <= 1.96) >= 34, z
+    assert 0.5 < np.mean(z ** 2) < 1.6, z
+
+
+# --------------------------------------------------------------------- identifiability, bounds
+def test_a_degenerate_pair_is_named_and_gets_no_std():
+    """ρ and S of one fin enter only as their product: the fit names both, claims no ± for them,
+    and keeps the ± of a parameter the data do determine."""
+    names = ["hydro3.rho", "hydro3.S", "hull.C_w[2]"]
+    bounds = {"hydro3.rho": (500, 2000), "hydro3.S": (0.001, 0.05)}
+    problem = _problem({"f": 1.0, "P3": 20, "O3": 20}, 6.0, names, bounds, start=["hydro3.rho=1100"])
+    rep = ident.identify(problem, "gradient", starts=1, progress=False)
+    assert not rep["identifiable"]
+    assert any(set(u["parameters"]) == {"hydro3.rho", "hydro3.S"} for u in rep["undetermined"])
+    std = {p["name"]: p["std"] for p in rep["params"]}
+    assert std["hydro3.rho"] is None and std["hydro3.S"] is None and std["hull.C_w[2]"] is not None
+    text = ident.format_report(rep)
+    assert "not determined by the data: hydro3.rho, hydro3.S" in text and "NOT identifiable" in text
+
+
+def test_readme_case_caudal_group_from_a_straight_swim_says_what_it_cannot_determine():
+    """The issue's case: five caudal coefficients from a straight tail-beat swim, noise-free data
+    made with c_L1 = 0.6, c_D2 = 1.5: either the truth comes back or the fit says it cannot."""
+    problem = _problem({"f": 1.0, "P3": 15}, 10.0, ident.GROUPS["caudal"], {},
+                       truth=["hydro3.c_L1=0.6", "hydro3.c_D2=1.5"])
+    rep = ident.identify(problem, "gradient", starts=1, progress=False)
+    truth = {"c_L1": 0.6, "c_L2": -0.2, "c_D0": 0.1, "c_D1": 0.0, "c_D2": 1.5}
+    for p in rep["params"]:
+        assert p["bounds"][0] <= p["value"] <= p["bounds"][1]
+        assert p["value"] >= 0 or not p["name"].endswith(("c_D0", "c_D1"))  # never negative drag
+        error = abs(p["value"] - truth[p["name"].split(".")[1]])
+        if error > 1e-3 and (p["std"] is None or error > 3 * p["std"]):  # then it is named, without ±
+            assert p["std"] is None and not rep["identifiable"], p
+            assert any(p["name"] in u["parameters"] for u in rep["undetermined"])
+
+
+def test_bounds_are_respected_and_flagged():
+    """Truth C_D = 0.672 outside the given [0.8, 2]: the fit stops at the bound and says so."""
+    problem = _problem({"f": 1.0, "P3": 20}, 6.0, ["hull.C_D", "hydro3.c_L1"], {"hull.C_D": (0.8, 2.0)})
+    rep = ident.identify(problem, "gradient", starts=1, progress=False)
+    cd = rep["params"][0]
+    assert cd["value"] >= 0.8 and cd["at_bound"]
+    with pytest.raises(ident.IdentifyError, match="physical range"):
+        ident.parse_params(["hydro3.c_D0"], cached_layout("robofish", ()), {"hydro3.c_D0": (-0.5, 1)})
+
+
+# ------------------------------------------------------------------------------- the CLI
+def test_cli_defaults_to_gradient_and_writes_std_and_correlation(tmp_path):
+    from robofish.cli import main
+    from robofish.io import write_csv
+
+    t, data = _data({"f": 1.0, "P3": 20, "O3": 20}, 5.0, IMU, ["hydro3.c_L1=0.6", "hydro3.c_D2=1.5"])
+    write_csv(tmp_path / "turn.csv", {"t": t, **data})
+    out = tmp_path / "fit.json"
+    rc = main(["identify", "--run", str(tmp_path / "turn.csv"), "f=1", "P3=20", "O3=20",
+               "--params", "hydro3.c_L1", "hydro3.c_D2", "--bounds", "hydro3.c_L1=0:1", "hydro3.c_D2=0:3",
+               "--out", str(out), "--quiet"])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    assert rep["method"] == "gradient" and rep["identifiable"]
+    assert [round(p["value"], 6) for p in rep["params"]] == [0.6, 1.5]
+    assert len(rep["correlation"]) == 2 and rep["sensitivity_runs"] >= 2
+
+
+def test_sampled_assembly_is_refused_by_gradient_and_falls_back_to_lsq():
+    from robofish.sims.identify_methods import default_method
+
+    t, data = _data({"f": 1.0, "P3": 15}, 1.0, ["yaw"])
+    run = ident.Run("d", {"depth_ref": 0.3}, float(t[-1]), t=t, data=data)
+    layout = cached_layout("robofish-depth-hold", ())
+    problem = ident.Problem("robofish-depth-hold", [run], ident.parse_params(["hull.C_w[2]"], layout))
+    why = gradient_available(problem)
+    assert why is not None and "sampled block" in why
+    assert default_method(problem) == "lsq"
+    with pytest.raises(ident.IdentifyError, match="--method gradient: sampled block .*use --method lsq"):
+        GradientProblem(problem)
