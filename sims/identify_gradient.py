@@ -100,8 +100,30 @@ class GradientProblem:
             par[cols] = v
         return par
 
-    def residuals_jacobian(self, theta):
-        """(r (m,), J (m, p)) at θ; a diverged run gets the penalty residual and a zero Jacobian."""
+    def _within(self, run, segments, horizon):
+        """The run and its input pieces up to ``horizon`` s (None: whole); None if no data is left."""
+        import dataclasses
+
+        if horizon is None or horizon >= run.duration:
+            return run, segments
+        n = int(round(horizon / self.problem.dt)) // self.every * self.every
+        cut, step = [], 0
+        for k, y in segments:
+            if step < n:
+                cut.append((min(k, n - step), y))
+            step += k
+        end = n * self.problem.dt
+        keep = run.t <= end + 1e-9 if run.t is not None else None
+        data = {c: d[keep] for c, d in run.data.items()} if keep is not None else {}
+        targets = {c: s for c, s in run.targets.items() if s["window"][1] <= end + 1e-9}
+        if not targets and not any(np.isfinite(d).any() for d in data.values()):
+            return None
+        return dataclasses.replace(run, t=None if keep is None else run.t[keep], data=data, targets=targets,
+                                   duration=end), cut
+
+    def residuals_jacobian(self, theta, horizon=None):
+        """(r (m,), J (m, p)) at θ; a diverged run gets the penalty residual and a zero Jacobian.
+        ``horizon``: only the first ``horizon`` s of every run."""
         P = self.problem
         theta = np.asarray(theta, dtype=float)
         p = len(theta)
@@ -109,6 +131,10 @@ class GradientProblem:
         self.evaluations += 1
         rs, Js = [], []
         for run, (x0, segments) in zip(P.runs, self._setup):
+            part = self._within(run, segments, horizon)
+            if part is None:
+                continue
+            run, segments = part
             t, Y, dY, fail = self.sens.run(par, x0, segments, P.dt, self.every)
             cols = {}
             for j, c in enumerate(self.channels):
@@ -141,10 +167,23 @@ def _angles():
     return ANGLES
 
 
+#: evaluations per growing-horizon stage (each stage only brings the start closer)
+_STAGE_NFEV = 4
+
+
+def growing_horizons(duration: float, shortest: float = 2.0) -> list:
+    """The shorter horizons fitted first: 1/8, 1/4, 1/2 of the longest run, each at least
+    ``shortest`` s.  Far from the optimum a long run's cost is wiggly (a phase slips by whole beats)
+    and each evaluation costs the whole run; the first seconds pull the parameters near for a
+    fraction of it, then the whole data finish the fit."""
+    return [h for h in (duration / 8, duration / 4, duration / 2) if h >= shortest]
+
+
 def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max_nfev=100, explore=0,
-                 gradient: GradientProblem | None = None) -> dict:
+                 gradient: GradientProblem | None = None, grow: bool = True) -> dict:
     """Bounded least squares (trust-region reflective) with the exact Jacobian, from ``starts``
-    points (the given/default start, then seeded random ones, as :func:`least_squares_fit`)."""
+    points (the given/default start, then seeded random ones, as :func:`least_squares_fit`);
+    ``grow``: each start first fitted on :func:`growing_horizons` of the data."""
     from scipy.optimize import least_squares
     from tqdm import tqdm
 
@@ -159,21 +198,34 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
     cache = {}
     bar = tqdm(desc="least squares (exact Jacobian)", unit="run", disable=not progress, leave=False)
 
-    def evaluate(x):
-        if "x" not in cache or not np.array_equal(cache["x"], x):
-            cache["r"], cache["J"] = G.residuals_jacobian(x)
-            cache["x"] = x.copy()
-            bar.update(1)
-        return cache
+    def solve(x, horizon, **tol):
+        cache.clear()
+        def ev(x):
+            if "x" not in cache or not np.array_equal(cache["x"], x):
+                cache["r"], cache["J"] = G.residuals_jacobian(x, horizon)
+                cache["x"] = x.copy()
+                bar.update(1)
+            return cache
+        return least_squares(lambda x: ev(x)["r"], x, jac=lambda x: ev(x)["J"], bounds=(problem.lo, problem.hi),
+                             x_scale=problem.hi - problem.lo, method="trf", **tol)
 
+    longest = max(r.duration for r in problem.runs)
     fits = []
     for s in [first] + list(cands[:n_random]):
-        sol = least_squares(lambda x: evaluate(x)["r"], s, jac=lambda x: evaluate(x)["J"],
-                            bounds=(problem.lo, problem.hi), x_scale=problem.hi - problem.lo, method="trf",
-                            max_nfev=max_nfev, xtol=1e-12, ftol=1e-14, gtol=1e-14)
-        fits.append({"start": s, "x": sol.x, "cost": float(sol.cost), "nfev": int(sol.nfev),
-                     "njev": int(sol.njev), "status": sol.message})
+        x, used = s, 0
+        stages = []
+        for h in growing_horizons(longest) if grow else ():  # short runs first: cheap, and less wiggly
+            sol = solve(x, h, max_nfev=_STAGE_NFEV, xtol=1e-4, ftol=1e-4, gtol=1e-8)
+            x, used = sol.x, used + sol.nfev
+            stages.append({"horizon_s": h, "nfev": int(sol.nfev)})
+        sol = solve(x, None, max_nfev=max_nfev, xtol=1e-12, ftol=1e-14, gtol=1e-14)
+        stages.append({"horizon_s": longest, "nfev": int(sol.nfev)})
+        fits.append({"start": s, "x": sol.x, "cost": float(sol.cost), "nfev": int(sol.nfev) + used,
+                     "njev": int(sol.njev), "status": sol.message, "stages": stages,
+                     "rJ": (cache["r"], cache["J"]) if np.array_equal(cache.get("x"), sol.x) else None})
     bar.close()
     best = min(fits, key=lambda f: f["cost"])
-    r, J = G.residuals_jacobian(best["x"])
+    r, J = best.pop("rJ") or G.residuals_jacobian(best["x"])
+    for f in fits:
+        f.pop("rJ", None)
     return {**best, "starts": fits, "residuals": r, "jacobian": J, "evaluations": G.evaluations}

@@ -126,7 +126,7 @@ def test_standard_errors_cover_the_truth_over_20_noise_seeds():
         rng = np.random.default_rng(seed)
         problem.runs[0].data = {c: v + rng.normal(0, ident.SIGMA[c], v.shape) for c, v in clean.items()}
         fit = __import__("robofish.sims.identify_gradient", fromlist=["gradient_fit"]).gradient_fit(
-            problem, x0=truth * 1.1, progress=False, gradient=G)
+            problem, x0=truth * 1.1, progress=False, gradient=G, grow=False)
         unc = ident.uncertainty(problem, fit["x"], fit["jacobian"], fit["residuals"])
         assert 0.8 < unc["s2"] < 1.25
         z += list((fit["x"] - truth) / unc["std"])
