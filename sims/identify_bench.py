@@ -25,8 +25,8 @@ CHANNELS = ["X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy",
 
 
 def problem(duration=30.0):
-    from robofish.sims.identify import Problem, Run, parse_params
-    from robofish.sims.runner import cached_layout, run_batch
+    from .identify import Problem, Run, parse_params
+    from .runner import cached_layout, run_batch
 
     res = run_batch("robofish", [COMMANDS], duration, dt=1e-3, record_dt=0.02, channels=CHANNELS,
                     schedule=SCHEDULE, progress=False)
@@ -38,7 +38,7 @@ def problem(duration=30.0):
 
 
 def main(argv=None) -> int:
-    from robofish.sims.identify import identify
+    from .identify import identify
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     prob = problem(args.duration)
     truth = np.array(list(TRUTH.values()))
     t0 = time.perf_counter()
-    from robofish.sims.identify_gradient import GradientProblem
+    from .identify_gradient import GradientProblem
     GradientProblem(prob)  # trace + compile (cached on disk: later fits load the library)
     print(f"sensitivity code built in {time.perf_counter() - t0:.2f} s (once per parameter set and channels)")
     times = {"gradient": [], "lsq": []}

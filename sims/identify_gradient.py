@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from robofish.sims.identify_params import IdentifyError
-from robofish.sims.identify_problem import _PENALTY, Problem
+from .identify_params import IdentifyError
+from .identify_problem import _PENALTY, Problem
 
 
 class _Recorded:
@@ -28,7 +28,7 @@ class _Recorded:
 
 def gradient_available(problem: Problem) -> str | None:
     """None if ``--method gradient`` can serve ``problem``, else why not (one phrase)."""
-    from robofish.codegen.toolchain import c_compiler, missing_reason
+    from ..codegen.toolchain import c_compiler, missing_reason
 
     if c_compiler() is None:
         return f"{missing_reason()} (the sensitivities are compiled C)"
@@ -47,8 +47,8 @@ class GradientProblem:
     """r(θ) and J(θ) = ∂r/∂θ of a :class:`Problem`, one sensitivity run per data set."""
 
     def __init__(self, problem: Problem):
-        from robofish.codegen import CodegenError
-        from robofish.codegen.sensitivity import Sensitivities
+        from ..codegen import CodegenError
+        from ..codegen.sensitivity import Sensitivities
 
         why = gradient_available(problem)
         if why:
@@ -163,7 +163,7 @@ class GradientProblem:
 
 
 def _angles():
-    from robofish.sims.identify_data import ANGLES
+    from .identify_data import ANGLES
     return ANGLES
 
 

@@ -6,9 +6,9 @@ import itertools
 import math
 
 import numpy as np
-from robofish.sims.identify_params import IdentifyError
-from robofish.sims.identify_problem import Problem
-from robofish.sims.identify_report import report_dict
+from .identify_params import IdentifyError
+from .identify_problem import Problem
+from .identify_report import report_dict
 
 def check_grid_size(params, max_points: int) -> None:
     """Count the grid's points from the bounds and steps (before building it, before any simulation)."""
@@ -95,7 +95,7 @@ def uncertainty(problem: Problem, x, J=None, r=None) -> dict:
         r = problem.residuals(x[None, :])[0]
     if J is None:
         J = _jacobian(problem, x, r)
-    from robofish.sims.identify_stats import determination
+    from .identify_stats import determination
 
     return determination(J, r, x, problem.lo, problem.hi)
 
@@ -106,7 +106,7 @@ METHODS = ("gradient", "lsq", "grid", "both")
 def default_method(problem: Problem) -> str:
     """``gradient`` where the exact sensitivities can be generated (a C compiler, no sampled or
     Python-only blocks), else ``lsq``."""
-    from robofish.sims.identify_gradient import gradient_available
+    from .identify_gradient import gradient_available
 
     return "gradient" if gradient_available(problem) is None else "lsq"
 
@@ -132,7 +132,7 @@ def identify(problem: Problem, method="lsq", starts=3, seed=0, max_points=20000,
         lsq = least_squares_fit(problem, starts if grid is None else 1, seed, x0, progress, max_nfev,
                                 explore if grid is None else 0)
     if method == "gradient":
-        from robofish.sims.identify_gradient import gradient_fit
+        from .identify_gradient import gradient_fit
 
         lsq = gradient_fit(problem, starts, seed, None, progress, max(max_nfev, 100), explore)
         J, r = lsq["jacobian"], lsq["residuals"]

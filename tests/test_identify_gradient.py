@@ -8,7 +8,7 @@ import pytest
 
 from robofish.codegen.toolchain import c_compiler
 from robofish.sims import identify as ident
-from robofish.sims.identify_gradient import GradientProblem, gradient_available
+from robofish.sims.identify_gradient import GradientProblem, gradient_available, gradient_fit
 from robofish.sims.runner import cached_layout, run_batch
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="the sensitivities are compiled C")
@@ -118,14 +118,14 @@ def test_standard_errors_cover_the_truth_over_20_noise_seeds():
     names = ["hydro3.c_L1", "hull.C_w[2]"]
     truth = np.array([0.6, 0.03])
     cmd = {"f": 1.0, "P3": 20, "O3": 20}
-    problem = _problem(cmd, 8.0, names, {}, truth=[f"{n}={v}" for n, v in zip(names, truth)], channels=IMU)
+    problem = _problem(cmd, 6.0, names, {}, truth=[f"{n}={v}" for n, v in zip(names, truth)], channels=IMU)
     clean = {c: v.copy() for c, v in problem.runs[0].data.items()}
     G = GradientProblem(problem)
     z = []
     for seed in range(20):
         rng = np.random.default_rng(seed)
         problem.runs[0].data = {c: v + rng.normal(0, ident.SIGMA[c], v.shape) for c, v in clean.items()}
-        fit = __import__("robofish.sims.identify_gradient", fromlist=["gradient_fit"]).gradient_fit(
+        fit = gradient_fit(
             problem, x0=truth * 1.1, progress=False, gradient=G, grow=False)
         unc = ident.uncertainty(problem, fit["x"], fit["jacobian"], fit["residuals"])
         assert 0.8 < unc["s2"] < 1.25

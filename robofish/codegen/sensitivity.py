@@ -22,9 +22,9 @@ import ctypes
 
 import numpy as np
 
-from robofish.codegen import CodegenError, ad
-from robofish.codegen.c_emit import PRELUDE, emit_statements
-from robofish.codegen.trace import LEAVES, Expr, extending, leaf, trace_layout
+from . import CodegenError, ad
+from .c_emit import PRELUDE, emit_statements
+from .trace import LEAVES, Expr, extending, leaf, trace_layout
 
 
 class SensitivityError(CodegenError):
@@ -136,7 +136,7 @@ def _emit(roots: dict, lane_roots: dict, load, inv, groups: int) -> str:
     (those of the parameters alone go to ``inv``), and every node that depends on a ``dir`` leaf as
     ``groups`` 4-lane vectors (GCC vector extension, one register each): lane c is column c's
     tangent, so the columns are computed side by side in vector registers."""
-    from robofish.codegen.c_emit import _expression, c_const, ordered_nodes
+    from .c_emit import _expression, c_const, ordered_nodes
 
     lane, hoisted = set(), set()
 
@@ -193,7 +193,7 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
     ``columns``: per sensitivity column the parameter indices it perturbs together (tied slots);
     ``probes``: signal indices (y) of the recorded outputs.  S is (states, RF_NL lanes), row-major:
     column c of θ is lane c; the spare lanes stay zero."""
-    from robofish.codegen import slp
+    from . import slp
 
     trace = trace_layout(layout, updates=False) if trace is None else trace
     nx, p = layout.x_size, len(columns)
@@ -253,7 +253,7 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
 def compile_flags() -> list:
     """The toolchain's flags, with AVX2 where the CPU has it (the lane loops become vector
     instructions); no FMA contraction, so the primal keeps the simulator's arithmetic."""
-    from robofish.codegen.toolchain import CFLAGS, cpu_flags
+    from .toolchain import CFLAGS, cpu_flags
 
     return CFLAGS + ["-O3", "-ffp-contract=off"] + (["-mavx2"] if "avx2" in cpu_flags() else [])
 
@@ -272,7 +272,7 @@ class _Part:
         self.lib = None
 
     def compile(self):
-        from robofish.codegen.toolchain import compile_shared
+        from .toolchain import compile_shared
 
         self.lib = lib = ctypes.CDLL(str(compile_shared({"rf_sens.c": self.source}, flags=compile_flags(),
                                                         tag="sens")))
