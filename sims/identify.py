@@ -25,8 +25,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .identify_data import (ANGLES, SIGMA, Run, check_schedule, load_csv_run,  # noqa: F401
-                                         load_manifest, parse_run_args)
+from .identify_data import (ANGLES, SIGMA, Run, check_schedule, data_record_dt,  # noqa: F401
+                            load_csv_run, load_manifest, parse_run_args)
 from .identify_methods import (check_grid_size, default_method, grid_search,  # noqa: F401
                                identify, least_squares_fit, uncertainty)
 from .identify_params import (GROUPS, PAPER_STEP, TABLE_II, FitParam,  # noqa: F401
@@ -62,7 +62,9 @@ def add_arguments(p):
     p.add_argument("--seed", type=V.integer(0, 2**63 - 1), default=0, help="seed of the random starts")
     p.add_argument("--set", nargs="*", action="extend", default=[], metavar="block.param=V", help="fixed parameter overrides")
     p.add_argument("--dt", type=V.positive, default=1e-3)
-    p.add_argument("--record-dt", type=V.positive, default=0.02, help="model sampling before interpolation [s]")
+    p.add_argument("--record-dt", type=V.positive, default=None,
+                   help="model sampling before interpolation [s] (default: the data's own sampling where "
+                   "it lies on the --dt grid, else 0.02)")
     p.add_argument("--out", metavar="FIT.json", type=V.output_file(), help="write the fit as JSON")
     p.add_argument("--plot", metavar="FIT.png", type=V.figure_file, help="plot data vs model at the start and at the fit")
     p.add_argument("--scheduler", help="run the batches on dask: 'local' (a LocalCluster here) or tcp://host:port "
@@ -96,6 +98,8 @@ def run(args) -> int:
     for k, v in sigma.items():
         if not v > 0:
             raise UsageError(f"--sigma {k}={v:g}: an accuracy must be > 0")
+    if args.record_dt is None:  # the model sampled where the data are: no interpolation error
+        args.record_dt = data_record_dt(runs, args.dt)
     for run_ in runs:
         check_schedule(run_.schedule, run_.duration, f"run {run_.name}")
         run_times(run_.duration, args.dt, args.record_dt, names=(f"run {run_.name}'s duration", "--dt", "--record-dt"))

@@ -180,3 +180,17 @@ def parse_run_args(groups, layout, channels=None) -> list:
             raise IdentifyError("--run needs a CSV file and its commands, e.g. --run fwd.csv f=1 P3=15")
         runs.append(load_csv_run(g[0], parse_assignments(g[1:], f"--run {g[0]}"), channels, layout=layout))
     return runs
+
+
+def data_record_dt(runs, dt: float, default: float = 0.02) -> float:
+    """The model's record interval that hits every data time of ``runs`` (a multiple of ``dt``):
+    the data's smallest spacing if every time is a multiple of it, else ``default`` (the model is
+    then interpolated linearly between its records)."""
+    spacings = [float(np.min(np.diff(r.t))) for r in runs if r.t is not None and len(r.t) > 1]
+    if not spacings:
+        return default
+    step = max(1, round(min(spacings) / dt)) * dt
+    for r in runs:
+        if r.t is not None and not np.allclose(r.t / step, np.round(r.t / step), rtol=0, atol=1e-6):
+            return default
+    return step
