@@ -167,6 +167,17 @@ def _angles():
     return ANGLES
 
 
+def compressed(r, J):
+    """(r_c, J_c) of p + 1 rows with the same cost and the same local model as (r, J):
+    J = QR gives ‖r + Jδ‖² = ‖Qᵀr + Rδ‖² + (‖r‖² - ‖Qᵀr‖²), so r_c = [Qᵀr; the rest's norm] and
+    J_c = [R; 0].  The trust-region steps, the cost and the gradient Jᵀr are those of the full
+    problem, while the solver's SVD per iteration is p x p instead of m x p."""
+    Q, R = np.linalg.qr(J, mode="reduced")
+    head = Q.T @ r
+    rest = math.sqrt(max(float(r @ r) - float(head @ head), 0.0))
+    return np.append(head, rest), np.vstack([R, np.zeros((1, J.shape[1]))])
+
+
 #: evaluations per growing-horizon stage (each stage only brings the start closer)
 _STAGE_NFEV = 4
 
@@ -200,13 +211,15 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
 
     def solve(x, horizon, **tol):
         cache.clear()
+
         def ev(x):
             if "x" not in cache or not np.array_equal(cache["x"], x):
                 cache["r"], cache["J"] = G.residuals_jacobian(x, horizon)
                 cache["x"] = x.copy()
+                cache["rc"], cache["Jc"] = compressed(cache["r"], cache["J"])
                 bar.update(1)
             return cache
-        return least_squares(lambda x: ev(x)["r"], x, jac=lambda x: ev(x)["J"], bounds=(problem.lo, problem.hi),
+        return least_squares(lambda x: ev(x)["rc"], x, jac=lambda x: ev(x)["Jc"], bounds=(problem.lo, problem.hi),
                              x_scale=problem.hi - problem.lo, method="trf", **tol)
 
     longest = max(r.duration for r in problem.runs)

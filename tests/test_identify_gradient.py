@@ -182,7 +182,10 @@ def test_cli_defaults_to_gradient_and_writes_std_and_correlation(tmp_path):
     from robofish.cli import main
     from robofish.io import write_csv
 
-    t, data = _data({"f": 1.0, "P3": 20, "O3": 20}, 5.0, IMU, ["hydro3.c_L1=0.6", "hydro3.c_D2=1.5"])
+    # sampled at 0.01 s as `robofish simulate` writes: the model records there too (interpolating
+    # 0.02 s records onto these times biased c_L1 by 2e-4, 30 of its tight sigmas)
+    t, data = _data({"f": 1.0, "P3": 20, "O3": 20}, 5.0, IMU, ["hydro3.c_L1=0.6", "hydro3.c_D2=1.5"],
+                    record_dt=0.01)
     write_csv(tmp_path / "turn.csv", {"t": t, **data})
     out = tmp_path / "fit.json"
     rc = main(["identify", "--run", str(tmp_path / "turn.csv"), "f=1", "P3=20", "O3=20",
@@ -191,7 +194,7 @@ def test_cli_defaults_to_gradient_and_writes_std_and_correlation(tmp_path):
     assert rc == 0
     rep = json.loads(out.read_text())
     assert rep["method"] == "gradient" and rep["identifiable"]
-    assert [round(p["value"], 6) for p in rep["params"]] == [0.6, 1.5]
+    assert abs(rep["params"][0]["value"] / 0.6 - 1) < 1e-6 and abs(rep["params"][1]["value"] / 1.5 - 1) < 1e-6
     assert len(rep["correlation"]) == 2 and rep["sensitivity_runs"] >= 2
 
 

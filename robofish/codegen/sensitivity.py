@@ -310,12 +310,12 @@ class Sensitivities:
     ``layout``, compiled once per (columns, probes).
 
     ``columns``: per θ_c the parameter-vector indices it sets (tied slots move together);
-    ``probes``: the signal (y) indices recorded, in the signals' units.  With ``threads`` > 1
-    (default: the usable cores) the columns are split into that many parts (each at least
-    :data:`PART` columns), run in parallel threads."""
+    ``probes``: the signal (y) indices recorded, in the signals' units.  With ``threads`` > 1 the
+    columns are split into that many parts (each at least :data:`PART` columns, each computing
+    the primal again), run in parallel threads: faster on idle cores, more work in all (measured
+    slower on a loaded 2-core machine, so one part by default)."""
 
     def __init__(self, layout, columns, probes, threads: int | None = None):
-        import os
         from concurrent.futures import ThreadPoolExecutor
 
         for name in layout.discrete_blocks:
@@ -328,7 +328,7 @@ class Sensitivities:
         if not self.columns:
             raise SensitivityError("no sensitivity columns (parameters) given")
         p = len(self.columns)
-        n_parts = max(1, min(-(-p // PART), threads or len(os.sched_getaffinity(0)) or 1))
+        n_parts = max(1, min(-(-p // PART), threads or 1))
         size = -(-p // n_parts)
         chunks = [self.columns[a:a + size] for a in range(0, p, size)]
         self.threads = len(chunks)
