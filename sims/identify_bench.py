@@ -60,8 +60,8 @@ def main(argv=None) -> int:
             x = np.array([p["value"] for p in rep["params"]])
             err = float(np.max(np.abs(x / truth - 1)))
             runs = rep.get("sensitivity_runs", 0)
-            print(f"{method:8s} {times[method][-1]:6.2f} s  max relative error {err:.1e}  "
-                  f"{rep['simulations']} simulations{f', {runs} runs with sensitivities' if runs else ''}")
+            what = f"{runs} runs with sensitivities" if runs else f"{rep['simulations']} simulations"
+            print(f"{method:8s} {times[method][-1]:6.2f} s  max relative error {err:.1e}  {what}")
     g, f = np.median(times["gradient"]), np.median(times["lsq"])
     print(f"median over {args.repeats}: gradient {g:.2f} s, lsq {f:.2f} s, lsq / gradient = {f / g:.2f}x")
     return 0

@@ -206,20 +206,20 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
     if explore and n_random:
         r = problem.residuals(cands, progress=progress)
         cands = cands[np.argsort(np.sum(r * r, axis=1))]
-    cache = {}
+    seen: dict = {}
     bar = tqdm(desc="least squares (exact Jacobian)", unit="run", disable=not progress, leave=False)
 
     def solve(x, horizon, **tol):
-        cache.clear()
+        seen.clear()  # this stage's evaluations: x -> (r, J, r_c, J_c)
 
         def ev(x):
-            if "x" not in cache or not np.array_equal(cache["x"], x):
-                cache["r"], cache["J"] = G.residuals_jacobian(x, horizon)
-                cache["x"] = x.copy()
-                cache["rc"], cache["Jc"] = compressed(cache["r"], cache["J"])
+            key = x.tobytes()
+            if key not in seen:
+                r, J = G.residuals_jacobian(x, horizon)
+                seen[key] = (r, J, *compressed(r, J))
                 bar.update(1)
-            return cache
-        return least_squares(lambda x: ev(x)["rc"], x, jac=lambda x: ev(x)["Jc"], bounds=(problem.lo, problem.hi),
+            return seen[key]
+        return least_squares(lambda x: ev(x)[2], x, jac=lambda x: ev(x)[3], bounds=(problem.lo, problem.hi),
                              x_scale=problem.hi - problem.lo, method="trf", **tol)
 
     longest = max(r.duration for r in problem.runs)
@@ -235,10 +235,12 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
         stages.append({"horizon_s": longest, "nfev": int(sol.nfev)})
         fits.append({"start": s, "x": sol.x, "cost": float(sol.cost), "nfev": int(sol.nfev) + used,
                      "njev": int(sol.njev), "status": sol.message, "stages": stages,
-                     "rJ": (cache["r"], cache["J"]) if np.array_equal(cache.get("x"), sol.x) else None})
+                     "rJ": seen.get(sol.x.tobytes(), (None, None))[:2]})
     bar.close()
     best = min(fits, key=lambda f: f["cost"])
-    r, J = best.pop("rJ") or G.residuals_jacobian(best["x"])
+    r, J = best.pop("rJ")
+    if r is None:  # the solver's answer is one of its evaluations; else run it once more
+        r, J = G.residuals_jacobian(best["x"])
     for f in fits:
         f.pop("rJ", None)
     return {**best, "starts": fits, "residuals": r, "jacobian": J, "evaluations": G.evaluations}

@@ -179,7 +179,9 @@ def format_report(report: dict) -> str:
     if "grid" in report:
         lines.append(f"grid: {report['grid']['points']} points, best cost {report['grid']['cost']:.4g} at "
                      + ", ".join(f"{v:.4g}" for v in report["grid"]["x"]))
-    lines.append(f"{report['simulations']} simulations" + (f", {report['sensitivity_runs']} runs with "
-                 "sensitivities" if report.get("sensitivity_runs") else "")
+    runs = [f"{report['simulations']} simulations"] if report["simulations"] or not report.get("sensitivity_runs") else []
+    if report.get("sensitivity_runs"):
+        runs.append(f"{report['sensitivity_runs']} runs with sensitivities")
+    lines.append(", ".join(runs)
                  + (f" ({report['method']}, {report['wall_s']:.3g} s)" if "wall_s" in report else ""))
     return "\n".join(lines)
