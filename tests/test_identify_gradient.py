@@ -210,3 +210,27 @@ def test_sampled_assembly_is_refused_by_gradient_and_falls_back_to_lsq():
     assert default_method(problem) == "lsq"
     with pytest.raises(ident.IdentifyError, match="--method gradient: sampled block .*use --method lsq"):
         GradientProblem(problem)
+
+
+def test_jacobian_of_runs_with_an_initial_pose_and_stated_targets():
+    """Two runs: one from an initial pose (depth, roll, speed) with a schedule, one of stated targets
+    (a window's mean and a rate): r equals the finite-difference Problem's, J its central differences."""
+    names = ["hull.C_w[0]", "hydro3.c_L1"]
+    t, data = _data({"f": 1.0, "P3": 20}, 3.0, IMU + ["Z"])
+    layout = cached_layout("robofish", ())
+    posed = ident.Run("posed", {"f": 1.0, "P3": 20}, float(t[-1]), t=t, data=data, init={"Z": 0.3, "roll": 20, "Vx": 0.05},
+                      schedule=[(1.5, {"O3": 15})])
+    stated = ident.Run("stated", {"f": 1.5, "P3": 25, "O3": 10}, 4.0,
+                       targets={"Vx": {"value": 0.05, "sigma": 0.01, "window": (2.0, 4.0), "kind": "mean"},
+                                "Y": {"value": 0.01, "sigma": 0.01, "window": (1.0, 3.0), "kind": "rate"}})
+    problem = ident.Problem("robofish", [posed, stated], ident.parse_params(names, layout))
+    G = GradientProblem(problem)
+    theta = problem.default.copy()
+    r, J = G.residuals_jacobian(theta)
+    assert np.allclose(r, problem.residuals(theta[None, :])[0], rtol=0, atol=1e-7)
+    for c in range(len(theta)):
+        h = 1e-5 * abs(theta[c])
+        pts = np.stack([theta + h * np.eye(len(theta))[c], theta - h * np.eye(len(theta))[c]])
+        R = problem.residuals(pts)
+        fd = (R[0] - R[1]) / (2 * h)
+        assert np.abs(J[:, c] - fd).max() <= 1e-6 * np.abs(fd).max(), names[c]
