@@ -111,15 +111,17 @@ def default_method(problem: Problem) -> str:
     return "gradient" if gradient_available(problem) is None else "lsq"
 
 
-def identify(problem: Problem, method="lsq", starts=3, seed=0, max_points=20000, progress=True,
+def identify(problem: Problem, method="lsq", starts=None, seed=0, max_points=20000, progress=True,
              max_nfev=60, explore=0) -> dict:
     """Run the chosen method(s); returns a JSON-ready report (see :func:`report_dict`).
     ``method``: gradient (exact Jacobian), lsq (finite differences), grid, both (grid then lsq),
-    or auto (:func:`default_method`)."""
+    or auto (:func:`default_method`); ``starts``: default 1 for gradient, 3 for lsq."""
     import time
 
     if method == "auto":
         method = default_method(problem)
+    if starts is None:
+        starts = 1 if method == "gradient" else 3
     if method not in METHODS:
         raise IdentifyError(f"unknown method '{method}' ({', '.join(METHODS)})")
     t0 = time.perf_counter()
