@@ -10,15 +10,19 @@ change per second, e.g. Z -> climb rate) instead of a CSV.  Residuals are
 (model - data) / sigma with sigma the sensor accuracy of each channel, so the cost is a chi-square and
 the parameter covariance is cov = s² (JᵀJ)⁻¹ with s² = cost / (m - p).
 
-Two methods: the paper's exhaustive grid (every combination, batched; step 0.1 for fin coefficients
-and 0.05 for moment coefficients as in the paper, or coarser) and bounded least squares
-(``scipy.optimize.least_squares``, trust-region reflective) from a few starts with a batched
-finite-difference Jacobian.  ``both`` runs the grid and refines its best point by least squares.
+Methods: least squares (``scipy.optimize.least_squares``, trust-region reflective, bounded) with the
+exact Jacobian from forward sensitivities integrated in C (``gradient``, the default where they can
+be generated), the same with a batched finite-difference Jacobian (``lsq``), the paper's
+exhaustive grid (every combination, batched; step 0.1 for fin coefficients and 0.05 for moment
+coefficients as in the paper, or coarser), and ``both`` (the grid refined by ``lsq``).  Every fit
+reports standard errors, correlations and the parameters the data do not determine.
 
 This module is the command line and the public names; the parts live beside it, one idea each:
 ``identify_params`` (what is fitted: groups, Table II bounds), ``identify_data`` (CSV runs, manifests,
-targets), ``identify_problem`` (the residuals), ``identify_methods`` (grid, least squares, covariance)
-and ``identify_report`` (the JSON, the table, the figure).
+targets), ``identify_problem`` (the residuals), ``identify_methods`` (grid, least squares, covariance),
+``identify_gradient`` (residuals with their exact Jacobian, the gradient fit), ``identify_stats``
+(standard errors, identifiability), ``identify_report`` (the JSON, the table, the figure) and
+``identify_bench`` (gradient against lsq).
 """
 from __future__ import annotations
 

@@ -8,10 +8,12 @@ S = ∂x/∂θ (states x columns) obeys the tangent of the step that advances x.
 
 so its tangent is the same recurrence on dk = ∂f/∂x · S + ∂f/∂θ at each stage's (x, S), and the
 renormalisation's tangent (S' - x̂ (x̂ · S')) / |x'|.  ``∂f/∂x · S + ∂f/∂θ`` is built by forward mode
-(:func:`robofish.codegen.ad.forward`) on the traced right-hand side, one tangent per column, all
-in one hash-consed graph with the primal (one C function computes k and every dk), and written as C
-beside the RK4 loop; the outputs' tangents likewise.  Columns a parameter cannot reach
-(structurally: the oscillators for a hull coefficient) are not computed.
+(:func:`robofish.codegen.ad.forward`) on the traced right-hand side, in one hash-consed graph with
+the primal, and written as C beside the RK4 loop: one function computes k and dk, each tangent
+node a 4-lane vector whose lane c is column c (the columns side by side in vector registers, four
+at a time); the outputs' tangents likewise.  States no fitted parameter can reach (structurally:
+the oscillators for a hull coefficient) carry no tangent.  The primal's arithmetic is the
+simulator's (same operations, no FMA contraction).
 
 Sampled (discrete) blocks are not integrated here: :class:`Sensitivities` refuses a diagram that
 has them (:class:`SensitivityError` names the block).  Nothing here knows about fish.
@@ -23,7 +25,7 @@ import ctypes
 import numpy as np
 
 from . import CodegenError, ad
-from .c_emit import PRELUDE, emit_statements
+from .c_emit import PRELUDE
 from .trace import LEAVES, Expr, extending, leaf, trace_layout
 
 
