@@ -159,8 +159,8 @@ def format_report(report: dict) -> str:
                  f"s² = {report['s2']:.3g} (1 = fits to the stated accuracy), cond(JᵀJ) = "
                  f"{report['condition_JtJ']:.2g}{'' if report['identifiable'] else ' - NOT identifiable'}")
     for u in report.get("undetermined", []):
-        combo = " ".join(f"{'+' if c >= 0 else '-'} {abs(c):.2f}·{n}" for n, c in u["combination"].items()
-                         if abs(c) >= 0.05).lstrip("+ ")
+        combo = " ".join(f"{'+' if c >= 0 else '-'} {abs(c):.2f}·{f'({n})' if '+' in n else n}"
+                         for n, c in u["combination"].items() if abs(c) >= 0.05).lstrip("+ ")
         rel = u["std_relative_at_stated_accuracy"]
         lines.append(f"  not determined by the data: {', '.join(u['parameters'])} (the relative change {combo} "
                      f"is known to ± {'∞' if rel == float('inf') else f'{100 * rel:.3g} %'} at the stated "
