@@ -234,3 +234,27 @@ def test_jacobian_of_runs_with_an_initial_pose_and_stated_targets():
         R = problem.residuals(pts)
         fd = (R[0] - R[1]) / (2 * h)
         assert np.abs(J[:, c] - fd).max() <= 1e-6 * np.abs(fd).max(), names[c]
+
+
+def test_compressed_residual_keeps_cost_gradient_and_model():
+    from robofish.sims.identify_gradient import compressed
+
+    rng = np.random.default_rng(3)
+    for J in (rng.normal(size=(500, 4)), np.column_stack([np.ones(500), np.ones(500), rng.normal(size=500)])):
+        r = rng.normal(size=500)
+        rc, Jc = compressed(r, J)
+        assert rc.shape == (J.shape[1] + 1,) and Jc.shape == (J.shape[1] + 1, J.shape[1])
+        assert np.isclose(rc @ rc, r @ r)
+        assert np.allclose(Jc.T @ rc, J.T @ r)
+        d = rng.normal(size=J.shape[1])
+        assert np.isclose(np.sum((rc + Jc @ d) ** 2), np.sum((r + J @ d) ** 2))
+
+
+def test_model_records_where_the_data_are():
+    from robofish.sims.identify_data import data_record_dt
+
+    t = np.arange(0, 5.0001, 0.01)
+    assert data_record_dt([ident.Run("a", {}, 5.0, t=t)], 1e-3) == pytest.approx(0.01)
+    assert data_record_dt([ident.Run("a", {}, 5.0, t=t[::2])], 1e-3) == pytest.approx(0.02)
+    jitter = t + np.r_[0, np.full(len(t) - 1, 3e-4)]  # off the grid: interpolate the default records
+    assert data_record_dt([ident.Run("a", {}, 5.0, t=jitter)], 1e-3) == 0.02
