@@ -212,8 +212,24 @@ class Simulator:
         if name not in d.inputs:
             raise CommandError(f"unknown input '{name}' (inputs: {', '.join(d.inputs)})")
         v = np.broadcast_to(d.inputs[name].check(value, self.t), (self.N,))
-        self.U[:, self.layout.input_column[name]] = v
-        self._refresh()
+        self.set_input_columns(self.layout.input_column[name], v)
+
+    def set_input_columns(self, columns, values, outputs: bool = True):
+        """Write ``values`` into the input columns ``columns`` (an index or an index array into
+        ``layout.input_names``, as ``layout.input_column`` gives them) of every member: (N,) for one
+        column, (N, len(columns)) for several, or anything that broadcasts.  Unchecked by design:
+        the one path for callers that validated the values already (:meth:`set_input`, the RL
+        environments).  The signals follow at once (inside :meth:`changing`, at its end);
+        ``outputs=False`` updates only these inputs' own signals and leaves the others to the next
+        advance, whose first step computes them from the state (for a caller that steps right after)."""
+        self.U[:, columns] = values
+        if self._deferred:
+            return
+        if outputs:
+            self._refresh()
+        else:
+            L = self.layout
+            self.Y[:, L.input_offset[columns]] = self.U[:, columns] * L.input_gain[columns]
 
     def inputs(self) -> dict:
         return {n: self.U[:, j].copy() for j, n in enumerate(self.layout.input_names)}

@@ -112,24 +112,34 @@ class Episodes:
         step = np.clip(actions - self.action, -self.step_limit, self.step_limit)
         self.action = np.where(live[:, None], np.clip(self.action + step, -1.0, 1.0), self.start_action)
         position = self._position
-        with p.sim.changing(signals=False):  # the advance below recomputes every signal
-            if len(members):
-                self._begin(members, opts)
-                position = position.copy()
-                position[members] = self._start_position
-            # Command.to_input for every command at once (the same arithmetic, element by element)
-            commanded = np.clip(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo, self._hi)
-            p.sim.U[:, self._columns] = commanded[:, self._drives]
-            values = {}
-            setpoints = task.setpoints(_At(position), self.goal) if self._feeds_setpoints else {}
-            for name, v in setpoints.items():
-                if name in p.inputs:  # clipped to the input's range; a diverged member's held at the start value
-                    si = p.inputs[name]
-                    values[name] = np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name])
-            p.set_inputs(values)
+        if len(members):
+            self._begin(members, opts)
+            position = position.copy()
+            position[members] = self._start_position
+        # Command.to_input for every command at once (the same arithmetic, element by element)
+        commanded = np.clip(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo, self._hi)
+        columns, values = self._columns, commanded[:, self._drives]
+        if self._feeds_setpoints:
+            columns, values = self._with_setpoints(task.setpoints(_At(position), self.goal), columns, values)
+        p.sim.set_input_columns(columns, values, outputs=False)   # the advance computes the other signals
         p.advance()
         with np.errstate(all="ignore"):  # a diverged member's values may overflow; it is handled below
             return self._conclude(p, task, members, live)
+
+    def _with_setpoints(self, setpoints: dict, columns, values):
+        """The task's set-points for the inputs the plant has, clipped to their ranges (a diverged
+        member's held at the start value), after the commands' columns and values."""
+        p = self.plant
+        extra_columns, extra = [], []
+        for name, v in setpoints.items():
+            if name in p.inputs:
+                si = p.inputs[name]
+                extra_columns.append(p.layout.input_column[name])
+                extra.append(np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name]))
+        if not extra:
+            return columns, values
+        return (np.concatenate([columns, extra_columns]),
+                np.concatenate([values, np.stack(extra, axis=1)], axis=1))
 
     def _conclude(self, p, task, members, live):
         s = Readings(p)

@@ -72,6 +72,8 @@ class Plant:
         self._leader_slots = None if self.leader is None else self._body_slots(self.leader)
         self._outputs: dict = {}
         self.k = 0  # control periods since t = 0
+        from robofish.envs.one_call import one_call_advance
+        self._one_call = one_call_advance(self.sim, round(steps))   # None: periods through advance_to
 
     def _body_slots(self, body: str) -> dict:
         return {k: self.layout.state_decl(f"{body}.{k}")[0] for k in ("position", "q", "V", "omega")}
@@ -89,7 +91,7 @@ class Plant:
               leader: tuple | None = None):
         """New episodes for ``members``: the assembly's initial states at ``position`` (m, 3 each),
         level at ``yaw`` [rad], at rest, with noise seeds ``seeds``; the leader (if any) likewise at
-        ``leader`` = (positions, yaws).  Call inside ``sim.changing()``."""
+        ``leader`` = (positions, yaws)."""
         sim = self.sim
         rows = self._x0[None, :].repeat(len(members), axis=0)
         _pose(rows, self._slots, position, yaw)
@@ -99,18 +101,13 @@ class Plant:
         sim.seeds[members] = np.asarray(seeds, dtype=np.uint64)
         sim.revive(members)
 
-    def set_inputs(self, values: dict):
-        """{input: (N,) values in the input's unit}, each inside its declared range by construction
-        (mapped actions, clipped set-points), written as the simulator's input columns; call it
-        inside ``sim.changing()``, which turns them into signals."""
-        U, column = self.sim.U, self.layout.input_column
-        for name, v in values.items():
-            U[:, column[name]] = v
-
     def advance(self) -> np.ndarray:
         """One control period for every member; returns the members that diverged in it."""
         before = self.sim.failed.copy()
         self.k += 1
+        if self._one_call is not None:
+            self._one_call(self.k * self.period)
+            return self.sim.failed & ~before
         try:
             # sample hits due exactly at the period's end are left to the next period, so they read
             # the state as it is then (after a member's restart)

@@ -1,0 +1,152 @@
+"""A control period of every member of a plant in one call of its compiled batch.
+
+``Simulator.advance_to`` serves every caller (sample hits, FMU blocks, recording, the divergence
+diagnosis) and on the vector C packs the whole batch into the chunk layout and back at each call
+(robofish.codegen.simd_batch).  An environment steps a plant one period at a time, always alike,
+so this keeps the chunk buffers and the C call's arguments from one period to the next: a period is
+one ctypes call and a few array copies.  It runs the simulator's own library over the same steps
+from the same time, so it gives the same bits as ``advance_to``.
+
+It serves plants whose period is pure C: the ``simd`` or ``c`` backend, RK4, no sampled blocks
+(their updates run in the simulator, between C calls) and no blocks with outside state (FMUs).
+:func:`one_call_advance` returns None for the others, which go through ``advance_to``.  What it
+keeps of the simulator's bookkeeping: the time, the states, every signal, and the divergence marks
+(``failed``, ``fail_time``); it adds no divergence diagnosis to the simulator's failure list.
+"""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+_U8P = ctypes.POINTER(ctypes.c_uint8)
+_I64P = ctypes.POINTER(ctypes.c_int64)
+_DP = ctypes.POINTER(ctypes.c_double)
+
+
+def _ptr(a: np.ndarray, ctype=_DP):
+    return a.ctypes.data_as(ctype)
+
+
+def one_call_advance(sim, n_steps: int):
+    """A callable ``advance(t_end)`` stepping ``sim`` from ``sim.t`` by ``n_steps`` RK4 steps of
+    ``sim.dt`` (one period) in one C call, or None where the period needs the simulator."""
+    L = sim.layout
+    if sim.integrator != "rk4" or L.discrete_blocks or any(b.external for b in L.blocks.values()):
+        return None
+    if sim.backend == "simd":
+        return _SimdPeriod(sim, n_steps)
+    if sim.backend == "c":
+        return _CPeriod(sim, n_steps)
+    return None
+
+
+class _CPeriod:
+    """The one-member-at-a-time C batch: it steps the simulator's (N, size) arrays in place."""
+
+    def __init__(self, sim, n_steps: int):
+        from robofish.codegen.c_library import batch_library
+
+        self.sim, self.n = sim, int(n_steps)
+        self.fn = batch_library(sim.layout).lib.rf_batch_advance
+        self._none = (np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64))   # no recording
+        self._tail = (_ptr(self._none[0]), _ptr(self._none[1], _I64P)) + (ctypes.c_int64(0),) * 4
+        self._arrays = None
+
+    def __call__(self, t_end: float):
+        sim = self.sim
+        if sim.failed.all():   # the simulator's rule: with no member left to step the clock stays
+            return
+        arrays = (sim.X, sim.Y, sim.PAR, sim.failed, sim.fail_time)   # new objects after sim.reset()
+        if self._arrays is None or any(a is not b for a, b in zip(arrays, self._arrays)):
+            self._arrays = arrays
+            self._args = (ctypes.c_double(sim.dt), ctypes.c_int64(self.n), ctypes.c_int64(sim.N),
+                          _ptr(sim.X), _ptr(sim.Y), _ptr(sim.PAR), _ptr(sim.failed.view(np.uint8), _U8P),
+                          _ptr(sim.fail_time)) + self._tail
+        self.fn(ctypes.c_double(sim.t), *self._args)
+        sim.t = t_end
+
+
+class _Chunks:
+    """Members a..b of the batch in one vector library's chunk layout (chunks, size, W), the buffers
+    and the call's arguments made once.  The padding lanes of a last, partial chunk start as copies
+    of the last member and then run on their own (lanes never mix; they are never read back)."""
+
+    def __init__(self, lib, a: int, b: int, sim):
+        self.lib, self.a, self.b = lib, a, b
+        self.full, self.tail = divmod(b - a, lib.W)
+        self.x, self.y, self.par = lib.pack(sim.X[a:b]), lib.pack(sim.Y[a:b]), lib.pack(sim.PAR[a:b])
+        chunks = self.x.shape[0]
+        self.dead = np.zeros((chunks, lib.W), dtype=np.uint8)
+        self.fail_time = np.full((chunks, lib.W), np.nan)
+        # (chunks, W, size) views: member m of the part is [m // W, m % W]
+        self.xt, self.yt, self.part = (v.transpose(0, 2, 1) for v in (self.x, self.y, self.par))
+        self._none = (np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64))
+        self.args = (chunks, b - a, _ptr(self.x), _ptr(self.y), _ptr(self.par), _ptr(self.dead, _U8P),
+                     _ptr(self.fail_time), _ptr(self._none[0]), 0, 0, 0, a, _ptr(self._none[1], _I64P), 0, 0, 0, 0)
+
+    def load(self, src: np.ndarray, dst: np.ndarray, columns=slice(None)):
+        """Rows a..b of ``src`` (N, size) -> the chunk view ``dst`` (chunks, W, size), ``columns`` only."""
+        a, f, t, W = self.a, self.full, self.tail, self.lib.W
+        if f:
+            dst[:f, :, columns] = src[a:a + f * W, columns].reshape(f, W, -1)
+        if t:
+            dst[f][:t, columns] = src[a + f * W:self.b, columns]
+
+    def store(self, src: np.ndarray, dst: np.ndarray):
+        """The chunk view ``src`` (chunks, W, size) -> rows a..b of ``dst`` (N, size)."""
+        a, f, t, W = self.a, self.full, self.tail, self.lib.W
+        if f:
+            dst[a:a + f * W].reshape(f, W, -1)[...] = src[:f]
+        if t:
+            dst[a + f * W:self.b] = src[f, :t]
+
+    def flags_in(self, failed: np.ndarray, fail_time: np.ndarray):
+        n = self.b - self.a
+        self.dead.reshape(-1)[:n] = failed[self.a:self.b]
+        self.fail_time.reshape(-1)[:n] = fail_time[self.a:self.b]
+
+    def flags_out(self, failed: np.ndarray, fail_time: np.ndarray):
+        n = self.b - self.a   # a mark only ever goes from 0 to 1 in the call, so these are the new marks
+        failed[self.a:self.b] = self.dead.reshape(-1)[:n]
+        fail_time[self.a:self.b] = self.fail_time.reshape(-1)[:n]
+
+
+class _SimdPeriod:
+    """The vector C batch, in the simulator's segments (robofish.codegen.simd_batch.SimdBatch): the
+    same libraries over the same members, so the same bits.
+
+    In: the states and the input signals (the only signals the C reads: the others are its own
+    outputs, in a plant without sampled blocks or FMUs); the parameters at the first period and
+    after each :meth:`reload_parameters`.  Out: the states, every signal and the divergence marks."""
+
+    def __init__(self, sim, n_steps: int):
+        from robofish.codegen.simd_batch import _threads, simd_batch
+
+        self.sim, self.n = sim, int(n_steps)
+        self.inputs = np.asarray(sim.layout.input_offset, dtype=np.int64)
+        self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in simd_batch(sim.layout)._segments(sim.N)]
+        self.threads = _threads()   # once: asking the OS each period costs more than a period's C
+        self._par = None
+
+    def reload_parameters(self):
+        self._par = None
+
+    def __call__(self, t_end: float):
+        sim = self.sim
+        if sim.failed.all():   # the simulator's rule: with no member left to step the clock stays
+            return
+        X, Y = sim.X, sim.Y
+        fresh = self._par is not sim.PAR
+        for p in self.parts:
+            p.load(X, p.xt)
+            p.load(Y, p.yt, self.inputs)
+            if fresh:
+                p.load(sim.PAR, p.part)
+            p.flags_in(sim.failed, sim.fail_time)
+            p.lib.advance(sim.t, sim.dt, self.n, *p.args, self.threads)
+            p.store(p.xt, X)
+            p.store(p.yt, Y)
+            p.flags_out(sim.failed, sim.fail_time)
+        self._par = sim.PAR
+        sim.t = t_end

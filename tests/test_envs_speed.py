@@ -1,0 +1,100 @@
+"""The environments' fast paths give the simulator's bits: a period in one C call equals
+Simulator.advance_to, and the one input path (Simulator.set_input_columns) equals set_input."""
+import shutil
+
+import numpy as np
+import pytest
+
+from robofish.api import load
+from robofish.simulator import Simulator
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="the C backends need gcc")
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return load("robofish").layout
+
+
+def _commanded(sim, rng):
+    cols = np.array([sim.layout.input_column[n] for n in ("f", "P3", "O3")])
+    sim.set_input_columns(cols, np.stack([rng.uniform(0.5, 3.0, sim.N), rng.uniform(0, 30, sim.N),
+                                          rng.uniform(-20, 20, sim.N)], axis=1))
+
+
+@pytest.mark.parametrize("backend,n", [("simd", 1), ("simd", 7), ("c", 3)])
+def test_a_period_in_one_call_equals_advance_to_bit_for_bit(layout, backend, n):
+    """Several periods with new commands each (a partial last chunk for simd, a member diverging
+    on purpose): states, every signal, time and divergence marks equal advance_to's."""
+    from robofish.envs.one_call import one_call_advance
+
+    ref, fast = (Simulator(layout, batch=n, dt=0.005, backend=backend) for _ in range(2))
+    advance = one_call_advance(fast, 10)
+    assert advance is not None
+    r1, r2 = np.random.default_rng(1), np.random.default_rng(1)
+    for k in range(1, 7):
+        _commanded(ref, r1)
+        _commanded(fast, r2)
+        if k == 3:  # member n - 1 diverges: a non-finite velocity
+            for s in (ref, fast):
+                s.X[n - 1, layout.state_decl("body.V")[0]] = np.nan
+        try:
+            ref.advance_to(k * 0.05, events_at_end=False)
+        except Exception:
+            pass
+        advance(k * 0.05)
+        assert fast.t == ref.t
+        np.testing.assert_array_equal(fast.X, ref.X)
+        np.testing.assert_array_equal(fast.Y, ref.Y)
+        np.testing.assert_array_equal(fast.failed, ref.failed)
+        np.testing.assert_array_equal(fast.fail_time, ref.fail_time)
+    assert fast.failed[n - 1] and (n == 1 or not fast.failed[:n - 1].any())
+    assert np.ptp(fast.X[:, layout.state_decl("body.position")[0]]) > 0 or n == 1   # the members differ
+
+
+def test_plants_that_need_the_simulator_get_no_one_call_path():
+    from robofish.envs.one_call import one_call_advance
+
+    sensors = load("robofish-sensors").layout     # sampled IMU and pressure blocks
+    assert one_call_advance(Simulator(sensors, dt=0.005, backend="simd"), 10) is None
+    assert one_call_advance(Simulator(load("robofish").layout, dt=0.005, backend="numpy"), 10) is None
+
+
+def test_set_input_columns_is_the_one_input_path(layout):
+    """set_input writes through set_input_columns: the same U and signals; without outputs the
+    inputs' own signals follow at once and the others wait for the next advance."""
+    a, b = Simulator(layout, batch=2, backend="numpy"), Simulator(layout, batch=2, backend="numpy")
+    a.set_input("P3", 20.0)
+    b.set_input_columns(layout.input_column["P3"], np.array([20.0, 20.0]))
+    np.testing.assert_array_equal(a.U, b.U)
+    np.testing.assert_array_equal(a.Y, b.Y)
+    cols = np.array([layout.input_column["f"], layout.input_column["O3"]])
+    before = b.Y.copy()
+    b.set_input_columns(cols, np.array([[1.0, -5.0], [2.0, 5.0]]), outputs=False)
+    np.testing.assert_array_equal(b.U[:, cols], [[1.0, -5.0], [2.0, 5.0]])
+    sig = layout.input_offset[cols]
+    np.testing.assert_array_equal(b.Y[:, sig], b.U[:, cols] * layout.input_gain[cols])   # O3 in rad
+    assert b.Y[1, sig[1]] == pytest.approx(np.radians(5.0))
+    others = np.setdiff1d(np.arange(layout.y_size), sig)
+    np.testing.assert_array_equal(b.Y[:, others], before[:, others])
+    b._refresh()
+    c = Simulator(layout, batch=2, backend="numpy")
+    c.set_inputs(P3=20.0)
+    c.set_input("f", np.array([1.0, 2.0]))
+    c.set_input("O3", np.array([-5.0, 5.0]))
+    np.testing.assert_array_equal(b.Y, c.Y)
+
+
+def test_envs_write_commands_through_set_input_columns(monkeypatch):
+    from robofish.envs import make
+
+    calls = []
+    original = Simulator.set_input_columns
+    monkeypatch.setattr(Simulator, "set_input_columns", lambda self, *a, **k: (calls.append(a), original(self, *a, **k)))
+    env = make(task="Cruise")
+    env.reset(seed=0)
+    env.step(np.array([1.0, 1.0, 1.0]))
+    assert len(calls) == 2          # the reset's period and the step's: one call each
+    sim = env.core.plant.sim
+    f = sim.layout.input_column["f"]
+    assert sim.U[0, f] > sim.layout.diagram.inputs["f"].start   # the command moved up, rate limited
