@@ -109,15 +109,17 @@ class Episodes:
         opts = check_options(options, task.options, self.env_id) if len(members) else {}
         live = ~restart
         # commands: rate limited toward the action; a restarting member holds the start values
-        step = np.clip(actions - self.action, -self.step_limit, self.step_limit)
-        self.action = np.where(live[:, None], np.clip(self.action + step, -1.0, 1.0), self.start_action)
+        # (clip as maximum and minimum: the same values, a fraction of np.clip's time on a few rows)
+        step = np.minimum(np.maximum(actions - self.action, -self.step_limit), self.step_limit)
+        moved = np.minimum(np.maximum(self.action + step, -1.0), 1.0)
+        self.action = np.where(live[:, None], moved, self.start_action) if len(members) else moved
         position = self._position
         if len(members):
             self._begin(members, opts)
             position = position.copy()
             position[members] = self._start_position
         # Command.to_input for every command at once (the same arithmetic, element by element)
-        commanded = np.clip(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo, self._hi)
+        commanded = np.minimum(np.maximum(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo), self._hi)
         columns, values = self._columns, commanded[:, self._drives]
         if self._feeds_setpoints:
             columns, values = self._with_setpoints(task.setpoints(_At(position), self.goal), columns, values)
@@ -153,7 +155,7 @@ class Episodes:
             task.begin(s, self.goal, members)
         obs = self._observe(s)
         dead = p.sim.failed
-        out = (s.position < TANK_MIN).any(axis=1) | (s.position > TANK_MAX).any(axis=1)
+        out = ((s.position < TANK_MIN) | (s.position > TANK_MAX)).any(axis=1)
         # diverged: non-finite (the simulator's mark) or beyond DIVERGED in any observed SI value
         bad = dead | ~(np.abs(obs) < DIVERGED).all(axis=1)
         lost = task.failed(self.goal)  # the task's own failure (the leader lost): ends like leaving the tank

@@ -55,7 +55,7 @@ class _CPeriod:
 
     def __call__(self, t_end: float):
         sim = self.sim
-        if sim.failed.all():   # the simulator's rule: with no member left to step the clock stays
+        if np.count_nonzero(sim.failed) == sim.N:   # the simulator's rule: no member left to step, the clock stays
             return
         arrays = (sim.X, sim.Y, sim.PAR, sim.failed, sim.fail_time)   # new objects after sim.reset()
         if self._arrays is None or any(a is not b for a, b in zip(arrays, self._arrays)):
@@ -134,7 +134,7 @@ class _SimdPeriod:
 
     def __call__(self, t_end: float):
         sim = self.sim
-        if sim.failed.all():   # the simulator's rule: with no member left to step the clock stays
+        if np.count_nonzero(sim.failed) == sim.N:   # the simulator's rule: no member left to step, the clock stays
             return
         X, Y = sim.X, sim.Y
         fresh = self._par is not sim.PAR

@@ -55,6 +55,10 @@ def check_actions(actions, n_members: int, n_act: int, env_id: str, t: float) ->
     """(n_members, n_act) float64 actions, or an EnvError naming the member, element and time."""
     a = np.asarray(actions)
     shape = (n_act,) if n_members == 0 else (n_members, n_act)
+    if a.shape == shape and a.dtype.kind == "f":   # the usual case, in a few operations (NaN fails <=)
+        rows = a.astype(np.float64).reshape(max(n_members, 1), n_act)
+        if np.logical_and.reduce(np.abs(rows) <= 1.0, axis=None):
+            return rows
     if a.shape != shape:
         raise EnvError(f"{env_id}: action has shape {a.shape}, expected {shape} at t = {t:g} s")
     if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):

@@ -22,6 +22,12 @@ def wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+def norm(v: np.ndarray) -> np.ndarray:
+    """Row lengths of (N, 3) vectors: np.linalg.norm(v, axis=1)'s arithmetic without its checks
+    (a third of the time on a few rows)."""
+    return np.sqrt(np.add.reduce(v * v, axis=1))
+
+
 class Readings:
     """What the tasks read of the plant after a period (true state, SI units), every member."""
 
@@ -35,8 +41,8 @@ class Readings:
             self.leader_yaw = plant.output(f"{plant.leader}.euler")[:, 2]
 
     def to_body(self, vectors: np.ndarray) -> np.ndarray:
-        """Inertial vectors (N, 3) in the body frame: R^T v."""
-        return np.einsum("nji,nj->ni", self.R, vectors)
+        """Inertial vectors (N, 3) in the body frame: R^T v (as row vectors, v R)."""
+        return np.matmul(vectors[:, None, :], self.R)[:, 0]
 
 
 class Task:
@@ -126,14 +132,14 @@ class Cruise(Task):
         return p, yaw, {"target": target, "distance": 0.0}
 
     def begin(self, s, goal, members):
-        goal["distance"][members] = np.linalg.norm(goal["target"][members] - s.position[members], axis=1)
+        goal["distance"][members] = norm(goal["target"][members] - s.position[members])
 
     def observe(self, s, goal):
         rel = goal["target"] - s.position
-        return np.concatenate([s.to_body(rel), np.linalg.norm(rel, axis=1)[:, None]], axis=1)
+        return np.concatenate([s.to_body(rel), norm(rel)[:, None]], axis=1)
 
     def reward(self, s, goal):
-        d = np.linalg.norm(goal["target"] - s.position, axis=1)
+        d = norm(goal["target"] - s.position)
         r = 10.0 * (goal["distance"] - d)
         goal["distance"][:] = d
         success = d < self.radius
@@ -207,7 +213,7 @@ class PathFollow(Task):
         return goal["waypoints"][np.arange(len(i)), i]
 
     def begin(self, s, goal, members):
-        goal["distance"][members] = np.linalg.norm(self._points(goal)[members] - s.position[members], axis=1)
+        goal["distance"][members] = norm(self._points(goal)[members] - s.position[members])
 
     def observe(self, s, goal):
         here = s.to_body(self._points(goal) - s.position)
@@ -216,12 +222,12 @@ class PathFollow(Task):
         return np.concatenate([here, nxt, left[:, None]], axis=1)
 
     def reward(self, s, goal):
-        d = np.linalg.norm(self._points(goal) - s.position, axis=1)
+        d = norm(self._points(goal) - s.position)
         r = 10.0 * (goal["distance"] - d)
         passed = d < self.radius
         goal["index"][:] = goal["index"] + passed
         done = goal["index"] >= self.n_points
-        goal["distance"][:] = np.where(passed, np.linalg.norm(self._points(goal) - s.position, axis=1), d)
+        goal["distance"][:] = np.where(passed, norm(self._points(goal) - s.position), d)
         return r + 5.0 * passed + SUCCESS_REWARD * done, done
 
     def setpoints(self, s, goal):
@@ -314,8 +320,8 @@ class Schooling(Task):
                                s.to_body(self._station(s) - s.position)], axis=1)
 
     def reward(self, s, goal):
-        d = np.linalg.norm(self._station(s) - s.position, axis=1)
-        goal["lost"][:] = np.linalg.norm(s.leader_position - s.position, axis=1) > self.lost
+        d = norm(self._station(s) - s.position)
+        goal["lost"][:] = norm(s.leader_position - s.position) > self.lost
         return -10.0 * d, np.zeros(len(d), dtype=bool)
 
     def failed(self, goal) -> np.ndarray:
