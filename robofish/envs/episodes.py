@@ -107,12 +107,11 @@ class Episodes:
         p, task = self.plant, self.task
         members = np.flatnonzero(restart)
         opts = check_options(options, task.options, self.env_id) if len(members) else {}
-        live = ~restart
         # commands: rate limited toward the action; a restarting member holds the start values
         # (clip as maximum and minimum: the same values, a fraction of np.clip's time on a few rows)
         step = np.minimum(np.maximum(actions - self.action, -self.step_limit), self.step_limit)
         moved = np.minimum(np.maximum(self.action + step, -1.0), 1.0)
-        self.action = np.where(live[:, None], moved, self.start_action) if len(members) else moved
+        self.action = np.where(restart[:, None], self.start_action, moved) if len(members) else moved
         position = self._position
         if len(members):
             self._begin(members, opts)
@@ -126,7 +125,7 @@ class Episodes:
         p.sim.set_input_columns(columns, values, outputs=False)   # the advance computes the other signals
         p.advance()
         with np.errstate(all="ignore"):  # a diverged member's values may overflow; it is handled below
-            return self._conclude(p, task, members, live)
+            return self._conclude(p, task, members)
 
     def _with_setpoints(self, setpoints: dict, columns, values):
         """The task's set-points for the inputs the plant has, clipped to their ranges (a diverged
@@ -143,7 +142,7 @@ class Episodes:
         return (np.concatenate([columns, extra_columns]),
                 np.concatenate([values, np.stack(extra, axis=1)], axis=1))
 
-    def _conclude(self, p, task, members, live):
+    def _conclude(self, p, task, members):
         s = Readings(p)
         self.readings = s
         self._position = s.position
@@ -154,20 +153,24 @@ class Episodes:
                 self.goal[k][members] = v
             task.begin(s, self.goal, members)
         obs = self._observe(s)
-        dead = p.sim.failed
-        out = ((s.position < TANK_MIN) | (s.position > TANK_MAX)).any(axis=1)
+        out = np.logical_or.reduce((s.position < TANK_MIN) | (s.position > TANK_MAX), axis=1)
         # diverged: non-finite (the simulator's mark) or beyond DIVERGED in any observed SI value
-        bad = dead | ~(np.abs(obs) < DIVERGED).all(axis=1)
+        bad = p.sim.failed | ~np.logical_and.reduce(np.abs(obs) < DIVERGED, axis=1)
         lost = task.failed(self.goal)  # the task's own failure (the leader lost): ends like leaving the tank
         fail = out | bad if lost is None else out | bad | lost
-        terminated = live & (success | fail)
-        reward = np.where(live & fail, FAIL_REWARD, np.where(live, reward, 0.0))
-        self.steps = np.where(live, self.steps + 1, 0)
-        truncated = live & ~terminated & (self.steps >= self.max_steps)
+        terminated = success | fail
+        reward = np.where(fail, FAIL_REWARD, reward)
+        self.steps += 1
+        truncated = ~terminated & (self.steps >= self.max_steps)
         obs[bad] = 0.0
-        info = {"success": live & success & ~fail, "left_tank": live & out & ~bad, "diverged": live & bad}
+        info = {"success": success & ~fail, "left_tank": out & ~bad, "diverged": bad}
         if lost is not None:
-            info["lost"] = live & lost & ~out & ~bad
+            info["lost"] = lost & ~out & ~bad
+        if len(members):  # a restarting member's period is its new episode's first: no reward, no end
+            for flags in (terminated, truncated, *info.values()):
+                flags[members] = False
+            reward[members] = 0.0
+            self.steps[members] = 0
         return obs.astype(np.float32), reward, terminated, truncated, info
 
     def _begin(self, members: np.ndarray, options: dict):
