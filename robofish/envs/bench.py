@@ -42,7 +42,7 @@ def _physics_only(plant):
 
 
 def vector_figures(n: int, task: str = "Cruise", blocks: int = 7, per_block: int = 20) -> dict:
-    from robofish.envs.vector import FishVectorEnv
+    from .vector import FishVectorEnv
 
     env, physics = FishVectorEnv(n, task=task), FishVectorEnv(n, task=task)
     env.reset(seed=0)
@@ -66,7 +66,7 @@ def single_figures(task: str = "Cruise", blocks: int = 7, per_block: int = 200) 
     on ``c`` (the fastest one-member physics, not bit for bit the vector env's members)."""
     import gymnasium as gym
 
-    from robofish.envs.env import FishEnv
+    from .env import FishEnv
 
     a = np.array([-0.2, 1 / 6, 0.0])
 

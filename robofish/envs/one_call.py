@@ -45,7 +45,7 @@ class _CPeriod:
     """The one-member-at-a-time C batch: it steps the simulator's (N, size) arrays in place."""
 
     def __init__(self, sim, n_steps: int):
-        from robofish.codegen.c_library import batch_library
+        from ..codegen.c_library import batch_library
 
         self.sim, self.n = sim, int(n_steps)
         self.fn = batch_library(sim.layout).lib.rf_batch_advance
@@ -121,7 +121,7 @@ class _SimdPeriod:
     after each :meth:`reload_parameters`.  Out: the states, every signal and the divergence marks."""
 
     def __init__(self, sim, n_steps: int):
-        from robofish.codegen.simd_batch import _threads, simd_batch
+        from ..codegen.simd_batch import _threads, simd_batch
 
         self.sim, self.n = sim, int(n_steps)
         self.inputs = np.asarray(sim.layout.input_offset, dtype=np.int64)

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from robofish.envs.spaces import EnvError
-from robofish.errors import SimulationError
+from .spaces import EnvError
+from ..errors import SimulationError
 
 
 def _block_of_type(layout, type_name: str, prefix: str = "") -> str | None:
@@ -46,7 +46,7 @@ class Plant:
 
     def __init__(self, layout, n: int, period: float, dt: float, backend: str = "simd", fish: str = "",
                  leader: str | None = None):
-        from robofish.simulator import Simulator
+        from ..simulator import Simulator
 
         steps = period / dt
         if not (period > 0 and math.isfinite(period)) or abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
@@ -72,7 +72,7 @@ class Plant:
         self._leader_slots = None if self.leader is None else self._body_slots(self.leader)
         self._outputs: dict = {}
         self.k = 0  # control periods since t = 0
-        from robofish.envs.one_call import one_call_advance
+        from .one_call import one_call_advance
         self._one_call = one_call_advance(self.sim, round(steps))   # None: periods through advance_to
 
     def _body_slots(self, body: str) -> dict:
