@@ -101,20 +101,19 @@ class Plant:
         sim.seeds[members] = np.asarray(seeds, dtype=np.uint64)
         sim.revive(members)
 
-    def advance(self) -> np.ndarray:
-        """One control period for every member; returns the members that diverged in it."""
-        before = self.sim.failed.copy()
+    def advance(self):
+        """One control period for every member; a member that diverges in it is marked in
+        ``sim.failed`` (the others go on)."""
         self.k += 1
         if self._one_call is not None:
             self._one_call(self.k * self.period)
-            return self.sim.failed & ~before
+            return
         try:
             # sample hits due exactly at the period's end are left to the next period, so they read
             # the state as it is then (after a member's restart)
             self.sim.advance_to(self.k * self.period, events_at_end=False)
         except SimulationError:
-            pass  # reported per member below; the others went on
-        return self.sim.failed & ~before
+            pass  # marked per member in sim.failed; the others went on
 
     # ------------------------------------------------------------------------- readings
     def output(self, key: str) -> np.ndarray:
