@@ -98,3 +98,17 @@ def test_envs_write_commands_through_set_input_columns(monkeypatch):
     sim = env.core.plant.sim
     f = sim.layout.input_column["f"]
     assert sim.U[0, f] > sim.layout.diagram.inputs["f"].start   # the command moved up, rate limited
+
+
+def test_the_bench_section_runs_and_reports_both_paths():
+    """robofish bench (f) on a small batch: figures for the env and its physics, measured in turns
+    (no speed asserted: the machine is shared)."""
+    from robofish.envs.bench import run_rl
+
+    lines = []
+    r = run_rl(quick=True, say=lines.append, n=8, per_block=3)
+    v, s = r["vector"], r["single"]
+    assert v["one_call"] and v["env_steps_per_s"] > 0 and v["physics_steps_per_s"] > 0
+    assert s["env_step_us"] > 0 and s["c_physics_step_us"] > 0 and s["wrapped_step_us"] > 0
+    text = "\n".join(lines)
+    assert "load average" in text and "gymnasium.make's wrappers" in text and "backend='c'" in text

@@ -104,8 +104,9 @@ def _threads() -> int:
         return 1
 
 
-def run_rl(quick: bool = False, say=print, n: int = 1024) -> dict:
-    """Measure and print the section; returns the figures (``skipped`` when it cannot run)."""
+def run_rl(quick: bool = False, say=print, n: int = 1024, per_block: int | None = None) -> dict:
+    """Measure and print the section (``per_block`` steps a block: default 20 for the vector env,
+    200 for one env); returns the figures (``skipped`` when it cannot run)."""
     try:
         import gymnasium  # noqa: F401
     except ImportError:
@@ -116,8 +117,8 @@ def run_rl(quick: bool = False, say=print, n: int = 1024) -> dict:
         return {"skipped": "no C compiler"}
     blocks = 3 if quick else 7
     load_before = os.getloadavg()[0]
-    v = vector_figures(n, blocks=blocks)
-    s = single_figures(blocks=blocks, per_block=50 if quick else 200)
+    v = vector_figures(n, blocks=blocks, per_block=per_block or 20)
+    s = single_figures(blocks=blocks, per_block=per_block or (50 if quick else 200))
     load = (load_before, os.getloadavg()[0])
     ok = {f"RL: N = {n} >= 100 000 env-steps/s": v["env_steps_per_s"] >= TARGETS["env_steps_per_s"],
           "RL: one env step <= 50 µs beyond its physics": s["overhead_us"] <= TARGETS["single_overhead_us"]}
