@@ -52,6 +52,26 @@ def test_a_period_in_one_call_equals_advance_to_bit_for_bit(layout, backend, n):
     assert np.ptp(fast.X[:, layout.state_decl("body.position")[0]]) > 0 or n == 1   # the members differ
 
 
+def test_parameters_changed_in_place_are_read_after_reload_parameters(layout):
+    from robofish.envs.one_call import one_call_advance
+
+    ref, fast, stale = (Simulator(layout, batch=2, dt=0.005, backend="simd") for _ in range(3))
+    advance, stale_advance = one_call_advance(fast, 10), one_call_advance(stale, 10)
+    for s in (ref, fast, stale):
+        s.set_inputs(f=2.0, P3=20.0)
+    ref.advance_to(0.05, events_at_end=False)
+    advance(0.05)
+    stale_advance(0.05)
+    for s in (ref, fast, stale):
+        s.set_param("hull.C_D", [[0.3], [1.2]])
+    advance.reload_parameters()
+    ref.advance_to(0.1, events_at_end=False)
+    advance(0.1)
+    stale_advance(0.1)
+    np.testing.assert_array_equal(fast.X, ref.X)
+    assert not np.array_equal(stale.X, ref.X)     # without the reload the old drag coefficients stay
+
+
 def test_plants_that_need_the_simulator_get_no_one_call_path():
     from robofish.envs.one_call import one_call_advance
 

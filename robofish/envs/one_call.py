@@ -117,8 +117,11 @@ class _SimdPeriod:
     same libraries over the same members, so the same bits.
 
     In: the states and the input signals (the only signals the C reads: the others are its own
-    outputs, in a plant without sampled blocks or FMUs); the parameters at the first period and
-    after each :meth:`reload_parameters`.  Out: the states, every signal and the divergence marks."""
+    outputs, in a plant without sampled blocks or FMUs); the parameters when ``sim.PAR`` is a new
+    array (the first period, after ``sim.reset()``, i.e. a seeded env reset) or after
+    :meth:`reload_parameters` (call it after changing ``sim.PAR`` in place: copying the parameters
+    of 1024 members each period would cost a tenth of the period).  Out: the states, every signal
+    and the divergence marks."""
 
     def __init__(self, sim, n_steps: int):
         from ..codegen.simd_batch import _threads, simd_batch
@@ -130,6 +133,7 @@ class _SimdPeriod:
         self._par = None
 
     def reload_parameters(self):
+        """Read ``sim.PAR`` again at the next period (after ``sim.set_param``)."""
         self._par = None
 
     def __call__(self, t_end: float):
