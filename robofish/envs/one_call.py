@@ -84,32 +84,37 @@ class _Chunks:
         self._none = (np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64))
         self.args = (chunks, b - a, _ptr(self.x), _ptr(self.y), _ptr(self.par), _ptr(self.dead, _U8P),
                      _ptr(self.fail_time), _ptr(self._none[0]), 0, 0, 0, a, _ptr(self._none[1], _I64P), 0, 0, 0, 0)
+        self.dead_rows = self.dead.reshape(-1)[:b - a]          # the part's members' lanes, views
+        self.fail_time_rows = self.fail_time.reshape(-1)[:b - a]
 
-    def load(self, src: np.ndarray, dst: np.ndarray, columns=slice(None)):
-        """Rows a..b of ``src`` (N, size) -> the chunk view ``dst`` (chunks, W, size), ``columns`` only."""
+    def pairs(self, rows: np.ndarray, chunk: np.ndarray, columns) -> list:
+        """[(simulator view, chunk view)] of the part's members: ``rows`` (N, size), ``chunk`` the
+        (chunks, W, size) view, ``columns`` a slice of the sizes (views both sides, made once)."""
+        a, f, t, W = self.a, self.full, self.tail, self.lib.W
+        out = []
+        if f:
+            block = rows[a:a + f * W].reshape(f, W, -1)
+            if not np.shares_memory(block, rows):   # pragma: no cover - the simulator's arrays are contiguous
+                raise ValueError("the simulator's batch arrays must be C-contiguous")
+            out.append((block[..., columns], chunk[:f][..., columns]))
+        if t:
+            out.append((rows[a + f * W:self.b][:, columns], chunk[f][:t, columns]))
+        return out
+
+    def load(self, src: np.ndarray, dst: np.ndarray, columns):
+        """Rows a..b of ``src`` (N, size) -> the chunk view ``dst``, ``columns`` an index array."""
         a, f, t, W = self.a, self.full, self.tail, self.lib.W
         if f:
             dst[:f, :, columns] = src[a:a + f * W, columns].reshape(f, W, -1)
         if t:
             dst[f][:t, columns] = src[a + f * W:self.b, columns]
 
-    def store(self, src: np.ndarray, dst: np.ndarray):
-        """The chunk view ``src`` (chunks, W, size) -> rows a..b of ``dst`` (N, size)."""
-        a, f, t, W = self.a, self.full, self.tail, self.lib.W
-        if f:
-            dst[a:a + f * W].reshape(f, W, -1)[...] = src[:f]
-        if t:
-            dst[a + f * W:self.b] = src[f, :t]
 
-    def flags_in(self, failed: np.ndarray, fail_time: np.ndarray):
-        n = self.b - self.a
-        self.dead.reshape(-1)[:n] = failed[self.a:self.b]
-        self.fail_time.reshape(-1)[:n] = fail_time[self.a:self.b]
-
-    def flags_out(self, failed: np.ndarray, fail_time: np.ndarray):
-        n = self.b - self.a   # a mark only ever goes from 0 to 1 in the call, so these are the new marks
-        failed[self.a:self.b] = self.dead.reshape(-1)[:n]
-        fail_time[self.a:self.b] = self.fail_time.reshape(-1)[:n]
+def _as_slice(index: np.ndarray):
+    """A contiguous ascending index array as the slice it is (so its copies are views), else None."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return None
 
 
 class _SimdPeriod:
@@ -128,29 +133,58 @@ class _SimdPeriod:
 
         self.sim, self.n = sim, int(n_steps)
         self.inputs = np.asarray(sim.layout.input_offset, dtype=np.int64)
+        self._input_slice = _as_slice(self.inputs)
         self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in simd_batch(sim.layout)._segments(sim.N)]
         self.threads = _threads()   # once: asking the OS each period costs more than a period's C
         self._par = None
+        self._bound = None
+        self._marked = False        # a lane of the chunks holds a divergence mark
 
     def reload_parameters(self):
         """Read ``sim.PAR`` again at the next period (after ``sim.set_param``)."""
         self._par = None
 
+    def _bind(self, sim):
+        """The copies' views of the simulator's arrays (made again when they are new arrays)."""
+        self._bound = (sim.X, sim.Y, sim.failed, sim.fail_time)
+        every = slice(None)
+        self._x = [pq for p in self.parts for pq in p.pairs(sim.X, p.xt, every)]
+        self._y = [pq for p in self.parts for pq in p.pairs(sim.Y, p.yt, every)]
+        self._u = ([pq for p in self.parts for pq in p.pairs(sim.Y, p.yt, self._input_slice)]
+                   if self._input_slice is not None else None)
+        self._flags = [(sim.failed[p.a:p.b], p.dead_rows) for p in self.parts] + \
+                      [(sim.fail_time[p.a:p.b], p.fail_time_rows) for p in self.parts]
+
     def __call__(self, t_end: float):
         sim = self.sim
-        if np.count_nonzero(sim.failed) == sim.N:   # the simulator's rule: no member left to step, the clock stays
+        failed = np.count_nonzero(sim.failed)
+        if failed == sim.N:   # the simulator's rule: no member left to step, the clock stays
             return
-        X, Y = sim.X, sim.Y
-        fresh = self._par is not sim.PAR
+        if self._bound is None or any(a is not b for a, b in zip((sim.X, sim.Y, sim.failed, sim.fail_time),
+                                                                 self._bound)):
+            self._bind(sim)
+        if self._par is not sim.PAR:
+            for p in self.parts:
+                p.load(sim.PAR, p.part, slice(None))
+            self._par = sim.PAR
+        for rows, chunk in self._x:
+            np.copyto(chunk, rows)
+        if self._u is not None:
+            for rows, chunk in self._u:
+                np.copyto(chunk, rows)
+        else:
+            for p in self.parts:
+                p.load(sim.Y, p.yt, self.inputs)
+        flags = failed or self._marked      # else every lane of the members is 0 both sides
+        if flags:
+            for rows, lanes in self._flags:
+                np.copyto(lanes, rows, casting="unsafe")
         for p in self.parts:
-            p.load(X, p.xt)
-            p.load(Y, p.yt, self.inputs)
-            if fresh:
-                p.load(sim.PAR, p.part)
-            p.flags_in(sim.failed, sim.fail_time)
             p.lib.advance(sim.t, sim.dt, self.n, *p.args, self.threads)
-            p.store(p.xt, X)
-            p.store(p.yt, Y)
-            p.flags_out(sim.failed, sim.fail_time)
-        self._par = sim.PAR
+        for rows, chunk in self._x + self._y:
+            np.copyto(rows, chunk)
+        self._marked = any(np.count_nonzero(p.dead_rows) for p in self.parts)
+        if flags or self._marked:           # a mark only ever goes from 0 to 1 in the call
+            for rows, lanes in self._flags:
+                np.copyto(rows, lanes, casting="unsafe")
         sim.t = t_end
