@@ -132,3 +132,20 @@ def test_the_bench_section_runs_and_reports_both_paths():
     assert s["env_step_us"] > 0 and s["c_physics_step_us"] > 0 and s["wrapped_step_us"] > 0
     text = "\n".join(lines)
     assert "load average" in text and "gymnasium.make's wrappers" in text and "backend='c'" in text
+
+
+def test_set_input_goes_through_set_input_columns_after_its_checks(layout, monkeypatch):
+    from robofish.errors import RobofishError
+
+    sim = Simulator(layout, batch=3, backend="numpy")
+    seen = []
+    original = Simulator.set_input_columns
+    monkeypatch.setattr(Simulator, "set_input_columns", lambda self, c, v, **k: (seen.append((c, np.array(v))),
+                                                                                original(self, c, v, **k)))
+    sim.set_input("P3", 12.0)
+    assert seen[0][0] == layout.input_column["P3"] and np.array_equal(seen[0][1], [12.0] * 3)
+    with pytest.raises(RobofishError):
+        sim.set_input("P3", 1e9)          # out of the declared range: refused before the write
+    assert len(seen) == 1 and np.array_equal(sim.U[:, layout.input_column["P3"]], [12.0] * 3)
+    sim.set_input_columns([layout.input_column["f"], layout.input_column["O3"]], 0.5)   # a scalar broadcasts
+    assert np.array_equal(sim.U[:, [layout.input_column["f"], layout.input_column["O3"]]], np.full((3, 2), 0.5))
