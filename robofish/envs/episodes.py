@@ -65,7 +65,6 @@ class Episodes:
         # the commands' input columns, once: every input a command drives, and the command's index
         self._lo = np.array([c.lo for c in self.commands])
         self._span = np.array([c.hi - c.lo for c in self.commands])
-        self._hi = self._lo + self._span
         self._drives = np.array([j for j, c in enumerate(self.commands) for _ in c.inputs])
         self._columns = np.array([p.layout.input_column[name] for c in self.commands for name in c.inputs])
         self.steps = np.zeros(n, dtype=np.int64)
@@ -118,7 +117,9 @@ class Episodes:
             position = position.copy()
             position[members] = self._start_position
         # Command.to_input for every command at once (the same arithmetic, element by element)
-        commanded = np.minimum(np.maximum(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo), self._hi)
+        # (no clip: the applied action is in [-1, 1] and rounding is monotonic, so this is in
+        # [lo, lo + span], the bounds a clip would apply)
+        commanded = self._lo + (self.action + 1.0) * 0.5 * self._span
         columns, values = self._columns, commanded[:, self._drives]
         if self._feeds_setpoints:
             columns, values = self._with_setpoints(task.setpoints(_At(position), self.goal), columns, values)
