@@ -154,9 +154,12 @@ class Episodes:
                 self.goal[k][members] = v
             task.begin(s, self.goal, members)
         obs = self._observe(s)
-        out = np.logical_or.reduce((s.position < TANK_MIN) | (s.position > TANK_MAX), axis=1)
+        # (reductions along a short axis are slow in numpy: the position's three columns or'ed, and
+        # the observation's rows reduced only when some value is beyond the limit)
+        outside = (s.position < TANK_MIN) | (s.position > TANK_MAX)
+        out = outside[:, 0] | outside[:, 1] | outside[:, 2]
         # diverged: non-finite (the simulator's mark) or beyond DIVERGED in any observed SI value
-        bad = p.sim.failed | ~np.logical_and.reduce(np.abs(obs) < DIVERGED, axis=1)
+        bad = p.sim.failed | _rows_any(~(np.abs(obs) < DIVERGED))
         lost = task.failed(self.goal)  # the task's own failure (the leader lost): ends like leaving the tank
         fail = out | bad if lost is None else out | bad | lost
         terminated = success | fail
@@ -203,6 +206,14 @@ class Episodes:
                 parts.append(p.output(f"{p.cpg}.zeta"))
         parts += [self.action, self.task.observe(s, self.goal)]
         return np.concatenate(parts, axis=1)
+
+
+def _rows_any(mask: np.ndarray) -> np.ndarray:
+    """(N,) whether each row of an (N, k) boolean mask has a True: one pass over the whole mask,
+    and the per-row reduction only when it has one."""
+    if not np.logical_or.reduce(mask, axis=None):
+        return np.zeros(len(mask), dtype=bool)
+    return np.logical_or.reduce(mask, axis=1)
 
 
 class _At:
