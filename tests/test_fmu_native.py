@@ -110,7 +110,8 @@ def test_binary_needs_only_libc_and_libm_exports_only_fmi_and_carries_its_source
         assert "sources/buildDescription.xml" in names
     else:
         files = read_model_description(str(fmus[2])).buildConfigurations[0].sourceFileSets[0].sourceFiles
-        assert {"rf_model.c", "rf_model_lanes.c", "rf_models.c", "rf_fmu_vars.c", "rf_fmu.c", "fmi2.c"} == set(files)
+        assert {"rf_model.c", "rf_model_lanes.c", "rf_models.c", "rf_fmu_vars.c", "rf_fmu.c", "rf_me.c", "rf_deriv.c",
+                "fmi2.c"} == set(files)
 
 
 def glibc_versions(lib: Path) -> set[str]:

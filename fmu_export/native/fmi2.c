@@ -1,4 +1,5 @@
-/* FMI 2.0 co-simulation face of the robofish FMU core (rf_fmu.c).  Generic: no model in here. */
+/* FMI 2.0 face of the robofish FMU core (rf_fmu.c, rf_me.c): co-simulation and Model Exchange, as the
+ * FMU declares them (RF_INTERFACES).  Generic: no model in here. */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -42,6 +43,8 @@ static fmi2Status refuse(Instance *in, const char *msg) {
 #define INSTANCE(c) Instance *in = (Instance *)(c); if (!in || in->live != LIVE) return fmi2Error
 /* ... and the calls whose order the standard prescribes check the instance's mode. */
 #define MAY(call, fn) do { char why_[RF_MSG]; if (rf_fmu_may(&in->s, call, fn, why_)) return refuse(in, why_); } while (0)
+/* Model Exchange calls on a co-simulation instance are refused by name */
+#define ME_ONLY(fn) do { if (!in->s.me) return refuse(in, fn ": this is a co-simulation instance (no Model Exchange calls)"); } while (0)
 /* pointer arguments the call needs */
 #define NEED(cond, fn, what) do { if (!(cond)) return refuse(in, fn ": " what " is NULL"); } while (0)
 
@@ -61,8 +64,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Instance tmp = {0};
     if (cb) tmp.cb = *cb;
     snprintf(tmp.name, sizeof tmp.name, "%s", name ? name : "robofish");
-    if (type != fmi2CoSimulation) {
-        say(&tmp, fmi2Error, "logStatusError", "this FMU supports co-simulation only");
+    if ((type != fmi2CoSimulation && type != fmi2ModelExchange) ||
+        !(RF_INTERFACES & (type == fmi2ModelExchange ? RF_ME : RF_CS))) {
+        say(&tmp, fmi2Error, "logStatusError", RF_INTERFACES == RF_CS ? "this FMU supports co-simulation only" :
+            RF_INTERFACES == RF_ME ? "this FMU supports Model Exchange only" : "fmi2Type is neither fmi2ModelExchange nor fmi2CoSimulation");
         return NULL;
     }
     if (!guid || strcmp(guid, RF_TOKEN)) {
@@ -74,7 +79,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     *in = tmp;
     in->live = LIVE;
     in->logging = logging;
-    rf_fmu_start(&in->s);
+    rf_fmu_start(&in->s, type == fmi2ModelExchange);
     say(in, fmi2OK, "logModel", rf_fmu_model_name(&in->s));
     return in;
 }
@@ -120,7 +125,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 
 fmi2Status fmi2Reset(fmi2Component c) {
     INSTANCE(c);
-    rf_fmu_start(&in->s);
+    rf_fmu_start(&in->s, in->s.me);
     return fmi2OK;
 }
 
@@ -239,11 +244,119 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
     return rf_fmu_deserialize(bytes, size, state, msg) ? refuse(in, msg) : fmi2OK;
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[]) {
-    (void)u; (void)nu; (void)z; (void)nz; (void)du; (void)dz;
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference unknowns[], size_t nu,
+                                        const fmi2ValueReference knowns[], size_t nk, const fmi2Real seed[],
+                                        fmi2Real out[]) {
     INSTANCE(c);
-    return refuse(in, "getDirectionalDerivative is not provided (providesDirectionalDerivative=false)");
+    MAY(RF_C_DIRECTIONAL, "fmi2GetDirectionalDerivative");
+    NEED((!nu || (unknowns && out)) && (!nk || (knowns && seed)), "fmi2GetDirectionalDerivative",
+         "a reference or value array");
+    char msg[RF_MSG];
+    return rf_fmu_derivative(&in->s, unknowns, nu, knowns, nk, seed, out, 0, "fmi2GetDirectionalDerivative", msg)
+               ? refuse(in, msg) : fmi2OK;
+}
+
+/* ----------------------------------------------------------------------- Model Exchange */
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    INSTANCE(c);
+    ME_ONLY("fmi2EnterEventMode");
+    MAY(RF_C_ENTER_EVENT, "fmi2EnterEventMode");
+    rf_fmu_enter_event(&in->s);
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
+    INSTANCE(c);
+    ME_ONLY("fmi2NewDiscreteStates");
+    MAY(RF_C_UPDATE_DISCRETE, "fmi2NewDiscreteStates");
+    NEED(info, "fmi2NewDiscreteStates", "the event info");
+    char msg[RF_MSG];
+    int defined = 0;
+    double next = 0.0;
+    memset(info, 0, sizeof *info);
+    if (rf_fmu_update_discrete(&in->s, &defined, &next, msg)) {
+        info->terminateSimulation = fmi2True;
+        return refuse(in, msg);
+    }
+    info->newDiscreteStatesNeeded = fmi2False;  /* the hits due now all ran: no event iteration */
+    info->nextEventTimeDefined = defined ? fmi2True : fmi2False;
+    info->nextEventTime = next;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    INSTANCE(c);
+    ME_ONLY("fmi2EnterContinuousTimeMode");
+    MAY(RF_C_ENTER_CT, "fmi2EnterContinuousTimeMode");
+    rf_fmu_enter_ct(&in->s);
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean no_set_prior, fmi2Boolean *enter_event,
+                                       fmi2Boolean *terminate) {
+    (void)no_set_prior;
+    INSTANCE(c);
+    ME_ONLY("fmi2CompletedIntegratorStep");
+    MAY(RF_C_COMPLETED_STEP, "fmi2CompletedIntegratorStep");
+    NEED(enter_event && terminate, "fmi2CompletedIntegratorStep", "an output pointer");
+    char msg[RF_MSG];
+    *enter_event = fmi2False;  /* no step events: the sampled blocks are time events */
+    *terminate = fmi2False;
+    if (rf_fmu_completed_step(&in->s, msg)) {
+        *terminate = fmi2True;
+        return refuse(in, msg);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real t) {
+    INSTANCE(c);
+    ME_ONLY("fmi2SetTime");
+    MAY(RF_C_SET_TIME, "fmi2SetTime");
+    char msg[RF_MSG];
+    return rf_fmu_set_time(&in->s, t, msg) ? refuse(in, msg) : fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi2SetContinuousStates");
+    MAY(RF_C_SET_STATES, "fmi2SetContinuousStates");
+    NEED(x || !n, "fmi2SetContinuousStates", "the state array");
+    char msg[RF_MSG];
+    return rf_fmu_set_states(&in->s, x, n, msg) ? refuse(in, msg) : fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi2GetDerivatives");
+    MAY(RF_C_GET_DERIVATIVES, "fmi2GetDerivatives");
+    NEED(dx || !n, "fmi2GetDerivatives", "the derivative array");
+    char msg[RF_MSG];
+    return rf_fmu_get_derivatives(&in->s, dx, n, msg) ? refuse(in, msg) : fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t n) {
+    (void)z;
+    INSTANCE(c);
+    ME_ONLY("fmi2GetEventIndicators");
+    return n ? refuse(in, "fmi2GetEventIndicators: this FMU has no event indicators (numberOfEventIndicators=0)") : fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi2GetContinuousStates");
+    MAY(RF_C_GET_STATES, "fmi2GetContinuousStates");
+    NEED(x || !n, "fmi2GetContinuousStates", "the state array");
+    char msg[RF_MSG];
+    return rf_fmu_get_states(&in->s, x, n, msg) ? refuse(in, msg) : fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi2GetNominalsOfContinuousStates");
+    NEED(x || !n, "fmi2GetNominalsOfContinuousStates", "the nominal array");
+    char msg[RF_MSG];
+    return rf_fmu_nominals(x, n, msg) ? refuse(in, msg) : fmi2OK;
 }
 
 /* ------------------------------------------------------------------------ co-simulation */

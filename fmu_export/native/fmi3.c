@@ -1,4 +1,5 @@
-/* FMI 3.0 co-simulation face of the robofish FMU core (rf_fmu.c).  Generic: no model in here. */
+/* FMI 3.0 face of the robofish FMU core (rf_fmu.c, rf_me.c): co-simulation and Model Exchange, as the
+ * FMU declares them (RF_INTERFACES).  Generic: no model in here. */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -31,6 +32,8 @@ static fmi3Status refuse(Instance *in, const char *msg) {
 #define INSTANCE(c) Instance *in = (Instance *)(c); if (!in || in->live != LIVE) return fmi3Error
 /* ... and the calls whose order the standard prescribes check the instance's mode. */
 #define MAY(call, fn) do { char why_[RF_MSG]; if (rf_fmu_may(&in->s, call, fn, why_)) return refuse(in, why_); } while (0)
+/* Model Exchange calls on a co-simulation instance are refused by name */
+#define ME_ONLY(fn) do { if (!in->s.me) return refuse(in, fn ": this is a co-simulation instance (no Model Exchange calls)"); } while (0)
 #define NEED(cond, fn, what) do { if (!(cond)) return refuse(in, fn ": " what " is NULL"); } while (0)
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
@@ -42,13 +45,13 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const f
     return fmi3OK;
 }
 
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
-                                         fmi3Boolean logging, fmi3Boolean event_mode, fmi3Boolean early_return,
-                                         const fmi3ValueReference required[], size_t n_required,
-                                         fmi3InstanceEnvironment env, fmi3LogMessageCallback logger,
-                                         fmi3IntermediateUpdateCallback update) {
-    (void)resources; (void)visible; (void)event_mode; (void)early_return; (void)required; (void)n_required;
-    (void)update;
+static Instance *instantiate(fmi3String name, fmi3String token, fmi3Boolean logging, fmi3InstanceEnvironment env,
+                             fmi3LogMessageCallback logger, int me) {
+    if (!(RF_INTERFACES & (me ? RF_ME : RF_CS))) {
+        if (logger) logger(env, fmi3Error, "logStatusError", me ? "this FMU supports co-simulation only"
+                                                                : "this FMU supports Model Exchange only");
+        return NULL;
+    }
     if (!token || strcmp(token, RF_TOKEN)) {
         if (logger) logger(env, fmi3Error, "logStatusError", "the instantiation token does not match this FMU's modelDescription.xml");
         return NULL;
@@ -60,16 +63,25 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     in->logger = logger;
     in->logging = logging;
     snprintf(in->name, sizeof in->name, "%s", name ? name : "robofish");
-    rf_fmu_start(&in->s);
+    rf_fmu_start(&in->s, me);
     if (in->logger && in->logging) in->logger(env, fmi3OK, "logModel", rf_fmu_model_name(&in->s));
     return in;
 }
 
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
+                                         fmi3Boolean logging, fmi3Boolean event_mode, fmi3Boolean early_return,
+                                         const fmi3ValueReference required[], size_t n_required,
+                                         fmi3InstanceEnvironment env, fmi3LogMessageCallback logger,
+                                         fmi3IntermediateUpdateCallback update) {
+    (void)resources; (void)visible; (void)event_mode; (void)early_return; (void)required; (void)n_required;
+    (void)update;
+    return instantiate(name, token, logging, env, logger, 0);
+}
+
 fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible,
                                           fmi3Boolean logging, fmi3InstanceEnvironment env, fmi3LogMessageCallback logger) {
-    (void)name; (void)token; (void)resources; (void)visible; (void)logging;
-    if (logger) logger(env, fmi3Error, "logStatusError", "this FMU supports co-simulation only");
-    return NULL;
+    (void)resources; (void)visible;
+    return instantiate(name, token, logging, env, logger, 1);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token, fmi3String resources,
@@ -122,7 +134,7 @@ fmi3Status fmi3Terminate(fmi3Instance c) {
 
 fmi3Status fmi3Reset(fmi3Instance c) {
     INSTANCE(c);
-    rf_fmu_start(&in->s);
+    rf_fmu_start(&in->s, in->s.me);
     return fmi3OK;
 }
 
@@ -308,14 +320,9 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[
     fmi3Status fn(fmi3Instance c, __VA_ARGS__) { INSTANCE(c); return refuse(in, #fn " is not provided by this FMU"); }
 #define NOT_PROVIDED0(fn) \
     fmi3Status fn(fmi3Instance c) { INSTANCE(c); return refuse(in, #fn " is not provided by this FMU"); }
-NOT_PROVIDED0(fmi3EnterEventMode)
 NOT_PROVIDED(fmi3GetNumberOfVariableDependencies, fmi3ValueReference vr, size_t *n)
 NOT_PROVIDED(fmi3GetVariableDependencies, fmi3ValueReference d, size_t ed[], fmi3ValueReference i[], size_t ei[],
              fmi3DependencyKind k[], size_t n)
-NOT_PROVIDED(fmi3GetDirectionalDerivative, const fmi3ValueReference u[], size_t nu, const fmi3ValueReference k[],
-             size_t nk, const fmi3Float64 s[], size_t ns, fmi3Float64 r[], size_t nr)
-NOT_PROVIDED(fmi3GetAdjointDerivative, const fmi3ValueReference u[], size_t nu, const fmi3ValueReference k[],
-             size_t nk, const fmi3Float64 s[], size_t ns, fmi3Float64 r[], size_t nr)
 NOT_PROVIDED0(fmi3EnterConfigurationMode)
 NOT_PROVIDED0(fmi3ExitConfigurationMode)
 NOT_PROVIDED(fmi3GetIntervalDecimal, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[], fmi3IntervalQualifier q[])
@@ -329,16 +336,155 @@ NOT_PROVIDED(fmi3SetIntervalFraction, const fmi3ValueReference vr[], size_t n, c
 NOT_PROVIDED(fmi3SetShiftDecimal, const fmi3ValueReference vr[], size_t n, const fmi3Float64 s[])
 NOT_PROVIDED(fmi3SetShiftFraction, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 c_[], const fmi3UInt64 r[])
 NOT_PROVIDED0(fmi3EvaluateDiscreteStates)
-NOT_PROVIDED(fmi3UpdateDiscreteStates, fmi3Boolean *a, fmi3Boolean *b, fmi3Boolean *d, fmi3Boolean *e,
-             fmi3Boolean *f, fmi3Float64 *g)
-NOT_PROVIDED0(fmi3EnterContinuousTimeMode)
-NOT_PROVIDED(fmi3CompletedIntegratorStep, fmi3Boolean a, fmi3Boolean *b, fmi3Boolean *d)
-NOT_PROVIDED(fmi3SetTime, fmi3Float64 t)
-NOT_PROVIDED(fmi3SetContinuousStates, const fmi3Float64 x[], size_t n)
-NOT_PROVIDED(fmi3GetContinuousStateDerivatives, fmi3Float64 x[], size_t n)
-NOT_PROVIDED(fmi3GetEventIndicators, fmi3Float64 x[], size_t n)
-NOT_PROVIDED(fmi3GetContinuousStates, fmi3Float64 x[], size_t n)
-NOT_PROVIDED(fmi3GetNominalsOfContinuousStates, fmi3Float64 x[], size_t n)
-NOT_PROVIDED(fmi3GetNumberOfEventIndicators, size_t *n)
-NOT_PROVIDED(fmi3GetNumberOfContinuousStates, size_t *n)
 NOT_PROVIDED(fmi3ActivateModelPartition, fmi3ValueReference vr, fmi3Float64 t)
+
+/* -------------------------------------------------------------------------- derivatives */
+static fmi3Status derivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu, const fmi3ValueReference k[],
+                             size_t nk, const fmi3Float64 seed[], size_t ns, fmi3Float64 out[], size_t nr,
+                             int adjoint, const char *fn) {
+    INSTANCE(c);
+    MAY(RF_C_DIRECTIONAL, fn);
+    char msg[RF_MSG];
+    if ((!nu || u) == 0 || (!nk || k) == 0 || (ns && !seed) || (nr && !out)) {
+        snprintf(msg, RF_MSG, "%s: a reference or value array is NULL", fn);
+        return refuse(in, msg);
+    }
+    if (ns != (adjoint ? nu : nk) || nr != (adjoint ? nk : nu)) {  /* every variable is a scalar */
+        snprintf(msg, RF_MSG, "%s: %zu seeds and %zu sensitivities for %zu unknowns and %zu knowns", fn, ns, nr, nu, nk);
+        return refuse(in, msg);
+    }
+    return rf_fmu_derivative(&in->s, u, nu, k, nk, seed, out, adjoint, fn, msg) ? refuse(in, msg) : fmi3OK;
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
+                                        const fmi3ValueReference k[], size_t nk, const fmi3Float64 seed[], size_t ns,
+                                        fmi3Float64 sensitivity[], size_t nr) {
+    return derivative(c, u, nu, k, nk, seed, ns, sensitivity, nr, 0, "fmi3GetDirectionalDerivative");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
+                                    const fmi3ValueReference k[], size_t nk, const fmi3Float64 seed[], size_t ns,
+                                    fmi3Float64 sensitivity[], size_t nr) {
+    return derivative(c, u, nu, k, nk, seed, ns, sensitivity, nr, 1, "fmi3GetAdjointDerivative");
+}
+
+/* ----------------------------------------------------------------------- Model Exchange */
+fmi3Status fmi3EnterEventMode(fmi3Instance c) {
+    INSTANCE(c);
+    ME_ONLY("fmi3EnterEventMode");
+    MAY(RF_C_ENTER_EVENT, "fmi3EnterEventMode");
+    rf_fmu_enter_event(&in->s);
+    return fmi3OK;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *need_update, fmi3Boolean *terminate,
+                                    fmi3Boolean *nominals_changed, fmi3Boolean *values_changed,
+                                    fmi3Boolean *next_defined, fmi3Float64 *next) {
+    INSTANCE(c);
+    ME_ONLY("fmi3UpdateDiscreteStates");
+    MAY(RF_C_UPDATE_DISCRETE, "fmi3UpdateDiscreteStates");
+    NEED(need_update && terminate && nominals_changed && values_changed && next_defined && next,
+         "fmi3UpdateDiscreteStates", "an output pointer");
+    char msg[RF_MSG];
+    int defined = 0;
+    double tn = 0.0;
+    *need_update = *nominals_changed = *values_changed = *next_defined = fmi3False;
+    *terminate = fmi3False;
+    *next = 0.0;
+    if (rf_fmu_update_discrete(&in->s, &defined, &tn, msg)) {
+        *terminate = fmi3True;
+        return refuse(in, msg);
+    }
+    *next_defined = defined ? fmi3True : fmi3False;  /* the hits due now all ran: no event iteration */
+    *next = tn;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
+    INSTANCE(c);
+    ME_ONLY("fmi3EnterContinuousTimeMode");
+    MAY(RF_C_ENTER_CT, "fmi3EnterContinuousTimeMode");
+    rf_fmu_enter_ct(&in->s);
+    return fmi3OK;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean no_set_prior, fmi3Boolean *enter_event,
+                                       fmi3Boolean *terminate) {
+    (void)no_set_prior;
+    INSTANCE(c);
+    ME_ONLY("fmi3CompletedIntegratorStep");
+    MAY(RF_C_COMPLETED_STEP, "fmi3CompletedIntegratorStep");
+    NEED(enter_event && terminate, "fmi3CompletedIntegratorStep", "an output pointer");
+    char msg[RF_MSG];
+    *enter_event = fmi3False;  /* no step events: the sampled blocks are time events */
+    *terminate = fmi3False;
+    if (rf_fmu_completed_step(&in->s, msg)) {
+        *terminate = fmi3True;
+        return refuse(in, msg);
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 t) {
+    INSTANCE(c);
+    ME_ONLY("fmi3SetTime");
+    MAY(RF_C_SET_TIME, "fmi3SetTime");
+    char msg[RF_MSG];
+    return rf_fmu_set_time(&in->s, t, msg) ? refuse(in, msg) : fmi3OK;
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi3SetContinuousStates");
+    MAY(RF_C_SET_STATES, "fmi3SetContinuousStates");
+    NEED(x || !n, "fmi3SetContinuousStates", "the state array");
+    char msg[RF_MSG];
+    return rf_fmu_set_states(&in->s, x, n, msg) ? refuse(in, msg) : fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 dx[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi3GetContinuousStateDerivatives");
+    MAY(RF_C_GET_DERIVATIVES, "fmi3GetContinuousStateDerivatives");
+    NEED(dx || !n, "fmi3GetContinuousStateDerivatives", "the derivative array");
+    char msg[RF_MSG];
+    return rf_fmu_get_derivatives(&in->s, dx, n, msg) ? refuse(in, msg) : fmi3OK;
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t n) {
+    (void)z;
+    INSTANCE(c);
+    ME_ONLY("fmi3GetEventIndicators");
+    return n ? refuse(in, "fmi3GetEventIndicators: this FMU has no event indicators") : fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi3GetContinuousStates");
+    MAY(RF_C_GET_STATES, "fmi3GetContinuousStates");
+    NEED(x || !n, "fmi3GetContinuousStates", "the state array");
+    char msg[RF_MSG];
+    return rf_fmu_get_states(&in->s, x, n, msg) ? refuse(in, msg) : fmi3OK;
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t n) {
+    INSTANCE(c);
+    ME_ONLY("fmi3GetNominalsOfContinuousStates");
+    NEED(x || !n, "fmi3GetNominalsOfContinuousStates", "the nominal array");
+    char msg[RF_MSG];
+    return rf_fmu_nominals(x, n, msg) ? refuse(in, msg) : fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n) {
+    INSTANCE(c);
+    NEED(n, "fmi3GetNumberOfEventIndicators", "the count pointer");
+    *n = 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n) {
+    INSTANCE(c);
+    NEED(n, "fmi3GetNumberOfContinuousStates", "the count pointer");
+    *n = in->s.me ? (size_t)RF_NCS : 0;
+    return fmi3OK;
+}

@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "rf_fmu.h"
+#include "rf_deriv.h"
 
 #define RF_STATE_MAGIC 0x726f626f66697368ULL  /* "robofish" */
 #define DEG (3.14159265358979323846 / 180.0)
@@ -20,12 +21,14 @@ const char *rf_fmu_model_name(const rf_fmu_state *s) { return RF_MODELS[s->model
 
 #define MODEL(s) (&RF_MODELS[(s)->model])
 
-static void fresh(rf_fmu_state *s) {
+void rf_fmu_fresh(rf_fmu_state *s) {
     if (s->dirty) { MODEL(s)->refresh(&s->m); s->dirty = 0; }
 }
+#define fresh rf_fmu_fresh
 
-void rf_fmu_start(rf_fmu_state *s) {
+void rf_fmu_start(rf_fmu_state *s, int me) {
     memset(s, 0, sizeof *s);
+    s->me = me;
     s->magic = RF_STATE_MAGIC;
     s->size = sizeof *s;
     s->token = token_hash();
@@ -43,23 +46,35 @@ void rf_fmu_set_start_time(rf_fmu_state *s, double t_start) { s->t_start = t_sta
 
 /* ------------------------------------------------------------------------ the state machine */
 static const char *const MODE_NAME[RF_NMODES] = {"instantiated", "initialization mode", "step mode", "terminated",
-                                                 "error (a failed step or initialisation)"};
+                                                 "error (a failed step or initialisation)", "event mode",
+                                                 "continuous-time mode"};
 
-/* ALLOWED[call]: bit m set if the call may be made in mode m (FMI 2.0 table 4.2.4 / FMI 3.0 figure 
- * of co-simulation states, without event mode).  Getters stay open everywhere (reading values is
+/* ALLOWED[call]: bit m set if the call may be made in mode m (FMI 2.0 tables 3.2.3 and 4.2.4 / FMI 3.0
+ * figures of the Model Exchange and co-simulation states, the latter without event mode).  Getters stay open everywhere (reading values is
  * harmless, and a master reads the final values after terminate); terminate is refused only twice. */
 #define M(m) (1 << (m))
+#define RUNNING (M(RF_STEP_MODE) | M(RF_EVENT_MODE) | M(RF_CT_MODE))
+#define ANY (M(RF_INSTANTIATED) | M(RF_INIT_MODE) | RUNNING | M(RF_TERMINATED) | M(RF_ERROR))
 static const int ALLOWED[] = {
     [RF_C_SETUP] = M(RF_INSTANTIATED),
     [RF_C_ENTER_INIT] = M(RF_INSTANTIATED),
     [RF_C_EXIT_INIT] = M(RF_INIT_MODE),
     [RF_C_ENTER_STEP] = M(RF_STEP_MODE),
-    [RF_C_GET] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
-    [RF_C_SET] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE),
+    [RF_C_GET] = ANY,
+    [RF_C_SET] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | RUNNING,
     [RF_C_DO_STEP] = M(RF_STEP_MODE),
-    [RF_C_TERMINATE] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_ERROR),
-    [RF_C_GET_STATE] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
-    [RF_C_SET_STATE] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | M(RF_STEP_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
+    [RF_C_TERMINATE] = M(RF_INSTANTIATED) | M(RF_INIT_MODE) | RUNNING | M(RF_ERROR),
+    [RF_C_GET_STATE] = ANY,
+    [RF_C_SET_STATE] = ANY,
+    [RF_C_ENTER_EVENT] = M(RF_CT_MODE),
+    [RF_C_UPDATE_DISCRETE] = M(RF_EVENT_MODE),
+    [RF_C_ENTER_CT] = M(RF_EVENT_MODE),
+    [RF_C_COMPLETED_STEP] = M(RF_CT_MODE),
+    [RF_C_SET_TIME] = M(RF_EVENT_MODE) | M(RF_CT_MODE),
+    [RF_C_SET_STATES] = M(RF_CT_MODE),
+    [RF_C_GET_DERIVATIVES] = M(RF_EVENT_MODE) | M(RF_CT_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
+    [RF_C_GET_STATES] = M(RF_EVENT_MODE) | M(RF_CT_MODE) | M(RF_TERMINATED) | M(RF_ERROR),
+    [RF_C_DIRECTIONAL] = M(RF_INIT_MODE) | RUNNING | M(RF_TERMINATED),
 };
 static const char *const NEEDS[] = {
     [RF_C_SETUP] = "only before initialisation (in instantiated mode)",
@@ -69,6 +84,15 @@ static const char *const NEEDS[] = {
     [RF_C_SET] = "a value can only be set before terminate (reset the instance first)",
     [RF_C_DO_STEP] = "not in step mode",
     [RF_C_TERMINATE] = "already terminated",
+    [RF_C_ENTER_EVENT] = "only in continuous-time mode",
+    [RF_C_UPDATE_DISCRETE] = "only in event mode",
+    [RF_C_ENTER_CT] = "only in event mode",
+    [RF_C_COMPLETED_STEP] = "only in continuous-time mode",
+    [RF_C_SET_TIME] = "only in event or continuous-time mode",
+    [RF_C_SET_STATES] = "only in continuous-time mode",
+    [RF_C_GET_DERIVATIVES] = "only after initialisation (event or continuous-time mode)",
+    [RF_C_GET_STATES] = "only after initialisation (event or continuous-time mode)",
+    [RF_C_DIRECTIONAL] = "only from initialization mode on, before a failure",
 };
 
 int rf_fmu_may(const rf_fmu_state *s, int call, const char *fn, char *msg) {
@@ -112,6 +136,14 @@ int rf_fmu_get(rf_fmu_state *s, unsigned vr, int integer, double *value, int *st
     case RF_K_DT: *value = s->m.dt; break;
     case RF_K_SEED: *value = (double)s->m.seed; break;
     case RF_K_STATUS: *value = *status; *status = 0; break;
+    case RF_K_STATE: *value = s->m.x[d->index]; break;
+    case RF_K_DERIV: {
+        double f[RF_DERIV_NF + 1];
+        fresh(s);
+        rf_f(s->m.t, s->m.x, s->m.y, s->m.par, f);
+        *value = f[d->index];
+        break;
+    }
     default: *value = rf_fmu_time(s); break;
     }
     return 0;
@@ -174,6 +206,11 @@ int rf_fmu_set(rf_fmu_state *s, unsigned vr, int integer, double v, char *msg) {
         return 1;
     case RF_K_PARAM:
         if ((d->fixed && fixed_refused(s, d, msg)) || out_of_bounds(s, d, v, msg)) return 1;
+        if (s->mode == RF_CT_MODE) {  /* FMI 2.0 3.2.3, FMI 3.0 3.2: parameters change at events only */
+            snprintf(msg, RF_MSG, "parameter %s = %g at t = %g s: a tunable parameter is set in event mode, "
+                     "not in continuous-time mode (call enterEventMode first)", d->name, v, t);
+            return 1;
+        }
         s->m.par[d->index] = v;
         s->dirty = 1;
         return 0;
@@ -209,7 +246,9 @@ int rf_fmu_set(rf_fmu_state *s, unsigned vr, int integer, double v, char *msg) {
     default:
         snprintf(msg, RF_MSG, "%s is %s: it cannot be set", d->name,
                  d->kind == RF_K_OUTPUT ? "an output" : d->kind == RF_K_LOCAL ? "a local signal" :
-                 d->kind == RF_K_STATUS ? "the FMU's status" : "the time");
+                 d->kind == RF_K_STATUS ? "the FMU's status" :
+                 d->kind == RF_K_STATE ? "a continuous state (the host sets the states with setContinuousStates)" :
+                 d->kind == RF_K_DERIV ? "a state derivative" : "the time");
         return 1;
     }
 }
@@ -244,7 +283,7 @@ int rf_fmu_exit_init(rf_fmu_state *s, char *msg) {
     MODEL(s)->refresh(&s->m);
     s->dirty = 0;
     s->initialised = 1;
-    s->mode = RF_STEP_MODE;
+    s->mode = s->me ? RF_EVENT_MODE : RF_STEP_MODE;  /* Model Exchange: the initial event follows */
     /* the sample hits due at the start time, as Simulator.advance_to does first: the held outputs a
      * master reads after initialisation already reflect them (the framework's sampling convention);
      * a block's own FMU (RF_EVENTS_AT_END 0) takes them in the first doStep, on the inputs set for it */
@@ -316,6 +355,8 @@ int rf_fmu_save(const rf_fmu_state *s, void **state) {
 
 int rf_fmu_deserialize(const void *bytes, size_t size, void **state, char *msg) {
     rf_fmu_state probe;
+    memset(&probe, 0, sizeof probe);
+    if (bytes && size == sizeof probe) memcpy(&probe, bytes, sizeof probe);  /* its kind of instance is its own */
     probe.model = RF_PORTABLE;
     if (rf_fmu_restore(&probe, bytes, size, msg)) return 1;
     if (rf_fmu_save(&probe, state)) {
@@ -333,12 +374,15 @@ static int terminated_text(const char *text) { return memchr(text, 0, RF_MSG) !=
 int rf_fmu_check_state(const rf_fmu_state *s, char *msg) {
     const rf_model *m = &s->m;
     if (s->mode < 0 || s->mode >= RF_NMODES) BAD("mode %d is not one of 0..%d", s->mode, RF_NMODES - 1);
-    if ((s->initialised != 0 && s->initialised != 1) || (s->failed != 0 && s->failed != 1) ||
+    if ((s->initialised != 0 && s->initialised != 1) || (s->failed != 0 && s->failed != 1) || (s->me != 0 && s->me != 1) ||
         (s->dirty != 0 && s->dirty != 1) || (m->failed != 0 && m->failed != 1))
         BAD("a flag is neither 0 nor 1");
     if (s->initialised != (s->mode >= RF_STEP_MODE)) BAD("initialised = %d in %s", s->initialised, MODE_NAME[s->mode]);
-    if (s->failed != m->failed || (s->mode == RF_ERROR) > s->failed || (s->failed && s->mode < RF_TERMINATED))
+    if (s->failed != m->failed || (s->mode == RF_ERROR) > s->failed ||
+        (s->failed && s->mode != RF_TERMINATED && s->mode != RF_ERROR))
         BAD("failure flags disagree with the mode (%s)", MODE_NAME[s->mode]);
+    if (s->me ? s->mode == RF_STEP_MODE : s->mode == RF_EVENT_MODE || s->mode == RF_CT_MODE)
+        BAD("%s is no mode of a %s instance", MODE_NAME[s->mode], s->me ? "Model Exchange" : "co-simulation");
     if (!terminated_text(s->refused) || !terminated_text(s->failure)) BAD("a message is not terminated");
     if (s->refused_vr < -1 || s->refused_vr >= RF_NVARS || (s->refused_vr >= 0 && RF_VARS[s->refused_vr].kind != RF_K_INPUT))
         BAD("refused value reference %d is not an input", s->refused_vr);
@@ -391,6 +435,11 @@ int rf_fmu_restore(rf_fmu_state *s, const void *data, size_t size, char *msg) {
         return 1;
     }
     if (rf_fmu_check_state(&tmp, msg)) return 1;  /* the instance is left as it was */
+    if (tmp.me != s->me) {
+        snprintf(msg, RF_MSG, "setFMUstate: a state of a %s instance cannot be set into a %s instance",
+                 tmp.me ? "Model Exchange" : "co-simulation", s->me ? "Model Exchange" : "co-simulation");
+        return 1;
+    }
     tmp.model = s->model;  /* a state runs on either build: the instance keeps its own */
     *s = tmp;
     return 0;

@@ -8,15 +8,20 @@
 #include <stdint.h>
 #include "rf_models.h"
 
-enum rf_kind { RF_K_INPUT, RF_K_OUTPUT, RF_K_PARAM, RF_K_POSE, RF_K_DT, RF_K_SEED, RF_K_LOCAL, RF_K_TIME, RF_K_STATUS };
+enum rf_kind { RF_K_INPUT, RF_K_OUTPUT, RF_K_PARAM, RF_K_POSE, RF_K_DT, RF_K_SEED, RF_K_LOCAL, RF_K_TIME, RF_K_STATUS,
+               RF_K_STATE, RF_K_DERIV };
 
-/* The FMI co-simulation states an instance can be in (FMI 2.0 section 4.2.4, FMI 3.0 section 4.2);
+/* The FMI states an instance can be in: co-simulation (FMI 2.0 section 4.2.4, FMI 3.0 section 4.2)
+ * and Model Exchange (event and continuous-time mode, FMI 2.0 section 3.2.3, FMI 3.0 section 3.2);
  * a failed step (divergence) or initialisation puts it in RF_ERROR, from which only get, getFMUstate,
  * setFMUstate, terminate, reset and free are accepted. */
-enum rf_mode { RF_INSTANTIATED, RF_INIT_MODE, RF_STEP_MODE, RF_TERMINATED, RF_ERROR, RF_NMODES };
+enum rf_mode { RF_INSTANTIATED, RF_INIT_MODE, RF_STEP_MODE, RF_TERMINATED, RF_ERROR, RF_EVENT_MODE, RF_CT_MODE,
+               RF_NMODES };
 /* The calls whose order the standard prescribes. */
 enum rf_call { RF_C_SETUP, RF_C_ENTER_INIT, RF_C_EXIT_INIT, RF_C_ENTER_STEP, RF_C_GET, RF_C_SET, RF_C_DO_STEP,
-               RF_C_TERMINATE, RF_C_GET_STATE, RF_C_SET_STATE };
+               RF_C_TERMINATE, RF_C_GET_STATE, RF_C_SET_STATE, RF_C_ENTER_EVENT, RF_C_UPDATE_DISCRETE,
+               RF_C_ENTER_CT, RF_C_COMPLETED_STEP, RF_C_SET_TIME, RF_C_SET_STATES, RF_C_GET_DERIVATIVES,
+               RF_C_GET_STATES, RF_C_DIRECTIONAL };
 /* at most this many RK4 steps in one doStep, as the CLI allows per run (robofish.validate.MAX_STEPS) */
 #define RF_MAX_STEPS 1e9
 
@@ -41,6 +46,13 @@ extern const double RF_INPUT_START[];       /* start of every system input (RF_N
 /* period and offset of every sampled block, as in rf_model.c (RF_NSAMPLE_TABLE of them; -1: unknown) */
 extern const double RF_SAMPLE_PERIOD[], RF_SAMPLE_OFFSET[];
 extern const int RF_NSAMPLE_TABLE;
+/* the interfaces this FMU has (RF_CS | RF_ME), its continuous states (RF_NCS of them: x[RF_CS_INDEX[k]])
+ * and, per value reference, its column among the knowns and its row among the unknowns of the
+ * derivatives (rf_deriv.h; -1: none) */
+enum { RF_CS = 1, RF_ME = 2 };
+extern const int RF_INTERFACES, RF_NCS, RF_CS_INDEX[];
+extern const char *const RF_STATE_NAME[];
+extern const int RF_VAR_COLUMN[], RF_VAR_ROW[];
 
 #define RF_MSG 400
 
@@ -52,12 +64,15 @@ typedef struct {
     double t_start;
     double pose[12];
     int mode;                       /* enum rf_mode */
+    int me;                         /* 1: a Model Exchange instance (the host integrates), 0: co-simulation */
     int initialised, failed, dirty; /* initialised: exitInitializationMode has run */
     int refused_vr;                 /* input whose last value was refused (-1: none) */
     char refused[RF_MSG], failure[RF_MSG];
 } rf_fmu_state;
 
-void rf_fmu_start(rf_fmu_state *s);
+void rf_fmu_start(rf_fmu_state *s, int me);
+/* the signals recomputed if a value they depend on was set */
+void rf_fmu_fresh(rf_fmu_state *s);
 /* 0: call may be made in the instance's mode; 1: refused, with msg naming the call (fn) and the mode */
 int rf_fmu_may(const rf_fmu_state *s, int call, const char *fn, char *msg);
 void rf_fmu_enter_init(rf_fmu_state *s);
@@ -75,6 +90,24 @@ int rf_fmu_restore(rf_fmu_state *s, const void *data, size_t size, char *msg);
 int rf_fmu_save(const rf_fmu_state *s, void **state);   /* into *state (allocated if NULL); 1: no memory */
 int rf_fmu_deserialize(const void *bytes, size_t size, void **state, char *msg);
 double rf_fmu_time(const rf_fmu_state *s);
+
+/* Model Exchange (rf_me.c): the host integrates the continuous states; the sampled blocks are time
+ * events.  0: done; 1: refused, with the reason in msg. */
+void rf_fmu_enter_event(rf_fmu_state *s);
+void rf_fmu_enter_ct(rf_fmu_state *s);
+int rf_fmu_set_time(rf_fmu_state *s, double t, char *msg);
+int rf_fmu_set_states(rf_fmu_state *s, const double *x, size_t n, char *msg);
+int rf_fmu_get_states(const rf_fmu_state *s, double *x, size_t n, char *msg);
+int rf_fmu_get_derivatives(rf_fmu_state *s, double *dx, size_t n, char *msg);
+int rf_fmu_nominals(double *x, size_t n, char *msg);
+/* the sample hits due now; *next_defined, *next: the next one (host time) */
+int rf_fmu_update_discrete(rf_fmu_state *s, int *next_defined, double *next, char *msg);
+/* 0 ok; 1: a continuous state is no longer finite (msg names it) */
+int rf_fmu_completed_step(rf_fmu_state *s, char *msg);
+/* d unknowns = J d knowns (adjoint 0; seed: nk values, out: nu) or d knowns = d unknowns^T J (adjoint
+ * 1; seed: nu values, out: nk), from the generated tangent and adjoint code (rf_deriv.c) */
+int rf_fmu_derivative(rf_fmu_state *s, const unsigned *unknowns, size_t nu, const unsigned *knowns, size_t nk,
+                      const double *seed, double *out, int adjoint, const char *fn, char *msg);
 const char *rf_fmu_model_name(const rf_fmu_state *s);
 
 #endif

@@ -6,6 +6,7 @@ import html
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
 from robofish.fmu_export.interface import model_structure
+from robofish.fmu_export.native import model_exchange
 from robofish.fmu_export.units import base_unit
 
 
@@ -47,26 +48,41 @@ def _values(v) -> dict:
 
 
 def model_description(fmi: int, variables, deps: dict, meta: dict) -> str:
-    """``deps``: {"outputs": channel -> input names, "initial": channel -> known names}."""
+    """``deps``: {"outputs": channel -> input names, "initial": channel -> known names} (co-simulation
+    only), or the positions of :func:`model_exchange.dependencies` (with Model Exchange).  ``meta``:
+    ``kind`` (cs, me, both) and ``derivative_of`` (derivative's position -> its state's)."""
     ident = meta["ident"]
+    kind = meta.get("kind", "cs")
+    derivative_of = meta.get("derivative_of", {})
     root = Element("fmiModelDescription", {
         "fmiVersion": f"{fmi}.0", "modelName": ident, ("guid" if fmi == 2 else "instantiationToken"): meta["token"],
         "description": meta["description"], "generationTool": "robofish export-fmu --native",
         "version": meta.get("version", ""), "variableNamingConvention": "structured"})
     if fmi == 2:
         root.set("numberOfEventIndicators", "0")
-        cs = SubElement(root, "CoSimulation", {
-            "modelIdentifier": ident, "canHandleVariableCommunicationStepSize": "true",
-            "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
-            "canNotUseMemoryManagementFunctions": "true", "canBeInstantiatedOnlyOncePerProcess": "false"})
-        files = SubElement(cs, "SourceFiles")
-        for f in meta["sources"]:
-            SubElement(files, "File", {"name": f})
+        common = {"modelIdentifier": ident, "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+                  "canNotUseMemoryManagementFunctions": "true", "canBeInstantiatedOnlyOncePerProcess": "false",
+                  "providesDirectionalDerivative": "true"}
+        faces = []
+        if kind in ("me", "both"):
+            # completedIntegratorStepNotNeeded="false" (default): it checks the states stay finite
+            faces.append(SubElement(root, "ModelExchange", {"modelIdentifier": ident, **common}))
+        if kind in ("cs", "both"):
+            faces.append(SubElement(root, "CoSimulation", {"modelIdentifier": ident,
+                                                           "canHandleVariableCommunicationStepSize": "true", **common}))
+        for face in faces:
+            files = SubElement(face, "SourceFiles")
+            for f in meta["sources"]:
+                SubElement(files, "File", {"name": f})
     else:
-        SubElement(root, "CoSimulation", {
-            "modelIdentifier": ident, "canHandleVariableCommunicationStepSize": "true",
-            "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
-            "canBeInstantiatedOnlyOncePerProcess": "false", "hasEventMode": "false"})
+        common = {"canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+                  "canBeInstantiatedOnlyOncePerProcess": "false", "providesDirectionalDerivatives": "true",
+                  "providesAdjointDerivatives": "true"}
+        if kind in ("me", "both"):
+            SubElement(root, "ModelExchange", {"modelIdentifier": ident, "needsCompletedIntegratorStep": "true", **common})
+        if kind in ("cs", "both"):
+            SubElement(root, "CoSimulation", {"modelIdentifier": ident, "canHandleVariableCommunicationStepSize": "true",
+                                              **common, "hasEventMode": "false"})
     _units(root, variables)
     cats = SubElement(root, "LogCategories")
     SubElement(cats, "Category", {"name": "logStatusError", "description": "refused calls, naming variable and time"})
@@ -76,12 +92,18 @@ def model_description(fmi: int, variables, deps: dict, meta: dict) -> str:
     mv = SubElement(root, "ModelVariables")
     for vr, v in enumerate(variables):
         a = _attrs(v, fmi)
+        values = _values(v)
+        if vr in derivative_of:  # FMI 2: the state's 1-based index; FMI 3: its value reference
+            values["derivative"] = str(derivative_of[vr] + (1 if fmi == 2 else 0))
         if fmi == 2:
             el = SubElement(mv, "ScalarVariable", {**a, "valueReference": str(vr)})
-            SubElement(el, "Integer" if v.integer else "Real", _values(v))
+            SubElement(el, "Integer" if v.integer else "Real", values)
         else:
-            SubElement(mv, "Int32" if v.integer else "Float64", {**a, "valueReference": str(vr), **_values(v)})
-    model_structure(root, fmi, [v.name for v in variables], deps)
+            SubElement(mv, "Int32" if v.integer else "Float64", {**a, "valueReference": str(vr), **values})
+    if kind == "cs":
+        model_structure(root, fmi, [v.name for v in variables], deps)
+    else:
+        model_exchange.model_structure(root, fmi, variables, deps, derivative_of)
     indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="unicode") + "\n"
 
