@@ -1,6 +1,7 @@
-"""``robofish export-fmu ASSEMBLY -o Fish.fmu``: an FMI co-simulation FMU of any assembly.
+"""``robofish export-fmu ASSEMBLY -o Fish.fmu``: an FMI co-simulation (or Model Exchange) FMU of any assembly.
 
     robofish export-fmu robofish --native -o Fish.fmu [--fmi 2|3]   # C, no Python in the host
+    robofish export-fmu robofish --native --kind me -o Fish.fmu     # Model Exchange (the host integrates)
     robofish export-fmu robofish -o Fish.fmu [--fmi 2|3] [--name Fish] [--set hydro3.S=0.01]
     robofish export-fmu robofish --crosscheck xcheck/      # FMU + _in.csv, _ref.csv, _ref.opt
     robofish export-fmu --verify xcheck/                    # fmpy re-simulates and compares
@@ -24,6 +25,9 @@ def add_arguments(p):
     p.add_argument("--native", action="store_true",
                    help="a native FMU: the diagram compiled to C (runs in any FMI host, no Python needed)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (2: default; 3)")
+    p.add_argument("--kind", choices=("me", "cs", "both"), default="cs",
+                   help="with --native: cs (co-simulation, default), me (Model Exchange: the host integrates the "
+                        "continuous states; sampled blocks are time events) or both (one FMU with both interfaces)")
     p.add_argument("--name", help="model identifier (a C identifier; default from the assembly name)")
     p.add_argument("--set", nargs="*", action="extend", default=[], metavar="block.param=V", help="parameter values baked in as start values")
     p.add_argument("--backend", choices=BACKENDS, default=None,
@@ -64,6 +68,10 @@ def run(args) -> int:
         raise UsageError(f"--name {args.name!r}: a model identifier is a C identifier (letters, digits, _)")
     if not args.out and not args.crosscheck:
         raise RobofishError("export-fmu: give -o FILE.fmu or --crosscheck DIR")
+    if args.kind != "cs" and not args.native:
+        raise UsageError(f"--kind {args.kind} needs --native: the Python-backed FMU (pythonfmu) is co-simulation only")
+    if args.kind != "cs" and args.crosscheck:
+        raise UsageError(f"--kind {args.kind}: --crosscheck bundles are made for co-simulation FMUs (drop --kind or --crosscheck)")
     if args.native and args.backend is not None:
         raise UsageError(f"--backend {args.backend} does not apply to --native (a native FMU is the diagram in C; "
                          f"--backend chooses the Python-backed FMU's simulator): drop one of them")
@@ -86,13 +94,14 @@ def run(args) -> int:
         from robofish.fmu_export.native.builder import build_native_fmu
 
         build_native_fmu(layout, out, fmi=args.fmi, name=name, dt=args.dt, stop_time=args.stop_time,
-                         step_size=args.step_size)
+                         step_size=args.step_size, kind=args.kind)
         kind = "native C"
     else:
         build_fmu(args.assembly, out, fmi=args.fmi, name=name, overrides=args.set, backend=args.backend,
                   dt=args.dt, stop_time=args.stop_time, step_size=args.step_size)
         kind = f"Python, backend {args.backend}"
-    print(f"wrote {out} (FMI {args.fmi}.0 co-simulation, model {name}, {kind}; {out.stat().st_size / 1024:.0f} KB, "
+    face = {"cs": "co-simulation", "me": "Model Exchange", "both": "Model Exchange and co-simulation"}[args.kind]
+    print(f"wrote {out} (FMI {args.fmi}.0 {face}, model {name}, {kind}; {out.stat().st_size / 1024:.0f} KB, "
           f"{time.perf_counter() - t0:.1f} s)")
     if args.crosscheck:
         info = crosscheck.write_bundle(out, Path(args.crosscheck), layout, stop_time=args.stop_time,
@@ -107,6 +116,9 @@ def _export_block(args, layout) -> int:
 
     if not args.out or args.crosscheck:
         raise RobofishError("export-fmu --block: give -o FILE.fmu (no --crosscheck)")
+    if args.kind != "cs":
+        raise RobofishError(f"export-fmu --block {args.block} --kind {args.kind}: a block's own FMU is co-simulation only "
+                            "(it steps at its sample period); drop --kind")
     t0 = time.perf_counter()
     out = export_block(args.assembly, args.block, args.out, fmi=args.fmi, name=args.name, overrides=args.set,
                        backend=args.backend, dt=args.dt, stop_time=args.stop_time, layout=layout, native=args.native)
