@@ -20,9 +20,9 @@ from __future__ import annotations
 from dataclasses import replace
 from xml.etree.ElementTree import Element, SubElement
 
-from robofish.codegen import ad
-from robofish.codegen.trace import Expr
-from robofish.fmu_export import interface
+from ...codegen import ad
+from ...codegen.trace import Expr
+from .. import interface
 
 KINDS = ("cs", "me", "both")
 INTERFACES = {"cs": 1, "me": 2, "both": 3}  # bits RF_CS, RF_ME of rf_fmu.h

@@ -5,9 +5,9 @@ from __future__ import annotations
 import html
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
-from robofish.fmu_export.interface import model_structure
-from robofish.fmu_export.native import model_exchange
-from robofish.fmu_export.units import base_unit
+from ..interface import model_structure
+from . import model_exchange
+from ..units import base_unit
 
 
 def _num(x) -> str:
