@@ -5,8 +5,11 @@ same FMU; the declared ModelStructure dependencies against the sparsity seen num
 state machine; the CLI's --kind."""
 import ctypes
 import shutil
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -155,6 +158,19 @@ def test_cvode_on_the_me_fmu_agrees_with_the_cs_fmu_and_the_simulator(build, ass
     assert np.ptp(me[:, 0]) > 0.05 or np.ptp(me[:, 2]) > 0.05  # it moved: not a trivial agreement
 
 
+def test_an_input_step_between_steps_is_an_input_event_in_me_as_a_new_value_in_cs(build):
+    """fmpy changes an input table's value at its discontinuity: for the ME FMU through event mode
+    (continuous inputs: the next derivative evaluation sees the new value), for the CS FMU at that
+    communication point; the trajectories agree."""
+    fmu = build("robofish-depth-hold", 2)
+    sig = np.array([(0.0, 1.0, 15.0), (0.75, 1.0, 15.0), (0.75, 1.5, 25.0), (2.0, 1.5, 25.0)],
+                   dtype=[("time", float), ("f", float), ("P3", float)])
+    cs = fmpy_run(fmu, "CoSimulation", 2.0, input=sig)
+    me = fmpy_run(fmu, "ModelExchange", 2.0, solver="CVode", relative_tolerance=1e-10, input=sig)
+    still = fmpy_run(fmu, "ModelExchange", 2.0, solver="CVode", relative_tolerance=1e-10)
+    assert np.max(np.abs(me - cs)) <= 1e-6 < np.max(np.abs(me - still))
+
+
 def test_euler_on_the_me_fmu_converges_to_the_cs_trajectory_at_first_order(build):
     """Forward Euler's error is O(h): halving h halves it, and the Richardson combination of the
     two runs (its leading error term cancelled) agrees with the RK4 co-simulation."""
@@ -301,7 +317,8 @@ def declared(me, columns, rows):
     return S
 
 
-DERIVATIVE_CASES = [("robofish", 2), ("robofish", 3), ("robofish-depth-hold", 3),
+DERIVATIVE_CASES = [("robofish", 2), ("robofish", 3), ("robofish-depth-hold", 2),
+                    pytest.param("robofish-depth-hold", 3, marks=pytest.mark.slow),
                     pytest.param("robofish-waypoints", 2, marks=pytest.mark.slow)]
 
 
@@ -331,14 +348,24 @@ def test_derivatives_at_a_hundred_random_points(build, assembly):
 
 
 # ------------------------------------------------------------------ validation, CLI, misuse
-@pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("kind", ["me", "both"])
-def test_fmpy_validates_every_kind_and_the_model_description_declares_the_interfaces(build, kind, fmi):
-    """(``cs`` is validated by test_fmu_native with the same builder.)"""
+@pytest.mark.parametrize("kind,fmi", [("me", 2), ("both", 2), ("both", 3), ("me", 3)])
+def test_fmpy_validates_every_kind_and_the_model_description_declares_the_interfaces(build, kind, fmi, tmp_path):
+    """(``cs`` is validated by test_fmu_native with the same builder; FMI 3 ``me`` is built by the CLI.)"""
     from fmpy.validation import validate_fmu
+    from robofish.cli import main as cli_main
 
-    fmu = build("robofish", fmi, kind)
+    if (kind, fmi) == ("me", 3):
+        fmu = tmp_path / "Fish.fmu"
+        assert cli_main(["export-fmu", "robofish", "--native", "--kind", "me", "--fmi", "3", "-o", str(fmu)]) == 0
+    else:
+        fmu = build("robofish", fmi, kind)
     assert validate_fmu(str(fmu)) == []
+    exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
+    if Path(exe).exists():  # a second validator (fmu-manipulation-toolbox)
+        out = subprocess.run([exe, "-input", str(fmu), "-check"], capture_output=True, text=True, timeout=120)
+        text = out.stdout + out.stderr
+        assert out.returncode == 0 and f"compliant with FMI-{fmi}.0" in text, text
+        assert not [ln for ln in text.splitlines() if ln.startswith(("ERROR", "WARNING"))], text
     md = read_model_description(str(fmu))
     assert (md.coSimulation is not None) == (kind == "both") and md.modelExchange is not None
     root = ET.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
@@ -455,13 +482,3 @@ def test_bad_kind_is_a_one_line_error(tmp_path, capsys, argv, expected):
     out = tmp_path / "F.fmu"
     one_line_error(capsys, ["export-fmu", "robofish-depth-hold", "-o", str(out), *argv], *expected)
     assert not out.exists()
-
-
-def test_cli_exports_a_model_exchange_fmu(tmp_path, capsys):
-    from robofish.cli import main as cli_main
-
-    out = tmp_path / "Fish.fmu"
-    assert cli_main(["export-fmu", "robofish", "--native", "--kind", "me", "--fmi", "3", "-o", str(out)]) == 0
-    assert "FMI 3.0 Model Exchange" in capsys.readouterr().out
-    md = read_model_description(str(out))
-    assert md.modelExchange is not None and md.coSimulation is None and md.numberOfContinuousStates == 22

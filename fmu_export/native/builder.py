@@ -50,6 +50,9 @@ CFLAGS = (*C_BACKEND_FLAGS, "-shared", "-fvisibility=hidden", "-D_POSIX_C_SOURCE
 #: the lane-packed model's extra flags: those of the C simulator's AVX2 build (c_library.vector_flags).
 #: Only rf_model_lanes.c gets them: the pick (rf_models.c) runs on every CPU, so it stays plain x86-64
 LANE_FLAGS = ("-mavx2", "-mfma", "-ffp-contract=off", "-DRF_FMU_LANES")
+#: the derivative code (f, its tangent and adjoint: as large as the model) compiles at -O1: a third less
+#: compile time, the same arithmetic (no fast-math; baseline x86-64 has no FMA to contract into)
+DERIV_FLAGS = ("-O1",)
 KIND_NAME = {"cs": "co-simulation", "me": "Model Exchange", "both": "Model Exchange and co-simulation"}
 #: what the lane-packed model's functions are called beside the portable ones
 LANE_NAMES = ("rf_init", "rf_refresh", "rf_advance_to", "rf_failure_cause")
@@ -182,7 +185,8 @@ def compile_binary(src: Path, sources: list[str], dest: Path, lanes: bool = True
         objs = []
         for s in sources:
             obj = src / f"{Path(s).stem}.o"
-            flags = {"rf_model_lanes.c": [*CFLAGS, *LANE_FLAGS], "rf_models.c": [*CFLAGS, "-DRF_FMU_LANES"]}.get(s, list(CFLAGS))
+            flags = {"rf_model_lanes.c": [*CFLAGS, *LANE_FLAGS], "rf_models.c": [*CFLAGS, "-DRF_FMU_LANES"],
+                     "rf_deriv.c": [*CFLAGS, *DERIV_FLAGS]}.get(s, list(CFLAGS))
             proc = subprocess.run([cc, *flags, "-c", "-I", str(src), str(src / s), "-o", str(obj)],
                                   capture_output=True, text=True)
             if proc.returncode:

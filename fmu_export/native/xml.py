@@ -119,6 +119,16 @@ def build_description(ident: str, sources: list[str]) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="unicode") + "\n"
 
 
+def _stepping(kind: str) -> str:
+    cs = ("Co-simulation: each communication step runs fixed-step RK4 with the internal step <code>dt</code> "
+          "(a parameter) plus a remainder, and the sampled blocks at their sample hits.")
+    me = ("Model Exchange: the host integrates the continuous states (<code>der(...)</code> from the generated "
+          "right-hand side); the sampled blocks are time events (<code>nextEventTime</code>).")
+    return {"cs": cs, "me": me, "both": f"{me} {cs}"}[kind] + (
+        " getDirectionalDerivative (FMI 3: and getAdjointDerivative) come from the exact tangent and adjoint code "
+        "of the same graph.")
+
+
 def documentation(layout, variables, meta: dict) -> str:
     """documentation/index.html: what the FMU is, its inputs and outputs, and how it was built."""
     rows = "\n".join(
@@ -128,8 +138,7 @@ def documentation(layout, variables, meta: dict) -> str:
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(meta['ident'])}</title></head><body>
 <h1>{html.escape(meta['ident'])}: {html.escape(meta['description'])}</h1>
-<p>{html.escape(meta['how'])} Each communication step runs fixed-step RK4 with the internal step
-<code>dt</code> (a parameter) plus a remainder, and the sampled blocks at their sample hits.</p>
+<p>{html.escape(meta['how'])} {_stepping(meta.get('kind', 'cs'))}</p>
 <p>The inputs start at the commands of the forward swim, so the default experiment shows the fish swimming.
 Every block parameter is a parameter (vectors element-wise, <code>block.param[i]</code>), every block output
 a local; <code>initial.*</code> set the rigid body's pose before initialisation.</p>
