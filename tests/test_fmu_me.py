@@ -482,3 +482,23 @@ def test_bad_kind_is_a_one_line_error(tmp_path, capsys, argv, expected):
     out = tmp_path / "F.fmu"
     one_line_error(capsys, ["export-fmu", "robofish-depth-hold", "-o", str(out), *argv], *expected)
     assert not out.exists()
+
+
+def test_model_exchange_entry_points_refuse_null_instances_and_pointers(build):
+    """Every new entry point checks its instance and pointer arguments: Error, no crash."""
+    fmu = build("robofish", 2)
+    me = Me(fmu)
+    lib, c = me.f.dll, me.f.component
+    calls = [("fmi2EnterEventMode", ()), ("fmi2EnterContinuousTimeMode", ()), ("fmi2NewDiscreteStates", (None,)),
+             ("fmi2CompletedIntegratorStep", (0, None, None)), ("fmi2SetTime", (ctypes.c_double(0.0),)),
+             ("fmi2SetContinuousStates", (None, ctypes.c_size_t(me.nx))), ("fmi2GetDerivatives", (None, ctypes.c_size_t(me.nx))),
+             ("fmi2GetContinuousStates", (None, ctypes.c_size_t(me.nx))),
+             ("fmi2GetNominalsOfContinuousStates", (None, ctypes.c_size_t(me.nx))),
+             ("fmi2GetDirectionalDerivative", (None, ctypes.c_size_t(1), None, ctypes.c_size_t(1), None, None))]
+    for name, args in calls:
+        fn = getattr(lib, name)
+        assert fn(None, *args) == 3, name  # fmi2Error for a NULL instance
+        if args and None in args:
+            assert fn(c, *args) == 3, name  # and for a NULL argument it needs
+    assert any("is NULL" in m for m in me.messages)
+    assert np.all(np.isfinite(me.dx()))  # the instance is unharmed
