@@ -5,7 +5,7 @@ import numpy as np
 from .quaternion import gravity_in_body
 from ..framework import Block, Param, Port, const, kernel_helper, register, where
 
-STRIKE_OFF, STRIKE_REGULARISED, STRIKE_LITERAL = 0.0, 1.0, 2.0
+STRIKE_OFF, STRIKE_REGULARISED, STRIKE_LITERAL = 0.0, 1.0, 2.0  # the switch strike_model (eq. 16's a/|b|)
 
 
 @kernel_helper

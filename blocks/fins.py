@@ -19,6 +19,7 @@ _FIN_GEOMETRY = (
     Port("n", 3, "1", "fin surface normal n_i (body frame)"),
 )
 _KINEMATICS_FEEDTHROUGH = {"r": ("zeta",), "v": ("zeta", "zeta_dot", "V", "omega"), "n": ("zeta",)}
+LEFT, RIGHT = -1.0, 1.0  # the switch side: a sign, the fin's y is side · (b + r_y)
 
 
 @kernel_helper
@@ -44,7 +45,7 @@ class PectoralFin(Block):
         Param("a", 0.06, "m", "fin-frame origin, x (a_l / a_r)"),
         Param("b", 0.05, "m", "fin-frame origin, |y| (b_l / b_r)", (0.0, None)),
         Param("c", 0.0, "m", "fin-frame origin, z (c_l / c_r)"),
-        Param("side", 1.0, "1", "+1 right (starboard) fin, -1 left fin", (-1.0, 1.0), choices=(-1.0, 1.0)),
+        Param("side", RIGHT, "1", "+1 right (starboard) fin, -1 left fin", (-1.0, 1.0), choices=(LEFT, RIGHT)),
         Param("r_x", 0.03, "m", "C.P. offset along the fin chord", (0.0, None)),
         Param("r_y", 0.05, "m", "C.P. offset along the fin span", (0.0, None)),
         Param("z_sign", -1.0, "1", "sign of r_x sin ζ in eq. 3's z: -1 canonical (matches eqs. 4, 8), +1 as printed", (-1.0, 1.0),

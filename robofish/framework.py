@@ -170,8 +170,15 @@ class Param:
     description: str = ""
     bounds: tuple[float | None, float | None] = (None, None)
     tunable: bool = True  # safe to change during a run
-    #: a switch: the value must be one of these (an Integer variable in FMUs, fixed during a run)
+    #: a switch: the value must be one of these whole numbers (an Integer variable in FMUs, fixed
+    #: during a run); kernels compare it with named constants, ``p.strike_model == STRIKE_OFF``
     choices: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        if self.choices and not all(float(c).is_integer() for c in self.choices):
+            raise ValueError(f"{self.name}: a switch's choices are whole numbers, got {self.choices}")
+        if self.choices and not np.all(np.isin(np.asarray(self.default, dtype=float), self.choices)):
+            raise ValueError(f"{self.name}: the default {self.default} is not one of the choices {self.choices}")
 
     @property
     def size(self) -> int:

@@ -197,3 +197,16 @@ def test_a_kernel_calling_an_undecorated_helper_is_named_at_load(tmp_path, block
         Simulator(load_layout(path), backend="numpy")
     msg = str(e.value)
     assert f"block w ({block}), kernel {kind}" in msg and f"_blocks.py:{line}: _double() is not a @kernel_helper" in msg
+
+
+def test_switches_are_whole_numbers_with_named_choices():
+    from robofish import Param
+    from robofish.blocks import body, fins
+
+    with pytest.raises(ValueError, match="mode: a switch's choices are whole numbers"):
+        Param("mode", 0.0, choices=(0.0, 0.5))
+    with pytest.raises(ValueError, match="mode: the default 3.0 is not one of the choices"):
+        Param("mode", 3.0, choices=(0.0, 1.0))
+    assert fins.PectoralFin().param("side").choices == (fins.LEFT, fins.RIGHT) == (-1, 1)
+    assert body.BodyHydrodynamics().param("strike_model").choices == (
+        body.STRIKE_OFF, body.STRIKE_REGULARISED, body.STRIKE_LITERAL) == (0, 1, 2)
