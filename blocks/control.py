@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sensors import Sampled, wrap_angle
+from .quaternion import wrap_angle
+from .sensors import Sampled
 from ..framework import Block, Param, Port, State, clip, kernel_helper, register, where
 
 DEG = np.pi / 180.0

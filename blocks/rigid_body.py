@@ -1,5 +1,5 @@
 """6-DOF rigid body with added mass (eqs. 17-18) and quaternion kinematics (eqs. 19-24)."""
-from .quaternion import euler_from_q
+from .quaternion import body_to_inertial, euler_from_q
 from ..framework import Block, Param, Port, State, register
 
 
@@ -48,11 +48,8 @@ class RigidBody(Block):
         dx.omega[0] = (u.M[0] - (wy * Jz * wz - wz * Jy * wy)) / Jx
         dx.omega[1] = (u.M[1] - (wz * Jx * wx - wx * Jz * wz)) / Jy
         dx.omega[2] = (u.M[2] - (wx * Jy * wy - wy * Jx * wx)) / Jz
+        dx.position[0], dx.position[1], dx.position[2] = body_to_inertial(x.q, x.V)  # (19) with C(q) of (23)
         q0, q1, q2, q3 = x.q[0], x.q[1], x.q[2], x.q[3]
-        # (19) with C(q) of (23)
-        dx.position[0] = (q0*q0 + q1*q1 - q2*q2 - q3*q3) * Vx + 2*(q1*q2 - q0*q3) * Vy + 2*(q1*q3 + q0*q2) * Vz
-        dx.position[1] = 2*(q1*q2 + q0*q3) * Vx + (q0*q0 - q1*q1 + q2*q2 - q3*q3) * Vy + 2*(q2*q3 - q0*q1) * Vz
-        dx.position[2] = 2*(q1*q3 - q0*q2) * Vx + 2*(q0*q1 + q2*q3) * Vy + (q0*q0 - q1*q1 - q2*q2 + q3*q3) * Vz
         # (24)
         dx.q[0] = 0.5 * (-wx * q1 - wy * q2 - wz * q3)
         dx.q[1] = 0.5 * (wx * q0 + wz * q2 - wy * q3)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quaternion import euler_from_q, gravity_in_body  # noqa: F401  (also read from here)
+from .quaternion import euler_from_q, gravity_in_body, wrap_angle
 from ..framework import Block, Param, Port, State, kernel_helper, register, where
 
 DEG = np.pi / 180.0
@@ -30,12 +30,6 @@ def _reading(true, bias, std, quantum, z):
     v = true + bias + std * z
     q = where(quantum > 0, quantum, 1.0)
     return where(quantum > 0, np.round(v / q) * q, v)
-
-
-@kernel_helper
-def wrap_angle(angle):
-    """Angle into [-π, π)."""
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @kernel_helper

@@ -6,7 +6,8 @@ import pytest
 
 from robofish.assembly import load_layout
 from robofish.blocks.math import Constant
-from robofish.blocks.sensors import IMU, OverheadCamera, PressureSensor, TrackKalman, euler_from_q
+from robofish.blocks.quaternion import euler_from_q
+from robofish.blocks.sensors import IMU, OverheadCamera, PressureSensor, TrackKalman
 from robofish.errors import AssemblyError
 from robofish.framework import Block, Param, Port, State
 from robofish.diagram import Diagram, Ref, SystemOutput
