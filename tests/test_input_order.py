@@ -1,6 +1,7 @@
 """System inputs by name whatever their declaration order: an assembly that declares ``inputs:`` and
 ``outputs:`` in another order than the ports' runs the same as the unshuffled one (start values,
-set_input, inputs(), batches, every backend, both FMU kinds, the viewer's reset).
+set_input, inputs(), batches, every backend, the Python and native FMUs in co-simulation and Model
+Exchange, the viewer's reset).
 
 The reference sets every command by name on the shipped assembly; the shuffled copies carry the same
 commands as declared start values, written with ``extends:`` (one file clears the inputs and outputs,
@@ -179,3 +180,21 @@ def test_fmus_start_each_command_on_its_input(files, ref, tmp_path, kind):
     got = _fmu_rows(fmu, r.names)
     for n in r.names:
         assert np.allclose(got[n], r[n][1:, 0], rtol=1e-10, atol=1e-10), (kind, n)
+
+
+@pytest.mark.fmu
+@needs_cc
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_model_exchange_fmus_start_each_command_on_its_input(files, ref, tmp_path, fmi):
+    """The native Model Exchange FMU of the shuffled assembly, integrated by fmpy's CVode, follows the
+    reference run (RK4, dt = 1 ms) to the integrators' agreement (1e-5 in deg, deg/s, m/s: RK4's
+    error); a swapped command would move the fins by degrees."""
+    fmpy = pytest.importorskip("fmpy")
+    from robofish.fmu_export.native.builder import build_native_fmu
+    fmu = build_native_fmu(files["robofish-dorsal"][1], tmp_path / "Shuffled.fmu", fmi=fmi, kind="me", starts={})
+    r = ref["robofish-dorsal"]
+    got = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=DURATION, output_interval=H,
+                            output=list(r.names), solver="CVode", relative_tolerance=1e-10, record_events=False)
+    assert np.allclose(got["time"], np.arange(len(got)) * H)
+    for n in r.names:
+        assert np.allclose(got[n], r[n][:, 0], rtol=1e-5, atol=1e-5), (fmi, n, np.max(np.abs(got[n] - r[n][:, 0])))
