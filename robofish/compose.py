@@ -17,6 +17,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from .assembly_files import _merge_files, resolve_assembly
 from .errors import AssemblyError
 from .framework import registry
 
@@ -45,7 +46,6 @@ def is_component(tname: str) -> bool:
 
 def flatten(path: Path) -> dict:
     """The assembly at ``path`` with every component expanded (see the module docstring)."""
-    from .assembly import _merge_files
     from .plugins import import_modules
 
     m = _merge_files(path)
@@ -62,7 +62,6 @@ def flatten(path: Path) -> dict:
 def _expand(m: dict, prefix: str, chain: tuple, out: dict, interfaces: dict, top: bool = False) -> dict:
     """Add the blocks and wiring of merged assembly ``m`` under ``prefix`` to ``out``; returns its
     interface {"inputs": {name: (spec, where)}, "outputs": ...} with flattened refs."""
-    from .assembly import _merge_files, resolve_assembly
     from .plugins import import_modules
 
     holder = prefix.rstrip(".") or TOP_PARAMETERS

@@ -192,9 +192,3 @@ class Diagram:
         for c in self.connections:
             g.add_edge(f"{c.source.block}.{c.source.port}", f"{c.dest.block}.{c.dest.port}", kind="wire")
         return g
-
-    def compile(self) -> "Layout":
-        """Shorthand for ``robofish.layout.Layout(diagram)`` (imported when called: the model itself
-        does not depend on its layout)."""
-        from .layout import Layout
-        return Layout(self)

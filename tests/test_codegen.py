@@ -9,6 +9,7 @@ from robofish.codegen.c_library import ModelLibrary
 from robofish.codegen.trace import evaluate, trace_layout
 from robofish.framework import Block, Param, Port, State, register
 from robofish.diagram import Diagram
+from robofish.layout import Layout
 from robofish.simulator import Simulator
 
 SWIM = dict(f=1.2, P1=12.0, P2=8.0, P3=18.0, O1=10.0, O2=-5.0, O3=15.0)
@@ -159,7 +160,7 @@ def _diagram(block, size):
     d.add("src", __import__("robofish.blocks.math", fromlist=["Constant"]).Constant(size=size))
     d.add("bad", block)
     d.connect("src.y", "bad.u")
-    return d.compile()
+    return Layout(d)
 
 
 def test_a_python_branch_names_block_kernel_and_line():

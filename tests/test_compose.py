@@ -12,6 +12,7 @@ import pytest
 
 from robofish.assembly import ASSEMBLY_DIR, load_layout
 from robofish.errors import AssemblyError
+from robofish.layout import Layout
 from robofish.simulator import Simulator
 
 BEFORE = Path(__file__).parent / "fixtures" / "assemblies_before"
@@ -117,7 +118,7 @@ def test_modifiers_reach_inner_parameters_and_elements(tmp_path):
     assert d.where["fish2.hydro3.S"].startswith(f"{p}:3")
     ref = load_assembly("robofish")
     apply_overrides(ref, ["hydro3.S=60 cm^2", "body.mass[0]=3 kg", "cpg.kappa=[2, 2, 2]"])
-    L = d.compile()
+    L = Layout(d)
     for (b, n), v in ref.param_values.items():
         assert np.array_equal(L.diagram.param_values[(f"fish2.{b}", n)], v), (b, n)
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from robofish.assembly import load_assembly, load_layout
+from robofish.layout import Layout
 from robofish.simulator import Simulator
 
 FIN = ("{type: PectoralFin, params: {side: 1, a: 0.06 m, b: 0.05 m, c: 0.0 m, r_x: 0.03 m, r_y: 0.05 m, "
@@ -41,7 +42,7 @@ def test_a_component_connector_connects_its_inner_ports_by_name(tmp_path, declar
     assert _wiring(d, "probe") == {"V": "fish1.body.V", "omega": "fish1.body.omega",
                                    "zeta": "fish1.cpg.zeta[1]", "zeta_dot": "fish1.cpg.zeta_dot[1]"}
     # the probe is fish1's right fin seen from outside: the same kinematics on the same signals
-    L = d.compile()
+    L = Layout(d)
     sim = Simulator(L, batch=1, backend="numpy")
     sim.set_inputs(**{"fish1.f": 1.5, "fish1.P2": 30.0, "fish1.P3": 20.0})
     sim.advance_to(0.4)

@@ -7,6 +7,7 @@ from robofish.assembly import load_layout
 from robofish.blocks.control import DepthHold, HeadingHold, Mux, WaypointGuidance
 from robofish.blocks.math import Constant
 from robofish.diagram import Diagram, Ref, SystemInput, SystemOutput
+from robofish.layout import Layout
 from robofish.simulator import Simulator
 
 DEG = np.pi / 180
@@ -19,7 +20,7 @@ def pid_layout(block, ref_name, meas_name, out_name, meas_unit, ref_unit):
     d.connect("meas.y", f"pid.{meas_name}")
     d.inputs["ref"] = SystemInput("ref", Ref.parse(f"pid.{ref_name}"), ref_unit)
     d.outputs["out"] = SystemOutput("out", Ref.parse(f"pid.{out_name}[0]"), block.port("output", out_name).unit)
-    return d.compile()
+    return Layout(d)
 
 
 def test_pid_saturates_and_stops_integrating_while_saturated():
@@ -71,7 +72,7 @@ def test_mux_stacks_named_inputs():
         d.inputs[n] = SystemInput(n, Ref.parse(f"mux.{n}"), "deg", start=v)
     for i in range(3):
         d.outputs[f"y{i}"] = SystemOutput(f"y{i}", Ref.parse(f"mux.y[{i}]"), "deg")
-    sim = Simulator(d.compile(), backend="numpy")
+    sim = Simulator(Layout(d), backend="numpy")
     assert [sim.channel(f"y{i}")[0] for i in range(3)] == pytest.approx([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="distinct"):
         Mux(names=["a", "a"])
@@ -85,7 +86,7 @@ def test_guidance_switches_waypoints_and_points_at_the_next():
     d.connect("xy.y", "g.xy"), d.connect("z.y", "g.depth")
     for port, unit in (("yaw_ref", "deg"), ("depth_ref", "m"), ("speed_ref", "m/s"), ("index", "1")):
         d.outputs[port] = SystemOutput(port, Ref.parse(f"g.{port}[0]"), unit)
-    sim = Simulator(d.compile(), backend="numpy")
+    sim = Simulator(Layout(d), backend="numpy")
     sim.set_param("g.waypoints", [1.0, 0.0, 0.3, 1.0, 1.0, 0.5])
     sim.set_param("z.value", 0.3)
     sim.advance_to(0.0)
@@ -175,7 +176,7 @@ def test_speed_hold_feeds_forward_and_saturates_to_the_frequency_range():
     d.connect("v.y", "pid.v")
     d.inputs["ref"] = SystemInput("ref", Ref.parse("pid.speed_ref"), "m/s")
     d.outputs["f"] = SystemOutput("f", Ref.parse("pid.f[0]"), "Hz")
-    sim = Simulator(d.compile(), batch=3, backend="numpy")
+    sim = Simulator(Layout(d), batch=3, backend="numpy")
     sim.set_param("pid.ki", 0.0)
     sim.set_param("v.value", [0.03, 0.04])  # |v| = 0.05 m/s
     sim.set_inputs(ref=[0.05, 0.06, 1.0])

@@ -5,6 +5,7 @@ import pytest
 from robofish.errors import AssemblyError, CommandError, RobofishError, SimulationError
 from robofish.framework import Block, Param, Port, State
 from robofish.diagram import Diagram, Ref, SystemInput, SystemOutput
+from robofish.layout import Layout
 from robofish.simulator import SimState, Simulator
 
 CMD = dict(f=1.9, P1=25, P2=10, O1=30, O2=30, P3=15, O3=10)
@@ -148,7 +149,7 @@ def sampled_layout():
     d.connect("ramp.y", "s.u")
     d.outputs["y"] = SystemOutput("y", Ref.parse("s.y[0]"))
     d.outputs["ramp"] = SystemOutput("ramp", Ref.parse("ramp.y[0]"))
-    return d.compile()
+    return Layout(d)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
@@ -183,11 +184,11 @@ def test_system_input_feeding_a_vector_port_needs_every_element(layout):
     bad = Diagram(name="x", blocks=dict(d.blocks), connections=list(d.connections),
                   inputs={k: v for k, v in d.inputs.items() if k != "P2"}, outputs=dict(d.outputs))
     with pytest.raises(AssemblyError, match=r"cpg.P\[1\] is not fed"):
-        bad.compile()
+        Layout(bad)
     dup = dict(d.inputs)
     dup["P2b"] = SystemInput("P2b", Ref.parse("cpg.P[1]"), "deg")
     with pytest.raises(AssemblyError, match="fed twice"):
-        Diagram(name="x", blocks=dict(d.blocks), connections=list(d.connections), inputs=dup).compile()
+        Layout(Diagram(name="x", blocks=dict(d.blocks), connections=list(d.connections), inputs=dup))
 
 
 def test_changing_recomputes_the_signals_once_with_the_same_result():

@@ -11,6 +11,7 @@ from robofish.blocks.sensors import IMU, OverheadCamera, PressureSensor, TrackKa
 from robofish.errors import AssemblyError
 from robofish.framework import Block, Param, Port, State
 from robofish.diagram import Diagram, Ref, SystemOutput
+from robofish.layout import Layout
 from robofish.pose import euler_to_quaternion
 from robofish.simulator import SimState, Simulator
 
@@ -63,7 +64,7 @@ def imu_layout(q, omega, V, F):
     d.connect("q.y", "imu.q"), d.connect("w.y", "imu.omega"), d.connect("V.y", "imu.V"), d.connect("F.y", "imu.F")
     for port in ("attitude", "rate", "accel"):
         channels(d, "imu", port, 3)
-    return d.compile()
+    return Layout(d)
 
 
 def test_imu_noise_mean_and_std_match_the_parameters():
@@ -124,7 +125,7 @@ def ramp_pressure_layout(rate, offset):
     channels(d, "pressure", "pressure", 1)
     channels(d, "pressure", "depth", 1)
     d.outputs["true"] = SystemOutput("true", Ref.parse("clock.y[0]"), "m")
-    return d.compile()
+    return Layout(d)
 
 
 def test_pressure_follows_eq_25_with_the_stated_noise():
@@ -190,7 +191,7 @@ def camera_layout(v):
     d.connect("camera.xy", "kalman.xy"), d.connect("camera.visible", "kalman.visible")
     channels(d, "track", "y", 2), channels(d, "camera", "xy", 2), channels(d, "camera", "visible", 1)
     channels(d, "kalman", "xy", 2), channels(d, "kalman", "v", 2)
-    return d.compile()
+    return Layout(d)
 
 
 def test_camera_noise_pixels_and_tank_limits():

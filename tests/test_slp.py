@@ -11,6 +11,7 @@ from robofish.codegen.trace import Expr, evaluate, trace_layout
 from robofish.framework import Block, Port, State, clip, register, where
 from robofish.diagram import Diagram
 from robofish.integrators import advance_numpy
+from robofish.layout import Layout
 
 needs_avx2 = pytest.mark.skipif(vector_flags() is None, reason="the packed build needs AVX2 + FMA")
 
@@ -103,7 +104,7 @@ def _three_lanes():
     d = Diagram("lanes")
     for k in range(3):
         d.add(f"b{k}", _LaneOps())
-    return d.compile()
+    return Layout(d)
 
 
 @needs_avx2
@@ -151,7 +152,7 @@ def test_sin_of_asin_of_a_clipped_value_folds_and_an_unclipped_one_does_not():
     d.add("src", __import__("robofish.blocks.math", fromlist=["Constant"]).Constant(size=1))
     d.add("aoa", _AngleOfAttack())
     d.connect("src.y", "aoa.u")
-    L = d.compile()
+    L = Layout(d)
     tr = trace_layout(L)
     off = L.out_offset[("aoa", "y")]
     folded_abs, folded, kept = (tr.outputs[off + i] for i in range(3))
