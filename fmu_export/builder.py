@@ -29,15 +29,10 @@ from .. import __version__, assemblies, blocks, errors
 from ..assembly import find_assembly, load_layout
 from ..errors import RobofishError
 from ..io import atomic_path, check_writable
-from .interface import input_starts
+from .interface import C_IDENTIFIER, FmuBuildError, input_starts, model_identifier  # noqa: F401 (the builder's API)
 from ..simulator import BACKENDS
 
 FMU_MODULES = ("__init__.py", "slave.py", "interface.py", "fmi2.py", "fmi3.py", "units.py")  # what travels from fmu_export/
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
-
-class FmuBuildError(RobofishError):
-    """The FMU cannot be built (bad name, pythonfmu missing, build failure)."""
 
 
 # ------------------------------------------------------------------------------- the package
@@ -179,13 +174,6 @@ def requirements_txt(requires: dict[str, str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def model_identifier(text: str) -> str:
-    """'robofish-tail-only' -> 'RobofishTailOnly' (a C identifier, as FMI's modelIdentifier must be)."""
-    parts = [p for p in re.split(r"[^A-Za-z0-9]+", text) if p]
-    ident = "".join(p[:1].upper() + p[1:] for p in parts) or "Robofish"
-    return ident if not ident[0].isdigit() else f"Fmu{ident}"
-
-
 def add_documentation(fmu: Path, layout, config: dict, ident: str, fmi: int) -> None:
     """documentation/index.html: the interface and what the host needs (pythonfmu3 has no option for it)."""
     from . import interface
@@ -307,6 +295,26 @@ def drop_sources(fmu: Path) -> None:
             shutil.copyfile(rebuilt, fmu)
 
 
+def copy_block_files(layout, dest: Path) -> list[Path]:
+    """Put the files of FMU blocks into an exported FMU's ``resources/assembly`` (``dest``, where
+    the builder puts every YAML file of the chain side by side), at their path relative to the YAML."""
+    copied: dict[Path, Path] = {}
+    for name, b in layout.blocks.items():
+        if not getattr(b, "structure_folder", False):
+            continue
+        rel = Path(b.structure["path"])
+        if rel.is_absolute() or ".." in rel.parts:
+            raise FmuBuildError(f"block '{name}': its FMU {b.file} travels inside the exported FMU only from the "
+                                f"assembly's folder or below it (path: {rel})")
+        target = dest / rel
+        if copied.get(target, b.file) != b.file:
+            raise FmuBuildError(f"block '{name}': two different FMU files are both named {rel}")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(b.file, target)
+        copied[target] = b.file
+    return list(copied)
+
+
 def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=(), backend: str = "compiled",
               dt: float = 1e-3, seed: int = 0, stop_time: float = 10.0, step_size: float = 0.01,
               status_shim: bool = True, events_at_step_end: bool = True, starts: dict | None = None) -> Path:
@@ -328,7 +336,7 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
     path = find_assembly(assembly)
     layout = load_layout(path, list(overrides))  # errors name the file and line before any build work
     ident = name or model_identifier(layout.diagram.name)
-    if not _IDENT.match(ident):
+    if not C_IDENTIFIER.match(ident):
         raise FmuBuildError(f"--name {ident}: an FMU name must be a C identifier (letters, digits, _)")
     try:
         if fmi == 2:
@@ -348,7 +356,6 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
         stage = Path(tmp)
         pkg = write_package(stage)
         config["assembly"] = "assembly/" + write_assembly(path, stage / "assembly", pkg)
-        from .block_export import copy_block_files
         copy_block_files(layout, stage / "assembly")  # FMU blocks' own FMUs travel along
         digest = hashlib.sha256(json.dumps([pkg, ident, fmi, config], sort_keys=True).encode())
         for f in sorted(p for p in (stage / "assembly").rglob("*") if p.is_file()):  # YAML, block modules, FMUs

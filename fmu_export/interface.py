@@ -14,13 +14,30 @@ Travels inside the Python-backed FMU with slave.py; imports nothing from robofis
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 
+from ..errors import RobofishError
 from ..pose import POSE_KEYS
 from ..validate import MIN_DT
+
+#: what FMI's modelIdentifier (and a C file name) may be
+C_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+class FmuBuildError(RobofishError):
+    """The FMU cannot be built (bad name, pythonfmu missing, build failure)."""
+
+
+def model_identifier(text: str) -> str:
+    """'robofish-tail-only' -> 'RobofishTailOnly' (a C identifier, as FMI's modelIdentifier must be)."""
+    parts = [p for p in re.split(r"[^A-Za-z0-9]+", text) if p]
+    ident = "".join(p[:1].upper() + p[1:] for p in parts) or "Robofish"
+    return ident if not ident[0].isdigit() else f"Fmu{ident}"
+
 
 #: longest internal step [s]: beyond it the integrator's time tolerances (1e-9 dt) swallow whole
 #: communication steps; a communication step shorter than dt is integrated as one RK4 step of its length

@@ -34,7 +34,7 @@ from ...assembly import find_assembly, load_layout
 from ...codegen.c import CFLAGS as C_BACKEND_FLAGS
 from ...codegen.derivatives import derivative_graph
 from .. import interface
-from ..builder import FmuBuildError, _IDENT, model_identifier
+from ..interface import C_IDENTIFIER, FmuBuildError, model_identifier
 from . import model_exchange as mex
 from . import xml as mdxml
 from ...io import atomic_path, check_writable
@@ -228,7 +228,7 @@ def build_native_fmu(assembly, out, fmi: int = 2, name: str | None = None, overr
     check_writable(out)
     layout = load_layout(find_assembly(assembly), list(overrides)) if not hasattr(assembly, "order") else assembly
     ident = name or model_identifier(layout.diagram.name)
-    if not _IDENT.match(ident):
+    if not C_IDENTIFIER.match(ident):
         raise FmuBuildError(f"--name {ident}: an FMU name must be a C identifier (letters, digits, _)")
     if not (dt > 0 and math.isfinite(dt)):
         raise FmuBuildError(f"--dt {dt}: the internal step must be positive")
