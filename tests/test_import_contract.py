@@ -1,9 +1,7 @@
 """The import contract (pyproject's [tool.importlinter]) holds, and no import circle is left: checked
 with import-linter on the installed layout (blocks/, sims/, ... are robofish.blocks, robofish.sims, ...
 only through pyproject's package-dir, so the check runs on a mirror of that layout)."""
-import itertools
 import os
-import shutil
 import subprocess
 import sys
 import tomllib
@@ -41,23 +39,28 @@ def test_the_import_contract_holds(mirror):
     assert "BROKEN" not in res.stdout and "KEPT" in res.stdout
 
 
-def test_no_import_circles_among_the_modules_that_had_them(mirror):
-    """(Diagram.compile() is Layout(diagram), imported when called: the one call back, kept as the
-    shorthand every test and user script writes.)"""
+#: circles still there, each with what ends it (a new circle, or one of these growing, fails)
+KNOWN_CIRCLES = {
+    # the benchmark's shared runs (one_fish, batch, grid_members, TARGETS) move to their own module
+    # with the speed work, which owns both files
+    frozenset({"robofish.sims.bench", "robofish.sims.bench_simd"}),
+}
+
+
+def test_no_import_circles(mirror):
+    """Every import between robofish's modules, at the top or inside a function, read by grimp: the
+    strongly connected groups of more than one module are the circles."""
     code = f"""
-import sys, itertools, grimp
+import sys, grimp, networkx as nx
 sys.path.insert(0, {str(mirror)!r})
 g = grimp.build_graph("robofish")
-groups = [["robofish.codegen.c", "robofish.codegen.c_library", "robofish.codegen.simd_batch",
-           "robofish.codegen.toolchain", "robofish.codegen.c_emit", "robofish.codegen.trace"],
-          ["robofish.io", "robofish.plots"],
-          ["robofish.simulator", "robofish.backends", "robofish.backends.numba_glue"]]
-for mods in groups:
-    for a, b in itertools.combinations(mods, 2):
-        if g.find_shortest_chain(a, b) and g.find_shortest_chain(b, a):
-            print("circle", a, b)
+G = nx.DiGraph((m, i) for m in g.modules for i in g.find_modules_directly_imported_by(m))
+for c in nx.strongly_connected_components(G):
+    if len(c) > 1:
+        print(" ".join(sorted(c)))
 """
     env = {**os.environ, "PYTHONPATH": str(mirror)}
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "circle" not in res.stdout, res.stdout
+    circles = {frozenset(line.split()) for line in res.stdout.splitlines() if line.strip()}
+    assert circles <= KNOWN_CIRCLES, sorted(sorted(c) for c in circles - KNOWN_CIRCLES)
