@@ -143,8 +143,12 @@ def _set_columns(sim: Simulator, members, start: int):
 
 def _first_bad(sim, name, col) -> int:
     si = sim.layout.diagram.inputs[name]
-    bad = np.flatnonzero(~np.isfinite(col) | (col < si.min) | (col > si.max))
-    return int(bad[0]) if len(bad) else 0
+    for i, v in enumerate(col):
+        try:
+            si.check(v)
+        except CommandError:
+            return i
+    return 0
 
 
 def _first_bad_param(sim, key, rows) -> int:
@@ -294,10 +298,12 @@ def _check_members(members, layout):
         for k, v in m.items():
             x = _number(v, k, i)
             if k in inputs:
-                si = inputs[k]
-                if x.size != 1 or not np.isfinite(x) or not si.min <= float(x) <= si.max:
-                    raise MemberError(f"member {i}: input {k} = {v!r} {si.unit} is not a number in "
-                                      f"[{si.min:g}, {si.max:g}] {si.unit}")
+                if x.size != 1:
+                    raise MemberError(f"member {i}: input {k} = {v!r} is not one number")
+                try:
+                    inputs[k].check(x)  # the one range rule of inputs (robofish.diagram.SystemInput)
+                except CommandError as e:
+                    raise MemberError(f"member {i}: {e}") from None
                 continue
             if "." not in k:
                 raise MemberError(f"member {i}: unknown key '{k}' (inputs: {', '.join(inputs)}; or block.param)")
