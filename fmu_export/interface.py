@@ -21,7 +21,7 @@ from xml.etree.ElementTree import Element, SubElement
 import numpy as np
 
 from ..errors import RobofishError
-from ..pose import POSE_KEYS
+from ..pose import POSE_KEYS, with_role
 from ..validate import MIN_DT
 
 #: what FMI's modelIdentifier (and a C file name) may be
@@ -80,7 +80,8 @@ def _num(x):
 
 
 def rigid_body(layout) -> str | None:
-    names = [n for n, b in layout.blocks.items() if type(b).__name__ == "RigidBody"]
+    """The block with the role ``body`` (robofish.pose), if there is exactly one."""
+    names = with_role(layout, "body")
     return names[0] if len(names) == 1 else None
 
 
