@@ -48,7 +48,7 @@ class GradientProblem:
 
     def __init__(self, problem: Problem):
         from ..codegen import CodegenError
-        from ..codegen.sensitivity import Sensitivities
+        from ..codegen.sensitivity import sensitivities
 
         why = gradient_available(problem)
         if why:
@@ -59,7 +59,7 @@ class GradientProblem:
         self.channels = sorted({c for r in P.runs for c in list(r.data) + list(r.targets)})
         self.scale = np.array([L.channels[c][1] for c in self.channels])
         try:
-            self.sens = Sensitivities(L, self.index, [L.channels[c][0] for c in self.channels])
+            self.sens = sensitivities(L, self.index, [L.channels[c][0] for c in self.channels])
         except CodegenError as e:
             raise IdentifyError(f"--method gradient: {e}; use --method lsq") from None
         self.every = int(round(P.record_dt / P.dt))
@@ -190,11 +190,12 @@ _STAGE_NFEV = 4
 
 
 def growing_horizons(duration: float, shortest: float = 2.0) -> list:
-    """The shorter horizons fitted first: 1/8, 1/4, 1/2 of the longest run, each at least
+    """The shorter horizons fitted first: 1/8 and 1/4 of the longest run, each at least
     ``shortest`` s.  Far from the optimum a long run's cost is wiggly (a phase slips by whole beats)
     and each evaluation costs the whole run; the first seconds pull the parameters near for a
-    fraction of it, then the whole data finish the fit."""
-    return [h for h in (duration / 8, duration / 4, duration / 2) if h >= shortest]
+    fraction of it, then the whole data finish the fit.  (A 1/2 stage cost one more whole run and
+    saved none: from the 1/4 fit the exact-Jacobian steps on all data converge in 3 evaluations.)"""
+    return [h for h in (duration / 8, duration / 4) if h >= shortest]
 
 
 def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max_nfev=100, explore=0,

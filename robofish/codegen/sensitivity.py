@@ -21,6 +21,7 @@ has them (:class:`SensitivityError` names the block).  Nothing here knows about 
 from __future__ import annotations
 
 import ctypes
+import weakref
 
 import numpy as np
 
@@ -363,3 +364,17 @@ class Sensitivities:
             rec[t > fail] = np.nan
             drec[t > fail] = np.nan
         return t, rec, drec, fail
+
+
+_BUILT: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def sensitivities(layout, columns, probes, threads: int | None = None) -> Sensitivities:
+    """:class:`Sensitivities` of ``layout`` built once per process for each (columns, probes,
+    threads): tracing and writing the C costs a few sensitivity runs, and a fit asks again for the
+    same ones (every ``identify`` call, every start)."""
+    key = (tuple(tuple(sorted(int(i) for i in c)) for c in columns), tuple(int(q) for q in probes), threads)
+    built = _BUILT.setdefault(layout, {})
+    if key not in built:
+        built[key] = Sensitivities(layout, columns, probes, threads)
+    return built[key]
