@@ -7,7 +7,8 @@ The problem is issue 20's: noise-free synthetic data of a 30 s swim with caudal 
 beating and two turns; six parameters (hydro3.c_L1, hydro3.c_D2, hull.C_D, hull.C_w[2], hydro1.S,
 weight.r_b[2]) from +-30 % of the truth; one start each.  Prints each method's wall time (median
 over the repeats, the compiled sensitivities cached after the first build, whose time is printed
-apart), its worst relative error and its model runs, and the ratio."""
+apart), its CPU time (less disturbed by other jobs on a shared machine), its worst relative
+error and its model runs, and the ratios."""
 from __future__ import annotations
 
 import argparse
@@ -51,19 +52,24 @@ def main(argv=None) -> int:
     GradientProblem(prob)  # trace + compile (cached on disk: later fits load the library)
     print(f"sensitivity code built in {time.perf_counter() - t0:.2f} s (once per parameter set and channels)")
     times = {"gradient": [], "lsq": []}
+    cpu = {"gradient": [], "lsq": []}
     for _ in range(args.repeats):
         for method in times:  # interleaved: both see the same machine load
             prob.evaluations = 0
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             rep = identify(prob, method, starts=1, progress=False)
             times[method].append(time.perf_counter() - t)
+            cpu[method].append(time.process_time() - c)
             x = np.array([p["value"] for p in rep["params"]])
             err = float(np.max(np.abs(x / truth - 1)))
             runs = rep.get("sensitivity_runs", 0)
             what = f"{runs} runs with sensitivities" if runs else f"{rep['simulations']} simulations"
-            print(f"{method:8s} {times[method][-1]:6.2f} s  max relative error {err:.1e}  {what}")
+            print(f"{method:8s} {times[method][-1]:6.2f} s (CPU {cpu[method][-1]:5.2f} s)  "
+                  f"max relative error {err:.1e}  {what}")
     g, f = np.median(times["gradient"]), np.median(times["lsq"])
     print(f"median over {args.repeats}: gradient {g:.2f} s, lsq {f:.2f} s, lsq / gradient = {f / g:.2f}x")
+    g, f = np.median(cpu["gradient"]), np.median(cpu["lsq"])
+    print(f"CPU time (this process, all threads): gradient {g:.2f} s, lsq {f:.2f} s, lsq / gradient = {f / g:.2f}x")
     return 0
 
 

@@ -185,6 +185,17 @@ def compressed(r, J):
     return np.append(head, rest), np.vstack([R, np.zeros((1, J.shape[1]))])
 
 
+def gauss_newton_converged(x, r_c, J_c, lo, hi, xtol: float) -> bool:
+    """Whether the Gauss-Newton step from ``x`` (the exact J is at hand) stays inside the bounds
+    and is below scipy's own ``xtol`` test, ‖δ‖ < xtol (xtol + ‖x‖).  Trust-region reflective
+    would evaluate that step only to stop after it; near the solution it is the step the trust
+    region takes, and with exact derivatives x is then within ‖δ‖ ~ xtol of the optimum (the
+    Gauss-Newton error squares per step), so the whole-run evaluation it costs is saved."""
+    step = np.linalg.lstsq(J_c, -r_c, rcond=None)[0]
+    inside = bool(np.all(x + step > lo) and np.all(x + step < hi))
+    return inside and float(np.linalg.norm(step)) < xtol * (xtol + float(np.linalg.norm(x)))
+
+
 #: evaluations per growing-horizon stage (each stage only brings the start closer)
 _STAGE_NFEV = 4
 
@@ -203,7 +214,7 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
     """Bounded least squares (trust-region reflective) with the exact Jacobian, from ``starts``
     points (the given/default start, then seeded random ones, as :func:`least_squares_fit`);
     ``grow``: each start first fitted on :func:`growing_horizons` of the data."""
-    from scipy.optimize import least_squares
+    from scipy.optimize import OptimizeResult, least_squares
     from tqdm import tqdm
 
     G = GradientProblem(problem) if gradient is None else gradient
@@ -227,8 +238,22 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
                 seen[key] = (r, J, *compressed(r, J))
                 bar.update(1)
             return seen[key]
-        return least_squares(lambda x: ev(x)[2], x, jac=lambda x: ev(x)[3], bounds=(problem.lo, problem.hi),
-                             x_scale=problem.hi - problem.lo, method="trf", **tol)
+        def converged(x):  # at the start and after each iteration: no evaluation that only confirms
+            return gauss_newton_converged(x, *ev(x)[2:], problem.lo, problem.hi, tol["xtol"])
+
+        def stop_if_converged(x):
+            if converged(x):
+                raise StopIteration  # (scipy's way; it ignores a returned True)
+
+        if converged(x):  # e.g. all data from a start the shorter horizons already fitted
+            r_c = ev(x)[2]
+            return OptimizeResult(x=x, cost=0.5 * float(r_c @ r_c), nfev=1, njev=1, status=2,
+                                  message="the Gauss-Newton step at the start is below xtol")
+        sol = least_squares(lambda x: ev(x)[2], x, jac=lambda x: ev(x)[3], bounds=(problem.lo, problem.hi),
+                            x_scale=problem.hi - problem.lo, method="trf", callback=stop_if_converged, **tol)
+        if sol.status == -2:
+            sol.status, sol.message = 2, "the next Gauss-Newton step is below xtol (`xtol` termination)"
+        return sol
 
     longest = max(r.duration for r in problem.runs)
     fits = []

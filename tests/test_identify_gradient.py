@@ -250,6 +250,35 @@ def test_compressed_residual_keeps_cost_gradient_and_model():
         assert np.isclose(np.sum((rc + Jc @ d) ** 2), np.sum((r + J @ d) ** 2))
 
 
+def test_gauss_newton_convergence_test_is_scipys_xtol_inside_the_bounds():
+    """A linear least squares r = A x - b: converged at its solution (δ = 0), not a step away, and
+    not where the step would leave the bounds."""
+    from robofish.sims.identify_gradient import gauss_newton_converged
+
+    A = np.array([[2.0, 0.0], [1.0, 3.0], [0.0, 1.0]])
+    x_star = np.array([0.5, 1.5])
+    b = A @ x_star
+    lo, hi = np.array([0.0, 0.0]), np.array([2.0, 2.0])
+    assert gauss_newton_converged(x_star, A @ x_star - b, A, lo, hi, 1e-12)
+    near = x_star * (1 + 1e-6)
+    assert not gauss_newton_converged(near, A @ near - b, A, lo, hi, 1e-12)
+    assert gauss_newton_converged(near, A @ near - b, A, lo, hi, 1e-4)  # |δ| ~ 1e-6 |x|
+    assert not gauss_newton_converged(near, A @ near - b, A, lo, np.array([2.0, 1.5]), 1e-4)  # x* on a bound
+
+
+def test_fit_from_a_converged_start_costs_one_run():
+    """From the truth of noise-free data the exact Gauss-Newton step is nil: one sensitivity run,
+    no evaluation only to confirm it (trust-region reflective alone takes two or more)."""
+    names, truth = ["hydro3.c_L1", "hull.C_w[2]"], np.array([0.6, 0.03])
+    problem = _problem({"f": 1.0, "P3": 20, "O3": 20}, 3.0, names, {}, channels=IMU,
+                       truth=[f"{n}={v}" for n, v in zip(names, truth)])
+    fit = gradient_fit(problem, x0=truth, progress=False, grow=False)
+    assert fit["nfev"] == 1 and fit["evaluations"] == 1, fit["status"]
+    assert np.abs(fit["x"] / truth - 1).max() < 1e-8
+    start = gradient_fit(problem, x0=truth * 1.05, progress=False, grow=False)  # a real fit still runs
+    assert start["nfev"] >= 2 and np.abs(start["x"] / truth - 1).max() < 1e-6
+
+
 def test_model_records_where_the_data_are():
     from robofish.sims.identify_data import data_record_dt
 
