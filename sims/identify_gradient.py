@@ -245,7 +245,8 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
             if converged(x):
                 raise StopIteration  # (scipy's way; it ignores a returned True)
 
-        if converged(x):  # e.g. all data from a start the shorter horizons already fitted
+        inside = np.all(x > problem.lo) and np.all(x < problem.hi)  # (else the solver moves it inside first)
+        if inside and converged(x):  # e.g. all data from a start the shorter horizons already fitted
             r_c = ev(x)[2]
             return OptimizeResult(x=x, cost=0.5 * float(r_c @ r_c), nfev=1, njev=1, status=2,
                                   message="the Gauss-Newton step at the start is below xtol")
