@@ -64,6 +64,8 @@ class GradientProblem:
             raise IdentifyError(f"--method gradient: {e}; use --method lsq") from None
         self.every = int(round(P.record_dt / P.dt))
         self.evaluations = 0
+        self.steps = 0  # RK4 steps with sensitivities integrated (a resumed run: only its new ones)
+        self._ends: dict = {}  # run -> (parameters, steps, Sensitivities.end) of its latest run
         self._setup = [self._run_setup(r, i) for i, r in enumerate(P.runs)]
 
     def _signals(self, commands: dict, U) -> np.ndarray:
@@ -130,12 +132,18 @@ class GradientProblem:
         par = self._par(theta)
         self.evaluations += 1
         rs, Js = [], []
-        for run, (x0, segments) in zip(P.runs, self._setup):
+        key = par.tobytes()
+        for i, (run, (x0, segments)) in enumerate(zip(P.runs, self._setup)):
             part = self._within(run, segments, horizon)
             if part is None:
                 continue
             run, segments = part
-            t, Y, dY, fail = self.sens.run(par, x0, segments, P.dt, self.every)
+            n_steps = sum(int(n) for n, _ in segments)
+            prev = self._ends.get(i)  # the same θ over a shorter horizon (the last stage's point)
+            resume = prev[2] if prev is not None and prev[0] == key and prev[1] <= n_steps else None
+            t, Y, dY, fail = self.sens.run(par, x0, segments, P.dt, self.every, resume=resume)
+            self.steps += n_steps - (prev[1] if resume is not None else 0)
+            self._ends[i] = (key, n_steps, self.sens.end)
             cols = {}
             for j, c in enumerate(self.channels):
                 cols[c] = np.concatenate([Y[:, j:j + 1], dY[:, j, :]], axis=1) * self.scale[j]

@@ -287,3 +287,23 @@ def test_model_records_where_the_data_are():
     assert data_record_dt([ident.Run("a", {}, 5.0, t=t[::2])], 1e-3) == pytest.approx(0.02)
     jitter = t + np.r_[0, np.full(len(t) - 1, 3e-4)]  # off the grid: interpolate the default records
     assert data_record_dt([ident.Run("a", {}, 5.0, t=jitter)], 1e-3) == 0.02
+
+
+def test_a_run_resumed_from_a_shorter_horizon_is_the_whole_run():
+    """The growing horizons' last point is the next stage's first: continued from the shorter run's
+    end (a schedule piece cut in the middle) the records equal a run from t = 0, bit for bit,
+    and only the new steps are integrated."""
+    schedule = [(1.0, {"O3": 15}), (2.5, {"O3": -10})]
+    problem = _problem({"f": 1.0, "P3": 20}, 3.0, ["hydro3.c_L1", "hull.C_w[2]"], {}, channels=IMU,
+                       schedule=schedule)
+    G = GradientProblem(problem)
+    theta = problem.default * 1.1
+    r0, J0 = G.residuals_jacobian(theta, horizon=2.0)
+    steps = G.steps
+    r, J = G.residuals_jacobian(theta)
+    assert G.steps - steps == 1000  # 2 s were done already
+    G2 = GradientProblem(problem)  # no earlier run: from t = 0
+    r2, J2 = G2.residuals_jacobian(theta)
+    assert np.array_equal(r, r2) and np.array_equal(J, J2) and len(r0) < len(r)
+    other = G.residuals_jacobian(theta * 1.01)  # another θ is not resumed
+    assert G.steps - steps == 1000 + 3000 and not np.array_equal(other[0], r)

@@ -284,29 +284,45 @@ class _Part:
         lib.rf_sens_record.restype = None
         return self
 
-    def run(self, layout, n_probes, par, x0, segments, dt, rec_every, S0):
+    def run(self, layout, n_probes, par, x0, segments, dt, rec_every, S0, resume=None):
+        """(rec, drec, fail, end); ``resume``: a previous run's ``end`` with the same parameters
+        and inputs over a shorter horizon, continued from its last step instead of from t = 0."""
         P = ctypes.POINTER(ctypes.c_double)
         p = len(self.columns)
-        x = np.ascontiguousarray(x0, dtype=float).copy()
-        S = np.zeros((layout.x_size, self.lanes))
-        if S0 is not None:
-            S[:, :p] = S0
         n_rec = sum(int(n) for n, _ in segments) // rec_every + 1
         rec = np.full((n_rec, n_probes), np.nan)
         drec = np.full((n_rec, n_probes, self.lanes), np.nan)
         ptr = lambda a: a.ctypes.data_as(P)  # noqa: E731
-        ys = [np.ascontiguousarray(y, dtype=float) for _, y in segments]
-        self.lib.rf_sens_record(ctypes.c_double(0.0), ptr(x), ptr(S), ptr(ys[0]), ptr(par), ptr(rec), ptr(drec))
+        if resume is None:
+            x = np.ascontiguousarray(x0, dtype=float).copy()
+            S = np.zeros((layout.x_size, self.lanes))
+            if S0 is not None:
+                S[:, :p] = S0
+            y0 = np.ascontiguousarray(segments[0][1], dtype=float)
+            self.lib.rf_sens_record(ctypes.c_double(0.0), ptr(x), ptr(S), ptr(y0), ptr(par), ptr(rec), ptr(drec))
+            start = 0
+        else:  # the records up to its end are this run's, bit for bit
+            start, x, S, rec_done, drec_done = resume
+            x, S = x.copy(), S.copy()
+            rec[:len(rec_done)], drec[:len(rec_done)] = rec_done, drec_done
         step, fail = 0, None
-        for (n, _), y in zip(segments, ys):  # ctypes lets go of the GIL: the parts run side by side
-            bad = self.lib.rf_sens_advance(ctypes.c_double(step * dt), ctypes.c_double(dt), ctypes.c_int64(int(n)),
-                                           ptr(x), ptr(S), ptr(y), ptr(par), ctypes.c_int64(step),
+        for n, y in segments:  # ctypes lets go of the GIL: the parts run side by side
+            n = int(n)
+            skip = min(n, max(start - step, 0))  # the steps the resumed run has done already
+            if skip == n:
+                step += n
+                continue
+            y = np.ascontiguousarray(y, dtype=float)
+            at, todo = step + skip, n - skip
+            bad = self.lib.rf_sens_advance(ctypes.c_double(at * dt), ctypes.c_double(dt), ctypes.c_int64(todo),
+                                           ptr(x), ptr(S), ptr(y), ptr(par), ctypes.c_int64(at),
                                            ctypes.c_int64(rec_every), ptr(rec), ptr(drec))
             if bad >= 0:
-                fail = (step + bad) * dt
+                fail = (at + bad) * dt
                 break
-            step += int(n)
-        return rec, drec[:, :, :p], fail
+            step += n
+        end = None if fail is not None else (step, x, S, rec, drec)
+        return rec, drec[:, :, :p], fail, end
 
 
 class Sensitivities:
@@ -340,22 +356,28 @@ class Sensitivities:
         parts = [_Part(layout, cols, self.probes) for cols in chunks]
         self.parts = list(self._pool.map(_Part.compile, parts)) if self._pool else [p.compile() for p in parts]
 
-    def run(self, par, x0, segments, dt: float, rec_every: int, S0=None):
+    def run(self, par, x0, segments, dt: float, rec_every: int, S0=None, resume=None):
         """Integrate from t = 0: ``segments`` = [(n_steps, y)] (the signals y with the system inputs
         of that piece; every piece a whole number of steps).  Returns (t, Y, dY, fail_time or None):
         records every ``rec_every`` steps from t = 0 (the rows after a failure are NaN).
-        ``S0``: the initial state sensitivity (states x columns), zero by default."""
+        ``S0``: the initial state sensitivity (states x columns), zero by default.
+        ``resume``: :attr:`end` of an earlier run with the same ``par``, ``x0``, ``S0`` and
+        segments up to its shorter horizon (a multiple of ``rec_every`` steps): this run continues
+        from there (same numbers, fewer steps).  After a run, :attr:`end` is its own (None after
+        a failure)."""
         par = np.ascontiguousarray(par, dtype=float)
         S0 = None if S0 is None else np.asarray(S0, dtype=float)
         jobs, a = [], 0
-        for part in self.parts:
+        for k, part in enumerate(self.parts):
             b = a + len(part.columns)
-            jobs.append((part, None if S0 is None else S0[:, a:b]))
+            jobs.append((part, None if S0 is None else S0[:, a:b], None if resume is None else resume[k]))
             a = b
 
         def go(job):
-            return job[0].run(self.layout, len(self.probes), par, x0, segments, dt, rec_every, job[1])
+            return job[0].run(self.layout, len(self.probes), par, x0, segments, dt, rec_every, job[1], job[2])
         out = list(self._pool.map(go, jobs)) if self._pool else [go(j) for j in jobs]
+        ends = [o[3] for o in out]
+        self.end = None if any(e is None for e in ends) else ends
         rec = out[0][0]
         drec = np.concatenate([o[1] for o in out], axis=2)
         fails = [o[2] for o in out if o[2] is not None]
