@@ -193,19 +193,50 @@ def compressed(r, J):
     return np.append(head, rest), np.vstack([R, np.zeros((1, J.shape[1]))])
 
 
-def gauss_newton_converged(x, r_c, J_c, lo, hi, xtol: float) -> bool:
-    """Whether the Gauss-Newton step from ``x`` (the exact J is at hand) stays inside the bounds
-    and is below scipy's own ``xtol`` test, ‖δ‖ < xtol (xtol + ‖x‖).  Trust-region reflective
-    would evaluate that step only to stop after it; near the solution it is the step the trust
-    region takes, and with exact derivatives x is then within ‖δ‖ ~ xtol of the optimum (the
-    Gauss-Newton error squares per step), so the whole-run evaluation it costs is saved."""
+def gauss_newton_step(x, r_c, J_c, lo, hi):
+    """The Gauss-Newton step δ from ``x`` (least-squares solution of J δ = -r), or None if x + δ
+    leaves the bounds."""
     step = np.linalg.lstsq(J_c, -r_c, rcond=None)[0]
-    inside = bool(np.all(x + step > lo) and np.all(x + step < hi))
-    return inside and float(np.linalg.norm(step)) < xtol * (xtol + float(np.linalg.norm(x)))
+    return step if bool(np.all(x + step > lo) and np.all(x + step < hi)) else None
+
+
+def gauss_newton_converged(x, r_c, J_c, lo, hi, rtol: float) -> bool:
+    """Whether the Gauss-Newton step δ from ``x`` (the exact J is at hand) stays inside the bounds
+    and moves no parameter by ``rtol`` relative to its value (:func:`robofish.sims.identify_stats.scales`:
+    a value near zero by 1 % of its range).  With exact derivatives the error of x is then δ to
+    first order (the Gauss-Newton error squares per step), so each parameter is within about
+    ``rtol`` of the optimum; trust-region reflective would evaluate that step only to stop after
+    it, and the whole-run evaluation it costs is saved.  (Relative per parameter, unlike scipy's
+    ‖δ‖ < xtol ‖x‖, which lets a small parameter beside a large one stay far off.)"""
+    from .identify_stats import scales
+
+    step = gauss_newton_step(x, r_c, J_c, lo, hi)
+    return step is not None and float(np.max(np.abs(step) / scales(x, lo, hi))) < rtol
+
+
+#: a stage's fit hands on its Gauss-Newton point when that step is at most this, relative to the
+#: values (:func:`robofish.sims.identify_stats.scales`): near enough for the error to square
+JUMP = 1e-3
+
+
+def stage_jump(x, r_c, J_c, lo, hi):
+    """Where a growing-horizon stage hands over: x + δ (its Gauss-Newton step, already known from
+    the exact J at x) when δ is inside the bounds and small (:data:`JUMP`), else x.  The step costs
+    no run, and the next stage starts where this one's next evaluation would have gone: on
+    noise-free data that is the whole data's optimum too, so the last stage's first run ends it."""
+    from .identify_stats import scales
+
+    step = gauss_newton_step(x, r_c, J_c, lo, hi)
+    if step is None or np.max(np.abs(step) / scales(x, lo, hi)) > JUMP:
+        return x
+    return x + step
 
 
 #: evaluations per growing-horizon stage (each stage only brings the start closer)
 _STAGE_NFEV = 4
+#: the Gauss-Newton tolerance of a stage (relative; it only brings the start closer) and of the
+#: fit on all data: 1e-9, three orders below issue 20's 1e-6 (lsq stops at scipy's xtol = 1e-8 of ‖x‖)
+STAGE_RTOL, FINAL_RTOL = 1e-4, 1e-9
 
 
 def growing_horizons(duration: float, shortest: float = 2.0) -> list:
@@ -236,7 +267,7 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
     seen: dict = {}
     bar = tqdm(desc="least squares (exact Jacobian)", unit="run", disable=not progress, leave=False)
 
-    def solve(x, horizon, **tol):
+    def solve(x, horizon, rtol, **tol):
         seen.clear()  # this stage's evaluations: x -> (r, J, r_c, J_c)
 
         def ev(x):
@@ -247,7 +278,7 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
                 bar.update(1)
             return seen[key]
         def converged(x):  # at the start and after each iteration: no evaluation that only confirms
-            return gauss_newton_converged(x, *ev(x)[2:], problem.lo, problem.hi, tol["xtol"])
+            return gauss_newton_converged(x, *ev(x)[2:], problem.lo, problem.hi, rtol)
 
         def stop_if_converged(x):
             if converged(x):
@@ -257,11 +288,11 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
         if inside and converged(x):  # e.g. all data from a start the shorter horizons already fitted
             r_c = ev(x)[2]
             return OptimizeResult(x=x, cost=0.5 * float(r_c @ r_c), nfev=1, njev=1, status=2,
-                                  message="the Gauss-Newton step at the start is below xtol")
+                                  message=f"the Gauss-Newton step at the start is below {rtol:g} (relative)")
         sol = least_squares(lambda x: ev(x)[2], x, jac=lambda x: ev(x)[3], bounds=(problem.lo, problem.hi),
                             x_scale=problem.hi - problem.lo, method="trf", callback=stop_if_converged, **tol)
         if sol.status == -2:
-            sol.status, sol.message = 2, "the next Gauss-Newton step is below xtol (`xtol` termination)"
+            sol.status, sol.message = 2, f"the next Gauss-Newton step is below {rtol:g} (relative)"
         return sol
 
     longest = max(r.duration for r in problem.runs)
@@ -270,10 +301,10 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
         x, used = s, 0
         stages = []
         for h in growing_horizons(longest) if grow else ():  # short runs first: cheap, and less wiggly
-            sol = solve(x, h, max_nfev=_STAGE_NFEV, xtol=1e-4, ftol=1e-4, gtol=1e-8)
-            x, used = sol.x, used + sol.nfev
+            sol = solve(x, h, STAGE_RTOL, max_nfev=_STAGE_NFEV, xtol=1e-4, ftol=1e-4, gtol=1e-8)
+            x, used = stage_jump(sol.x, *seen[sol.x.tobytes()][2:], problem.lo, problem.hi), used + sol.nfev
             stages.append({"horizon_s": h, "nfev": int(sol.nfev)})
-        sol = solve(x, None, max_nfev=max_nfev, xtol=1e-12, ftol=1e-14, gtol=1e-14)
+        sol = solve(x, None, FINAL_RTOL, max_nfev=max_nfev, xtol=1e-12, ftol=1e-14, gtol=1e-14)
         stages.append({"horizon_s": longest, "nfev": int(sol.nfev)})
         fits.append({"start": s, "x": sol.x, "cost": float(sol.cost), "nfev": int(sol.nfev) + used,
                      "njev": int(sol.njev), "status": sol.message, "stages": stages,

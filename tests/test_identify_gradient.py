@@ -250,9 +250,9 @@ def test_compressed_residual_keeps_cost_gradient_and_model():
         assert np.isclose(np.sum((rc + Jc @ d) ** 2), np.sum((r + J @ d) ** 2))
 
 
-def test_gauss_newton_convergence_test_is_scipys_xtol_inside_the_bounds():
+def test_gauss_newton_convergence_test_is_relative_per_parameter_inside_the_bounds():
     """A linear least squares r = A x - b: converged at its solution (δ = 0), not a step away, and
-    not where the step would leave the bounds."""
+    not where the step would leave the bounds; a small parameter beside a large one counts alone."""
     from robofish.sims.identify_gradient import gauss_newton_converged
 
     A = np.array([[2.0, 0.0], [1.0, 3.0], [0.0, 1.0]])
@@ -264,6 +264,24 @@ def test_gauss_newton_convergence_test_is_scipys_xtol_inside_the_bounds():
     assert not gauss_newton_converged(near, A @ near - b, A, lo, hi, 1e-12)
     assert gauss_newton_converged(near, A @ near - b, A, lo, hi, 1e-4)  # |δ| ~ 1e-6 |x|
     assert not gauss_newton_converged(near, A @ near - b, A, lo, np.array([2.0, 1.5]), 1e-4)  # x* on a bound
+    big, small = np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([1000.0, 0.01])  # r = x - x*
+    off = small * np.array([1.0, 1.0 + 1e-3])  # the small one 1e-3 off: ‖δ‖ / ‖x‖ ~ 1e-8, yet not converged
+    lo2, hi2 = np.array([0.0, 0.0]), np.array([2000.0, 1.0])
+    assert not gauss_newton_converged(off, big @ off - small, big, lo2, hi2, 1e-4)
+    assert gauss_newton_converged(off, big @ off - small, big, lo2, hi2, 1e-2)
+
+
+def test_a_stage_hands_on_its_gauss_newton_point_only_when_it_is_near():
+    from robofish.sims.identify_gradient import JUMP, stage_jump
+
+    A = np.array([[2.0, 0.0], [1.0, 3.0], [0.0, 1.0]])
+    x_star = np.array([0.5, 1.5])
+    lo, hi = np.array([0.0, 0.0]), np.array([2.0, 2.0])
+    near = x_star * (1 + 0.1 * JUMP)
+    assert np.allclose(stage_jump(near, A @ near - A @ x_star, A, lo, hi), x_star, rtol=0, atol=1e-14)
+    far = x_star * (1 + 10 * JUMP)
+    assert np.array_equal(stage_jump(far, A @ far - A @ x_star, A, lo, hi), far)  # not near: where it was
+    assert np.array_equal(stage_jump(near, A @ near - A @ x_star, A, lo, np.array([2.0, 1.5])), near)  # bound
 
 
 def test_fit_from_a_converged_start_costs_one_run():
