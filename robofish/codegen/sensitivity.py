@@ -13,7 +13,9 @@ the primal, and written as C beside the RK4 loop: one function computes k and dk
 node a 4-lane vector whose lane c is column c (the columns side by side in vector registers, four
 at a time); the outputs' tangents likewise.  States no fitted parameter can reach (structurally:
 the oscillators for a hull coefficient) carry no tangent.  The primal's arithmetic is the
-simulator's (same operations, no FMA contraction).
+simulator's (same operations, no FMA contraction; with AVX2 + FMA its libm calls are grouped into
+libmvec's 4-lane calls as the simulator's vector builds do, which differ in the last ulp only:
+measured 9 % faster for six columns).
 
 Sampled (discrete) blocks are not integrated here: :class:`Sensitivities` refuses a diagram that
 has them (:class:`SensitivityError` names the block).  Nothing here knows about fish.
@@ -25,8 +27,8 @@ import weakref
 
 import numpy as np
 
-from . import CodegenError, ad
-from .c_emit import PRELUDE
+from . import CodegenError, ad, slp
+from .c_emit import PRELUDE, VECTOR_CALLS
 from .trace import LEAVES, Expr, extending, leaf, trace_layout
 
 
@@ -134,12 +136,14 @@ def lanes(p: int) -> int:
 _LANE_OPS = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
 
 
-def _emit(roots: dict, lane_roots: dict, load, inv, groups: int) -> str:
+def _emit(roots: dict, lane_roots: dict, load, inv, groups: int, vector_calls: bool = False) -> str:
     """C statements: scalar nodes as :func:`robofish.codegen.c_emit.emit_statements` writes them
     (those of the parameters alone go to ``inv``), and every node that depends on a ``dir`` leaf as
     ``groups`` 4-lane vectors (GCC vector extension, one register each): lane c is column c's
-    tangent, so the columns are computed side by side in vector registers."""
-    from .c_emit import _expression, c_const, ordered_nodes
+    tangent, so the columns are computed side by side in vector registers.  ``vector_calls``:
+    independent libm calls of one function made four at a time by libmvec, in the order of
+    :func:`robofish.codegen.slp.schedule` (as the simulator's vector builds do)."""
+    from .c_emit import VECTOR_CALLS, _expression, c_const, ordered_nodes
 
     lane, hoisted = set(), set()
 
@@ -171,19 +175,30 @@ def _emit(roots: dict, lane_roots: dict, load, inv, groups: int) -> str:
             return f"(rf_lanes)((rf_mask)({vec(a[2], g)}) & ({vec(a[0].args[0], g)} != 0.0))"
         raise SensitivityError(f"no vector form for the tangent operation '{n.op}'")
 
-    lines = []
-    for n in ordered_nodes(list(roots.values()) + list(lane_roots.values())):
+    rest = []
+    for n in ordered_nodes(list(roots.values()) + list(lane_roots.values())):  # children first
         if any(is_lane(a) for a in n.args):
             lane.add(n.id)
             if n.op != "eq":  # an eq of a tangent is only a guard's condition, folded into the guard
-                # every group's vector where the graph's order puts the node: independent
-                # instructions side by side (measured 11 % faster than one group after the other)
-                lines += [f"    const rf_lanes v{n.id}_{g} = {lane_expression(n, g)};" for g in range(groups)]
+                rest.append(n)
         elif not n.is_bool and all(not isinstance(a, Expr) or a.op == "par" or a.id in hoisted for a in n.args):
             inv.scalar(n.id, _expression(n, ref))
             hoisted.add(n.id)
         else:
-            lines.append(f"    const {'int' if n.is_bool else 'double'} v{n.id} = {_expression(n, ref)};")
+            rest.append(n)
+    lines = []
+    for item in slp.schedule(rest, {}, VECTOR_CALLS) if vector_calls else rest:
+        if isinstance(item, list):  # independent calls of one function: one libmvec call
+            k, spare = item[0].id, item + [item[0]] * (slp.LANES - len(item))
+            args = [f"(rf_v4d){{{', '.join(ref(n.args[j]) for n in spare)}}}" for j in range(len(item[0].args))]
+            lines.append(f"    const rf_v4d vg{k} = {slp.vector_call(item[0].op, args)};")
+            lines += [f"    const double v{n.id} = vg{k}[{i}];" for i, n in enumerate(item)]
+        elif item.id in lane:
+            # every group's vector where the order puts the node: independent instructions side
+            # by side (measured 11 % faster than one group after the other)
+            lines += [f"    const rf_lanes v{item.id}_{g} = {lane_expression(item, g)};" for g in range(groups)]
+        else:
+            lines.append(f"    const {'int' if item.is_bool else 'double'} v{item.id} = {_expression(item, ref)};")
     for lvalue, v in roots.items():
         lines.append(f"    {lvalue} = {ref(v)};")
     lines += [f"    rf_store({lvalue} + {4 * g}, {vec(v, g)});"
@@ -191,15 +206,16 @@ def _emit(roots: dict, lane_roots: dict, load, inv, groups: int) -> str:
     return "\n".join(lines)
 
 
-def c_source(layout, columns: list, probes: list, trace=None) -> str:
+def c_source(layout, columns: list, probes: list, trace=None, vector_calls: bool | None = None) -> str:
     """The C of the right-hand side with its tangents (``rf_sens_rhs``), the probed outputs with
     theirs (``rf_sens_outputs``) and the RK4 loop with sensitivities (``rf_sens_advance``).
     ``columns``: per sensitivity column the parameter indices it perturbs together (tied slots);
     ``probes``: signal indices (y) of the recorded outputs.  S is (states, RF_NL lanes), row-major:
-    column c of θ is lane c; the spare lanes stay zero."""
-    from . import slp
-
+    column c of θ is lane c; the spare lanes stay zero.  ``vector_calls``: libm calls grouped into
+    libmvec's (default: where :func:`compile_flags` builds them)."""
     trace = trace_layout(layout, updates=False) if trace is None else trace
+    if vector_calls is None:
+        vector_calls = compile_flags()[1] != ["-lm"]
     nx, p = layout.x_size, len(columns)
     nl = lanes(p)
     live = sorted(set().union(*reached_states(trace, nx, columns)))
@@ -226,9 +242,9 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
 
     inv = slp.Invariants(False)
     rhs = _emit({f"k[{i}]": v for i, v in derivs.items()}, {f"dk + {i * nl}": dk[i] for i in range(nx)},
-                load, inv, nl // 4)
+                load, inv, nl // 4, vector_calls)
     out = _emit({f"out[{j}]": v for j, v in outs.items()}, {f"dout + {j * nl}": dy[j] for j in range(len(probes))},
-                load, inv, nl // 4)
+                load, inv, nl // 4, vector_calls)
     seeds = "".join(f"#define RF_SEED_{n}_{g} ((rf_lanes){{"
                     + ", ".join("1.0" if c < p and k in columns[c] else "0.0" for c in range(4 * g, 4 * g + 4)) + "})\n"
                     for n, k in enumerate(seeded) for g in range(nl // 4))
@@ -245,7 +261,7 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
             "#define RF_ZERO ((rf_lanes){0})",
             "static inline rf_lanes rf_load(const double *p) { return *(const rf_lanes_u *)p; }",
             "static inline void rf_store(double *p, rf_lanes v) { *(rf_lanes_u *)p = v; }",
-            seeds, PRELUDE, inv.source()]
+            seeds, PRELUDE, slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector_calls else "", inv.source()]
     sig = "(double t, const double *x, const double *y, const double *par, const rf_inv *inv, const double *S,"
     funcs = [f"static void rf_sens_rhs{sig} double *k, double *dk)\n{{\n"
              "    (void)t; (void)x; (void)y; (void)par; (void)inv; (void)S;\n" + rhs + "\n}\n",
@@ -254,12 +270,16 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
     return "\n".join(head + funcs + [_RUNTIME])
 
 
-def compile_flags() -> list:
-    """The toolchain's flags, with AVX2 where the CPU has it (the lane loops become vector
-    instructions); no FMA contraction, so the primal keeps the simulator's arithmetic."""
-    from .toolchain import CFLAGS, cpu_flags
+def compile_flags() -> tuple:
+    """(flags, libraries): the toolchain's flags, with AVX2 where the CPU has it (the lane loops
+    become vector instructions) and libmvec where it has AVX2 + FMA (grouped libm calls); no FMA
+    contraction, so the primal keeps the simulator's arithmetic."""
+    from .toolchain import CFLAGS, cpu_flags, vector_flags
 
-    return CFLAGS + ["-O3", "-ffp-contract=off"] + (["-mavx2"] if "avx2" in cpu_flags() else [])
+    vector = vector_flags()
+    if vector is not None:
+        return vector[0] + ["-O3"], list(vector[1])
+    return CFLAGS + ["-O3", "-ffp-contract=off"] + (["-mavx2"] if "avx2" in cpu_flags() else []), ["-lm"]
 
 
 #: columns per 4-lane vector; with more than one core the columns are split into parts (a library
@@ -278,7 +298,8 @@ class _Part:
     def compile(self):
         from .toolchain import compile_shared
 
-        self.lib = lib = ctypes.CDLL(str(compile_shared({"rf_sens.c": self.source}, flags=compile_flags(),
+        flags, libs = compile_flags()
+        self.lib = lib = ctypes.CDLL(str(compile_shared({"rf_sens.c": self.source}, flags=flags, libs=libs,
                                                         tag="sens")))
         lib.rf_sens_advance.restype = ctypes.c_int64
         lib.rf_sens_record.restype = None
