@@ -1,13 +1,13 @@
 """Benchmark: ``identify --method gradient`` (exact sensitivities) against ``--method lsq``
 (finite differences) on the same problem, in the same process, one after the other.
 
-    python -m robofish.sims.identify_bench [--repeats 3] [--duration 30]
+    python -m robofish.sims.identify_bench [--repeats 3] [--duration 30] [--warmup 1]
 
 The problem is issue 20's: noise-free synthetic data of a 30 s swim with caudal and pectoral fins
 beating and two turns; six parameters (hydro3.c_L1, hydro3.c_D2, hull.C_D, hull.C_w[2], hydro1.S,
 weight.r_b[2]) from +-30 % of the truth; one start each.  Prints each method's wall time (median
-over the repeats, the compiled sensitivities cached after the first build, whose time is printed
-apart), its CPU time (less disturbed by other jobs on a shared machine), its worst relative
+over the repeats after an untimed warm-up round of both, the compiled sensitivities cached after
+the first build, whose time is printed apart), its CPU time (less disturbed by other jobs on a shared machine), its worst relative
 error and its model runs, and the ratios."""
 from __future__ import annotations
 
@@ -44,6 +44,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--warmup", type=int, default=1, help="untimed rounds of both methods first (imports, caches)")
     args = ap.parse_args(argv)
     prob = problem(args.duration)
     truth = np.array(list(TRUTH.values()))
@@ -51,6 +52,9 @@ def main(argv=None) -> int:
     from .identify_gradient import GradientProblem
     GradientProblem(prob)  # trace + compile (cached on disk: later fits load the library)
     print(f"sensitivity code built in {time.perf_counter() - t0:.2f} s (once per parameter set and channels)")
+    for _ in range(args.warmup):  # the first fit in a process imports scipy.optimize and fills caches
+        for method in ("gradient", "lsq"):
+            identify(prob, method, starts=1, progress=False)
     times = {"gradient": [], "lsq": []}
     cpu = {"gradient": [], "lsq": []}
     for _ in range(args.repeats):

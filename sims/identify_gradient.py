@@ -97,7 +97,9 @@ class GradientProblem:
         return x0, segments
 
     def _par(self, theta) -> np.ndarray:
-        par = self.problem.layout.default_params().astype(float).copy()
+        if not hasattr(self, "_default_par"):  # (the layout builds it slot by slot: once)
+            self._default_par = self.problem.layout.default_params().astype(float)
+        par = self._default_par.copy()
         for cols, v in zip(self.index, theta):
             par[cols] = v
         return par
@@ -180,15 +182,10 @@ def compressed(r, J):
     J = QR gives ‖r + Jδ‖² = ‖Qᵀr + Rδ‖² + (‖r‖² - ‖Qᵀr‖²), so r_c = [Qᵀr; the rest's norm] and
     J_c = [R; 0].  The trust-region steps, the cost and the gradient Jᵀr are those of the full
     problem, while the solver's SVD per iteration is p x p instead of m x p."""
-    JtJ = J.T @ J
-    try:  # R from the Cholesky factor of JᵀJ (p x p work after one pass over J), Qᵀr = R⁻ᵀ Jᵀr
-        if np.linalg.cond(JtJ) > 1e10:
-            raise np.linalg.LinAlgError
-        R = np.linalg.cholesky(JtJ).T
-        head = np.linalg.solve(R.T, J.T @ r)
-    except np.linalg.LinAlgError:  # (nearly) singular: the orthogonal factorisation of J itself
-        Q, R = np.linalg.qr(J, mode="reduced")
-        head = Q.T @ r
+    from .identify_stats import triangular
+
+    R, Q = triangular(J)
+    head = Q.T @ r if Q is not None else np.linalg.solve(R.T, J.T @ r)  # Qᵀr = R⁻ᵀ Jᵀr
     rest = math.sqrt(max(float(r @ r) - float(head @ head), 0.0))
     return np.append(head, rest), np.vstack([R, np.zeros((1, J.shape[1]))])
 

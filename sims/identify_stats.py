@@ -23,6 +23,22 @@ CORR_TOL = 0.99
 SHARE = 0.3
 
 
+def triangular(J):
+    """(R, Q or None): J = QR with R p x p upper triangular.  From the Cholesky factor of JᵀJ (one
+    pass over J, p x p work after it; Q then not formed) where JᵀJ is well conditioned
+    (cond < 1e10: R's singular values, J's, to ~1e-6 relative of the smallest), else the
+    orthogonal factorisation of J itself (Q returned)."""
+    J = np.asarray(J, dtype=float)
+    JtJ = J.T @ J
+    try:
+        if np.linalg.cond(JtJ) > 1e10:
+            raise np.linalg.LinAlgError
+        return np.linalg.cholesky(JtJ).T, None
+    except np.linalg.LinAlgError:  # (nearly) singular
+        Q, R = np.linalg.qr(J, mode="reduced")
+        return R, Q
+
+
 def scales(x, lo, hi) -> np.ndarray:
     """Relative units: |value|, or 1 % of the bounds' width for a value near zero."""
     return np.maximum(np.abs(x), 0.01 * (np.asarray(hi, float) - np.asarray(lo, float)))
@@ -43,7 +59,8 @@ def determination(J, r, x, lo, hi) -> dict:
     w = scales(x, lo, hi)
     undetermined = []
     if p:
-        _, sv, Vt = np.linalg.svd(J * w[None, :], full_matrices=False)
+        # J·diag(w) = Q·R·diag(w): the singular values and V of the p x p R·diag(w), not of the tall J
+        _, sv, Vt = np.linalg.svd((triangular(J)[0] if m >= p else J) * w[None, :], full_matrices=False)
         if len(sv) < p:  # fewer data than parameters: the rest of the space is free
             Vt = np.linalg.svd(np.vstack([J * w[None, :], np.zeros((p - len(sv), p))]), full_matrices=False)[2]
         sv = np.concatenate([sv, np.zeros(p - len(sv))])
