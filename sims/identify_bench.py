@@ -49,9 +49,25 @@ def main(argv=None) -> int:
     prob = problem(args.duration)
     truth = np.array(list(TRUTH.values()))
     t0 = time.perf_counter()
-    from .identify_gradient import GradientProblem
-    GradientProblem(prob)  # trace + compile (cached on disk: later fits load the library)
+    from .identify_gradient import GradientProblem, gradient_fit
+    G = GradientProblem(prob)  # trace + compile (cached on disk: later fits load the library)
     print(f"sensitivity code built in {time.perf_counter() - t0:.2f} s (once per parameter set and channels)")
+    fit = gradient_fit(prob, progress=False, gradient=G)
+    n_whole = int(round(max(r.duration for r in prob.runs) / prob.dt)) * len(prob.runs)
+    print("gradient stages " + ", ".join(f"{s['horizon_s']:g} s x {s['nfev']}" for s in fit["stages"])
+          + f": {G.steps} RK4 steps with sensitivities = {G.steps / n_whole:.2f} whole runs ({fit['status']})")
+    x0, segments = G._setup[0]
+    par = G._par(prob.default)
+    sens, primal = [], []
+    for _ in range(5):  # interleaved, CPU time
+        c = time.process_time()
+        G.sens.run(par, x0, segments, prob.dt, G.every)
+        sens.append(time.process_time() - c)
+        c = time.process_time()
+        prob.residuals(prob.default[None, :], progress=False)
+        primal.append(time.process_time() - c)
+    s, p = np.median(sens), np.median(primal)
+    print(f"one run with {len(truth)} sensitivities {s:.3f} s CPU, the model alone {p:.3f} s: {s / p:.1f}x (medians of 5)")
     for _ in range(args.warmup):  # the first fit in a process imports scipy.optimize and fills caches
         for method in ("gradient", "lsq"):
             identify(prob, method, starts=1, progress=False)
