@@ -149,3 +149,58 @@ def test_set_input_goes_through_set_input_columns_after_its_checks(layout, monke
     assert len(seen) == 1 and np.array_equal(sim.U[:, layout.input_column["P3"]], [12.0] * 3)
     sim.set_input_columns([layout.input_column["f"], layout.input_column["O3"]], 0.5)   # a scalar broadcasts
     assert np.array_equal(sim.U[:, [layout.input_column["f"], layout.input_column["O3"]]], np.full((3, 2), 0.5))
+
+
+@pytest.mark.parametrize("task,obs,assembly", [("Cruise", "state", None), ("DepthHold", "sensors", None),
+                                               ("PathFollow", "state", "robofish-heading-hold"),
+                                               ("PoseControl", "state", None), ("Schooling", "state", None)])
+def test_the_one_member_float_path_equals_the_numpy_batch_bit_for_bit(task, obs, assembly):
+    """FishEnv steps its member on Python floats (robofish.envs.one_member); a one-member vector env
+    steps the same task code on numpy arrays: the same observations, rewards, ends and info flags,
+    through autoresets, set-point inputs (an autopilot assembly) and a member that diverges."""
+    pytest.importorskip("gymnasium")
+    from robofish.envs import make
+
+    kw = dict(task=task, obs=obs, assembly=assembly, max_episode_steps=5)
+    one, batch = make(**kw), make(num_envs=1, **kw)
+    o1, _ = one.reset(seed=4)
+    o2, _ = batch.reset(seed=4)
+    assert o1.dtype == np.float32 and np.array_equal(o1, o2[0])
+    rng = np.random.default_rng(1)
+    ends, ended, diverged = 0, False, False
+    for k in range(16):
+        if k == 9:   # diverge both: the float path's checks and NaN handling against numpy's
+            for env in (one, batch):
+                sim = env.core.plant.sim
+                sim.X[0, sim.layout.state_decl(f"{env.core.plant.body}.V")[0]] = np.nan
+        a = rng.uniform(-1, 1, one.action_space.shape).astype(np.float32)
+        o2, r2, te2, tr2, info2 = batch.step(a[None])
+        if ended:   # the vector env's next-step autoreset is the single env's reset()
+            o1, info1 = one.reset()
+            r1, te1, tr1 = 0.0, False, False
+        else:
+            o1, r1, te1, tr1, info1 = one.step(a)
+        assert np.array_equal(o1, o2[0]) and r1 == r2[0] and type(r1) is float
+        assert (te1, tr1) == (bool(te2[0]), bool(tr2[0]))
+        assert info1 == {**{key: bool(v[0]) for key, v in info2.items()}, "t": one.t}
+        ended, diverged = te1 or tr1, diverged or info1["diverged"]
+        ends += ended
+    assert ends >= 3 and diverged and one.t == batch.t
+
+
+def test_the_one_member_maths_equals_numpys_on_arrays():
+    """The float maths (robofish.envs.readings.ONE) gives the bits of numpy's array functions the
+    batch uses, non-finite values included (libm's math.sin(inf) raises; numpy's gives NaN)."""
+    from robofish.envs.readings import BATCH, ONE
+    from robofish.envs.tasks import wrap
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-10, 10, 3000), rng.normal(0, 1e3, 1000), [np.inf, -np.inf, np.nan, 0.0, -0.0]])
+    y = rng.permutation(x)
+    with np.errstate(invalid="ignore"):
+        for name in ("sin", "cos", "sqrt", "degrees", "abs"):
+            arg = np.abs(x) if name == "sqrt" else x
+            got = np.array([getattr(ONE, name)(float(v)) for v in arg])
+            np.testing.assert_array_equal(got, getattr(BATCH, name)(arg), err_msg=name)
+        np.testing.assert_array_equal([ONE.atan2(float(a), float(b)) for a, b in zip(x, y)], BATCH.atan2(x, y))
+        np.testing.assert_array_equal([wrap(float(v)) for v in x], wrap(x))

@@ -10,7 +10,8 @@ import gymnasium as gym
 import numpy as np
 
 from .episodes import CONTROL_PERIOD, DT, Episodes
-from .spaces import RATE_LIMIT, EnvError, check_actions, check_seed
+from .one_member import OneEpisode
+from .spaces import RATE_LIMIT, EnvError, check_action, check_seed
 
 RENDER_MODES = ("rgb_array", "human")
 
@@ -32,15 +33,13 @@ class FishEnv(gym.Env):
     def __init__(self, task: str = "Cruise", assembly=None, obs: str = "state", control_period: float = CONTROL_PERIOD,
                  dt: float = DT, rate_limit: float = RATE_LIMIT, max_episode_steps: int | None = None,
                  render_mode: str | None = None, backend: str = "simd", set: dict | None = None):
-        self.core = Episodes(task, 1, assembly, obs, control_period, dt, rate_limit, max_episode_steps, backend, set)
+        self.core = OneEpisode(task, assembly, obs, control_period, dt, rate_limit, max_episode_steps, backend, set)
         self.env_id = self.core.env_id
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise EnvError(f"{self.env_id}: render_mode = {render_mode!r} (choose from {', '.join(RENDER_MODES)} or None)")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1 / control_period))}
         self.action_space, self.observation_space = spaces_of(self.core)
-        self._zero = np.zeros((1, self.core.n_act))
-        self._restart, self._go_on = np.ones(1, dtype=bool), np.zeros(1, dtype=bool)
         self._done = True
         self._renderer = None
 
@@ -55,26 +54,24 @@ class FishEnv(gym.Env):
         if seed is not None:
             self.core.restart_clock()
         self.core.rngs[0] = self.np_random
-        obs, _, _, _, info = self.core.step(self._zero, self._restart, options)
+        obs, _, _, _, info = self.core.step_one(None, options)
         self._done = False
         if self._renderer is not None:
             self._renderer.new_episode()
         self._after_step()
-        return obs[0], self._info(info)
+        info["t"] = self.t
+        return obs, info
 
     def step(self, action):
         if self._done:
             raise EnvError(f"{self.env_id}: step() after the episode ended (or before reset()): call reset() first")
-        a = check_actions(action, 0, self.core.n_act, self.env_id, self.t)
-        obs, reward, terminated, truncated, info = self.core.step(a, self._go_on)
-        self._done = bool(terminated[0] or truncated[0])
-        self._after_step()
-        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info(info)
-
-    def _info(self, info: dict) -> dict:
-        out = {k: bool(v[0]) for k, v in info.items()}
-        out["t"] = self.t
-        return out
+        core = self.core
+        obs, reward, terminated, truncated, info = core.step_one(check_action(action, core.n_act, self.env_id, self.t))
+        self._done = terminated or truncated
+        if self.render_mode is not None:
+            self._after_step()
+        info["t"] = self.t
+        return obs, reward, terminated, truncated, info
 
     def _after_step(self):
         if self.render_mode is None:

@@ -11,7 +11,8 @@ import numpy as np
 
 from .plant import Plant
 from .spaces import RATE_LIMIT, EnvError, check_options, commands_of
-from .tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
+from .readings import BATCH, BatchReadings
+from .tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS
 
 OBS_KINDS = ("state", "sensors")
 CONTROL_PERIOD = 0.05   # s
@@ -71,7 +72,7 @@ class Episodes:
         self.rngs: list = [None] * n
         self._setpoints = None
         # whether the plant has any of the task's set-point inputs (the names are the task's, fixed)
-        probe = self.task.setpoints(_At(np.zeros((n, 3))), {k: v.copy() for k, v in self.goal.items()})
+        probe = self.task.setpoints((np.zeros(n),) * 3, {k: v.copy() for k, v in self.goal.items()}, BATCH)
         self._feeds_setpoints = any(name in p.inputs for name in probe)
         self._position = np.zeros((n, 3))
         self.readings = None
@@ -122,7 +123,8 @@ class Episodes:
         commanded = self._lo + (self.action + 1.0) * 0.5 * self._span
         columns, values = self._columns, commanded[:, self._drives]
         if self._feeds_setpoints:
-            columns, values = self._with_setpoints(task.setpoints(_At(position), self.goal), columns, values)
+            columns, values = self._with_setpoints(task.setpoints(BATCH.columns(position), self.goal, BATCH),
+                                                   columns, values)
         p.sim.set_input_columns(columns, values, outputs=False)   # the advance computes the other signals
         p.advance()
         with np.errstate(all="ignore"):  # a diverged member's values may overflow; it is handled below
@@ -144,15 +146,18 @@ class Episodes:
                 np.concatenate([values, np.stack(extra, axis=1)], axis=1))
 
     def _conclude(self, p, task, members):
-        s = Readings(p)
+        s = BatchReadings(p)
         self.readings = s
         self._position = s.position
         fresh = {k: v[members].copy() for k, v in self.goal.items()} if len(members) else None
         reward, success = task.reward(s, self.goal)
+        if success is False:
+            success = np.zeros(self.N, dtype=bool)
         if len(members):  # a new episode's goal is as sampled; its memories start from this reading
             for k, v in fresh.items():
                 self.goal[k][members] = v
-            task.begin(s, self.goal, members)
+            for k, v in task.begin(s, self.goal).items():
+                self.goal[k][members] = v[members]
         obs = self._observe(s)
         # (reductions along a short axis are slow in numpy: the position's three columns or'ed, and
         # the observation's rows reduced only when some value is beyond the limit)
@@ -195,16 +200,16 @@ class Episodes:
         self.plant.place(members, self._start_position, np.array(yaws), np.array(seeds, dtype=np.uint64), leader)
         self.steps[members] = 0
 
-    def _observe(self, s: Readings) -> np.ndarray:
+    def _observe(self, s: BatchReadings) -> np.ndarray:
         p = self.plant
         if self.obs_kind == "sensors":
             parts = [p.output(f"{p.imu}.attitude"), p.output(f"{p.imu}.rate"),
                      p.output(f"{p.imu}.accel"), p.output(f"{p.pressure}.depth")]
         else:
-            parts = [s.position[:, 2:3], s.V, s.omega, s.R[:, 2, :]]
+            parts = [s.position[:, 2:3], s.V, s.omega, np.stack(s.rot[2], axis=1)]
             if p.cpg is not None:
                 parts.append(p.output(f"{p.cpg}.zeta"))
-        parts += [self.action, self.task.observe(s, self.goal)]
+        parts += [self.action, np.stack(self.task.observe(s, self.goal), axis=1)]
         return np.concatenate(parts, axis=1)
 
 
@@ -214,10 +219,3 @@ def _rows_any(mask: np.ndarray) -> np.ndarray:
     if not np.logical_or.reduce(mask, axis=None):
         return np.zeros(len(mask), dtype=bool)
     return np.logical_or.reduce(mask, axis=1)
-
-
-class _At:
-    """Readings stand-in for set-points before the period: positions only."""
-
-    def __init__(self, position):
-        self.position = position

@@ -129,15 +129,20 @@ class Plant:
     def body_outputs(self, ports: tuple) -> list:
         """Several outputs of the fish's body, (N, size) each: views into one copy of the span of
         signals that holds them (one copy a step instead of one a port)."""
+        span, parts = self.body_span(ports)
+        block = self.sim.Y[:, span].copy()
+        return [block[:, part] for part in parts]
+
+    def body_span(self, ports: tuple) -> tuple:
+        """(the span of signal columns holding the body's ``ports``, each port's slice within it),
+        looked up once."""
         key = ("body",) + tuple(ports)
         cached = self._outputs.get(key)
         if cached is None:
             slices = [self.layout.output_slice(f"{self.body}.{port}") for port in ports]
             lo, hi = min(s.start for s in slices), max(s.stop for s in slices)
             cached = self._outputs[key] = (slice(lo, hi), [slice(s.start - lo, s.stop - lo) for s in slices])
-        span, parts = cached
-        block = self.sim.Y[:, span].copy()
-        return [block[:, part] for part in parts]
+        return cached
 
     def rotation(self, q: np.ndarray | None = None) -> np.ndarray:
         """(N, 3, 3) body -> inertial rotation matrices from the body quaternions ``q`` (eq. 23;

@@ -1,6 +1,9 @@
 """The tasks: where an episode starts, what the goal is, what the fish is told about it and how it
-is rewarded.  Everything is per member over a batch ((N, ...) arrays), so one environment and a
-vector of them run the same code.
+is rewarded.  The maths is written on columns (robofish.envs.readings): ``s`` the readings, ``s.m``
+their maths; a column is an (N,) array for a vector env and a Python float for a single env, so
+both run this code and get the same bits.  ``goal`` holds each member's goal and memories: (N, ...)
+arrays on a batch, floats and tuples of floats for one member (read vectors through
+``s.m.columns``); a method updates a memory by assigning it (``goal["distance"] = d``).
 
 All tasks share the tank of the instrumented prototype (docs/sensors-control.md): X in [-2, 2] m,
 Y in [-1, 1] m, depth Z in [0, 0.9] m (Z down).  Leaving it, or diverging, ends the episode
@@ -16,34 +19,11 @@ TANK_MIN = np.array([-2.0, -1.0, 0.0])
 TANK_MAX = np.array([2.0, 1.0, 0.9])
 FAIL_REWARD = -10.0
 SUCCESS_REWARD = 10.0
+TEN_DEGREES = float(np.radians(10.0))
 
 
 def wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def norm(v: np.ndarray) -> np.ndarray:
-    """Row lengths of (N, 3) vectors: np.linalg.norm(v, axis=1)'s arithmetic without its checks
-    (a third of the time on a few rows)."""
-    return np.sqrt(np.add.reduce(v * v, axis=1))
-
-
-class Readings:
-    """What the tasks read of the plant after a period (true state, SI units), every member."""
-
-    def __init__(self, plant):
-        self.position, q, self.euler, self.V, self.omega = plant.body_outputs(("position", "q", "euler", "V", "omega"))
-        # position (N, 3) m, inertial, Z down; euler (N, 3) rad; V (N, 3) m/s and omega (N, 3)
-        # rad/s, body frame
-        self.R = plant.rotation(q)                          # (N, 3, 3) body -> inertial
-        if plant.leader is not None:                        # the leader fish of a two-fish task
-            self.leader_position = plant.output(f"{plant.leader}.position")
-            self.leader_yaw = plant.output(f"{plant.leader}.euler")[:, 2]
-
-    def to_body(self, vectors: np.ndarray) -> np.ndarray:
-        """Inertial vectors (N, 3) in the body frame: R^T v (einsum: a third of stacked matmul's time
-        on a large batch)."""
-        return np.einsum("nji,nj->ni", self.R, vectors)
 
 
 class Task:
@@ -70,24 +50,29 @@ class Task:
         """(start position (3,), start yaw [rad], {goal: value}) of one new episode."""
         raise NotImplementedError
 
-    def begin(self, s: Readings, goal: dict, members: np.ndarray):
-        """Episode memories from the first observation (e.g. the distance to the target)."""
+    def begin(self, s, goal: dict) -> dict:
+        """Episode memories from the first observation ({memory: column}, e.g. the distance to the
+        target); the caller keeps them for the members that start an episode."""
+        return {}
 
-    def observe(self, s: Readings, goal: dict) -> np.ndarray:
+    def observe(self, s, goal: dict) -> tuple:
+        """The task part of the observation: a column per element (``observation``'s order)."""
         raise NotImplementedError
 
-    def reward(self, s: Readings, goal: dict) -> tuple:
-        """(reward (N,), success (N,) bool) of the period just stepped; updates the memories."""
+    def reward(self, s, goal: dict) -> tuple:
+        """(reward column, success column (bool) or False) of the period just stepped; updates
+        the memories."""
         raise NotImplementedError
 
-    def failed(self, goal: dict) -> np.ndarray | None:
+    def failed(self, goal: dict):
         """Members whose episode failed by the task's own rule (ends terminated, with the fail
-        reward), or None."""
+        reward): a bool column, or None."""
         return None
 
-    def setpoints(self, s: Readings, goal: dict) -> dict:
-        """Values for set-point inputs an assembly's autopilot may declare ({input: (N,)} in the
-        input's unit): the task feeds them, so a closed-loop assembly flies the same task."""
+    def setpoints(self, xyz: tuple, goal: dict, m) -> dict:
+        """Values for set-point inputs an assembly's autopilot may declare ({input: column} in the
+        input's unit) from the position columns ``xyz`` before the period: the task feeds them,
+        so a closed-loop assembly flies the same task."""
         return {}
 
     # shared pieces
@@ -103,10 +88,9 @@ class Task:
         return p, float(rng.uniform(*yaw) if a is None else a[0])
 
 
-def _los(position, target):
+def _los(xyz, target, m):
     """Line-of-sight bearing [deg] from the fish to the target, for a yaw_ref input."""
-    d = target - position
-    return np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+    return m.degrees(m.atan2(target[1] - xyz[1], target[0] - xyz[0]))
 
 
 class Cruise(Task):
@@ -132,22 +116,23 @@ class Cruise(Task):
             target = np.clip(p + d * np.array([np.cos(b), np.sin(b), 0.0]), TANK_MIN + 0.2, TANK_MAX - 0.2)
         return p, yaw, {"target": target, "distance": 0.0}
 
-    def begin(self, s, goal, members):
-        goal["distance"][members] = norm(goal["target"][members] - s.position[members])
+    def begin(self, s, goal):
+        return {"distance": s.norm(s.minus(s.m.columns(goal["target"]), s.xyz))}
 
     def observe(self, s, goal):
-        rel = goal["target"] - s.position
-        return np.concatenate([s.to_body(rel), norm(rel)[:, None]], axis=1)
+        rel = s.minus(s.m.columns(goal["target"]), s.xyz)
+        return (*s.to_body(rel), s.norm(rel))
 
     def reward(self, s, goal):
-        d = norm(goal["target"] - s.position)
+        d = s.norm(s.minus(s.m.columns(goal["target"]), s.xyz))
         r = 10.0 * (goal["distance"] - d)
-        goal["distance"][:] = d
+        goal["distance"] = d
         success = d < self.radius
         return r + SUCCESS_REWARD * success, success
 
-    def setpoints(self, s, goal):
-        return {"yaw_ref": _los(s.position, goal["target"]), "depth_ref": goal["target"][:, 2]}
+    def setpoints(self, xyz, goal, m):
+        target = m.columns(goal["target"])
+        return {"yaw_ref": _los(xyz, target, m), "depth_ref": target[2]}
 
 
 class DepthHold(Task):
@@ -171,16 +156,13 @@ class DepthHold(Task):
         return p, yaw, {"depth_ref": ref}
 
     def observe(self, s, goal):
-        e = goal["depth_ref"] - s.position[:, 2]
-        off = np.zeros_like(s.position)
-        off[:, 2] = e
-        return np.concatenate([e[:, None], s.to_body(off)], axis=1)
+        e = goal["depth_ref"] - s.xyz[2]
+        return (e, *s.to_body((0.0, 0.0, e)))
 
     def reward(self, s, goal):
-        err = np.abs(s.position[:, 2] - goal["depth_ref"])
-        return -10.0 * err, np.zeros(len(err), dtype=bool)
+        return -10.0 * s.m.abs(s.xyz[2] - goal["depth_ref"]), False
 
-    def setpoints(self, s, goal):
+    def setpoints(self, xyz, goal, m):
         return {"depth_ref": goal["depth_ref"]}
 
 
@@ -209,31 +191,32 @@ class PathFollow(Task):
             w = np.stack([[x, rng.uniform(-0.6, 0.6), p[2]] for x in (-1.0, -0.4, 0.2, 0.8)])
         return p, yaw, {"waypoints": w.reshape(self.n_points, 3), "index": 0.0, "distance": 0.0}
 
-    def _points(self, goal, offset=0):
-        i = np.minimum(goal["index"].astype(np.int64) + offset, self.n_points - 1)
-        return goal["waypoints"][np.arange(len(i)), i]
+    @staticmethod
+    def _point(goal, m, offset=0):
+        """The current waypoint (``offset`` 1: the one after it; the last one at the end)."""
+        return m.row_at(goal["waypoints"], goal["index"], offset)
 
-    def begin(self, s, goal, members):
-        goal["distance"][members] = norm(self._points(goal)[members] - s.position[members])
+    def begin(self, s, goal):
+        return {"distance": s.norm(s.minus(self._point(goal, s.m), s.xyz))}
 
     def observe(self, s, goal):
-        here = s.to_body(self._points(goal) - s.position)
-        nxt = s.to_body(self._points(goal, 1) - s.position)
+        here = s.to_body(s.minus(self._point(goal, s.m), s.xyz))
+        nxt = s.to_body(s.minus(self._point(goal, s.m, 1), s.xyz))
         left = (self.n_points - goal["index"]) / self.n_points
-        return np.concatenate([here, nxt, left[:, None]], axis=1)
+        return (*here, *nxt, left)
 
     def reward(self, s, goal):
-        d = norm(self._points(goal) - s.position)
+        d = s.norm(s.minus(self._point(goal, s.m), s.xyz))
         r = 10.0 * (goal["distance"] - d)
         passed = d < self.radius
-        goal["index"][:] = goal["index"] + passed
+        goal["index"] = goal["index"] + passed
         done = goal["index"] >= self.n_points
-        goal["distance"][:] = np.where(passed, norm(self._points(goal) - s.position), d)
+        goal["distance"] = s.m.where(passed, s.norm(s.minus(self._point(goal, s.m), s.xyz)), d)
         return r + 5.0 * passed + SUCCESS_REWARD * done, done
 
-    def setpoints(self, s, goal):
-        p = self._points(goal)
-        return {"yaw_ref": _los(s.position, p), "depth_ref": p[:, 2]}
+    def setpoints(self, xyz, goal, m):
+        p = self._point(goal, m)
+        return {"yaw_ref": _los(xyz, p, m), "depth_ref": p[2]}
 
 
 class PoseControl(Task):
@@ -257,18 +240,17 @@ class PoseControl(Task):
         return p, yaw, {"yaw_ref": float(wrap(yaw + turn) if ref is None else wrap(ref[0]))}
 
     def observe(self, s, goal):
-        e = wrap(goal["yaw_ref"] - s.euler[:, 2])
-        ref = goal["yaw_ref"]
-        d = np.stack([np.cos(ref), np.sin(ref), np.zeros_like(ref)], axis=1)
-        return np.concatenate([np.sin(e)[:, None], np.cos(e)[:, None], s.to_body(d)], axis=1)
+        m, ref = s.m, goal["yaw_ref"]
+        e = wrap(ref - s.rpy[2])
+        return (m.sin(e), m.cos(e), *s.to_body((m.cos(ref), m.sin(ref), 0.0)))
 
     def reward(self, s, goal):
-        e = np.abs(wrap(goal["yaw_ref"] - s.euler[:, 2]))
-        success = (e < np.radians(10.0)) & (np.abs(s.omega[:, 2]) < np.radians(10.0))
+        e = s.m.abs(wrap(goal["yaw_ref"] - s.rpy[2]))
+        success = (e < TEN_DEGREES) & (s.m.abs(s.pqr[2]) < TEN_DEGREES)
         return -e / np.pi + SUCCESS_REWARD * success, success
 
-    def setpoints(self, s, goal):
-        return {"yaw_ref": np.degrees(goal["yaw_ref"])}
+    def setpoints(self, xyz, goal, m):
+        return {"yaw_ref": m.degrees(goal["yaw_ref"])}
 
 
 class Schooling(Task):
@@ -312,25 +294,25 @@ class Schooling(Task):
         return p, yaw, {"leader_start": lead, "course": course, "lost": 0.0}
 
     def _station(self, s):
-        return s.leader_position - self.station * np.stack(
-            [np.cos(s.leader_yaw), np.sin(s.leader_yaw), np.zeros_like(s.leader_yaw)], axis=1)
+        (x, y, z), psi = s.leader_xyz, s.leader_psi
+        return (x - self.station * s.m.cos(psi), y - self.station * s.m.sin(psi), z)
 
     def observe(self, s, goal):
-        e = wrap(s.leader_yaw - s.euler[:, 2])
-        return np.concatenate([s.to_body(s.leader_position - s.position), np.sin(e)[:, None], np.cos(e)[:, None],
-                               s.to_body(self._station(s) - s.position)], axis=1)
+        e = wrap(s.leader_psi - s.rpy[2])
+        return (*s.to_body(s.minus(s.leader_xyz, s.xyz)), s.m.sin(e), s.m.cos(e),
+                *s.to_body(s.minus(self._station(s), s.xyz)))
 
     def reward(self, s, goal):
-        d = norm(self._station(s) - s.position)
-        goal["lost"][:] = norm(s.leader_position - s.position) > self.lost
-        return -10.0 * d, np.zeros(len(d), dtype=bool)
+        d = s.norm(s.minus(self._station(s), s.xyz))
+        goal["lost"] = 1.0 * (s.norm(s.minus(s.leader_xyz, s.xyz)) > self.lost)
+        return -10.0 * d, False
 
-    def failed(self, goal) -> np.ndarray:
+    def failed(self, goal):
         return goal["lost"] > 0
 
-    def setpoints(self, s, goal):
-        c = goal["course"]
-        return {"leader.f": c[:, 0], "leader.P3": c[:, 1], "leader.O3": c[:, 2]}
+    def setpoints(self, xyz, goal, m):
+        f, p3, o3 = m.columns(goal["course"])
+        return {"leader.f": f, "leader.P3": p3, "leader.O3": o3}
 
 
 TASKS = {t.name: t for t in (Cruise, DepthHold, PathFollow, PoseControl, Schooling)}
