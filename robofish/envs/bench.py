@@ -121,7 +121,9 @@ def run_rl(quick: bool = False, say=print, n: int = 1024, per_block: int | None 
     s = single_figures(blocks=blocks, per_block=per_block or (50 if quick else 200))
     load = (load_before, os.getloadavg()[0])
     ok = {f"RL: N = {n} >= 100 000 env-steps/s": v["env_steps_per_s"] >= TARGETS["env_steps_per_s"],
-          "RL: one env step <= 50 µs beyond its physics": s["overhead_us"] <= TARGETS["single_overhead_us"]}
+          # CPU time: a loaded machine's wall time mostly says how long the process waited for a core
+          "RL: one env step <= 50 µs of CPU beyond its physics (gymnasium.make's env)":
+              s["wrapped_overhead_cpu_us"] <= TARGETS["single_overhead_us"]}
     say(f"(f) RL, robofish/Cruise-v0, {v['control_period_s'] * 1e3:g} ms control period, RK4 dt = "
         f"{v['dt_s'] * 1e3:g} ms, vector C batch{' (a period in one C call)' if v['one_call'] else ''}: "
         f"N = {n}: {v['env_steps_per_s']:,.0f} env-steps/s (physics alone {v['physics_steps_per_s']:,.0f}; "
@@ -134,9 +136,11 @@ def run_rl(quick: bool = False, say=print, n: int = 1024, per_block: int | None 
     say(f"    CPU time (less sensitive to other work on the machine): {phys_cpu_ms:.2f} ms a step in the physics "
         f"({threads} threads), {env_cpu_ms:.2f} ms in the env (one thread) -> estimate for idle cores: "
         f"{v['idle_estimate_env_steps_per_s']:,.0f} env-steps/s")
-    say(f"    one env (simd, the vector env's bits): {s['env_step_us']:.0f} µs a step, physics alone "
-        f"{s['physics_step_us']:.0f} µs -> {s['overhead_us']:.0f} µs beyond it ({s['overhead_cpu_us']:.0f} µs of CPU); "
-        f"through gymnasium.make's wrappers {s['wrapped_overhead_us']:.0f} µs ({s['wrapped_overhead_cpu_us']:.0f} µs of CPU)")
+    say(f"    one env (simd, the vector env's bits; Python floats around the C call): {s['env_step_cpu_us']:.0f} µs "
+        f"of CPU a step ({s['env_step_us']:.0f} µs wall), physics alone {s['physics_step_cpu_us']:.0f} µs of CPU "
+        f"({s['physics_step_us']:.0f} wall) -> {s['overhead_cpu_us']:.0f} µs of CPU beyond it "
+        f"({s['overhead_us']:.0f} wall); through gymnasium.make's wrappers {s['wrapped_overhead_cpu_us']:.0f} µs of "
+        f"CPU ({s['wrapped_overhead_us']:.0f} wall); load average {load[0]:.1f} -> {load[1]:.1f}")
     say(f"    one env on backend='c' (fastest one-member physics, not the vector env's bits): physics "
         f"{s['c_physics_step_us']:.0f} µs ({s['c_physics_step_cpu_us']:.0f} µs of CPU, simd "
         f"{s['physics_step_cpu_us']:.0f}), beyond it {s['c_overhead_cpu_us']:.0f} µs of CPU")

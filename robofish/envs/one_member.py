@@ -92,7 +92,7 @@ class OneEpisode(Episodes):
         values = [lo + (act[j] + 1.0) * 0.5 * span for lo, j, span in zip(self._lo_of, self._drives_of, self._span_of)]
         if self._feeds_setpoints:
             values += self._setpoint_values(task.setpoints(xyz, self.memory, ONE))
-        p.sim.set_input_columns(self._input_columns, np.array([values]), outputs=False)
+        p.sim.set_input_columns(self._input_columns, values, outputs=False)   # a list broadcasts over the one row
         p.advance()
         return self._conclude_one(p, task, action is None)
 
@@ -122,7 +122,7 @@ class OneEpisode(Episodes):
         out = x < _LO[0] or x > _HI[0] or y < _LO[1] or y > _HI[1] or z < _LO[2] or z > _HI[2]   # NaN: not out
         # |v| < DIVERGED for all: max and min bound the numbers, a NaN makes the sum NaN
         total = sum(obs)
-        bad = bool(p.sim.failed[0]) or not (max(obs) < DIVERGED and min(obs) > -DIVERGED and total == total)
+        bad = p.sim.failed.item(0) or not (max(obs) < DIVERGED and min(obs) > -DIVERGED and total == total)
         lost = task.failed(memory)
         fail = out or bad or bool(lost)
         terminated = bool(success) or fail

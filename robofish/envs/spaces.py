@@ -75,10 +75,12 @@ def check_actions(actions, n_members: int, n_act: int, env_id: str, t: float) ->
 
 def check_action(action, n_act: int, env_id: str, t: float) -> list:
     """One env's action as a list of floats, or :func:`check_actions`' EnvError (the usual case, a
-    float array of the right shape inside [-1, 1], in one numpy call: NaN fails the comparisons)."""
+    float array of the right shape inside [-1, 1], in one numpy call and three built-ins: max and
+    min bound the numbers, a NaN makes the sum NaN)."""
     if type(action) is np.ndarray and action.shape == (n_act,) and action.dtype.char in "fd":
         values = action.tolist()           # float32 -> the same values as float64
-        if all(-1.0 <= v <= 1.0 for v in values):
+        total = sum(values)
+        if total == total and max(values) <= 1.0 and min(values) >= -1.0:
             return values
     return check_actions(action, 0, n_act, env_id, t)[0].tolist()
 
