@@ -107,8 +107,8 @@ class _Columns:
     def to_body(self, v) -> tuple:
         """Inertial vector (3 columns) in the body frame: R^T v."""
         x, y, z = v
-        r = self.rot
-        return tuple(r[0][i] * x + r[1][i] * y + r[2][i] * z for i in range(3))
+        (a, b, c), (d, e, f), (g, h, i) = self.rot
+        return (a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z)
 
     def norm(self, v):
         x, y, z = v
