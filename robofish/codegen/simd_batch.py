@@ -10,6 +10,7 @@ default ``~/.cache/robofish/c``).
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import sys
 from pathlib import Path
@@ -50,10 +51,17 @@ def build(source: str, flags: list, tag: str) -> Path:
     return compile_shared({f"{tag}.c": source}, flags=flags, libs=_LIBS, tag=tag)
 
 
-def _threads() -> int:
+def threads() -> int:
+    """The OpenMP threads of a batch call: numba's setting where numba is imported (the runner's
+    per-job setting, 1 on dask workers), else $NUMBA_NUM_THREADS or the CPU count (read once)."""
     numba = sys.modules.get("numba")  # not imported just to ask: that costs ~0.4 s
     if numba is not None:
-        return int(numba.get_num_threads())    # the runner's per-job setting (1 on dask workers)
+        return int(numba.get_num_threads())
+    return _default_threads()
+
+
+@functools.lru_cache(maxsize=1)
+def _default_threads() -> int:
     return int(os.environ.get("NUMBA_NUM_THREADS") or os.cpu_count() or 1)
 
 
@@ -124,8 +132,9 @@ class SimdBatch:
         self.W = wide.W
         self.path = wide.path
 
-    def _segments(self, N: int):
-        """[(library, first member, end)] covering 0..N: whole wide chunks, then a narrow tail."""
+    def segments(self, N: int):
+        """[(library, first member, end)] covering members 0..N: whole wide chunks, then a narrow
+        tail.  A library has ``W``, ``pack`` and ``advance`` (rf_simd_advance's ctypes function)."""
         wide = self.libs[0]
         if len(self.libs) == 1:
             return [(wide, 0, N)]
@@ -146,14 +155,14 @@ class SimdBatch:
             buf = np.ascontiguousarray(rec, dtype=np.float64)   # record into a copy, written back below
         n_rec = len(buf) if recording else 0
         row_stride, member_stride = buf.strides[0] // 8, buf.strides[1] // 8
-        for lib, a, b in self._segments(N):
+        for lib, a, b in self.segments(N):
             x, y, par = lib.pack(X[a:b]), lib.pack(Y[a:b]), lib.pack(PAR[a:b])
             dead = lib.pack(failed[a:b].astype(np.uint8)[:, None])[:, 0, :].copy()
             ft = lib.pack(fail_time[a:b, None])[:, 0, :].copy()
             lib.advance(float(t0), float(dt), int(n_steps), x.shape[0], b - a, _ptr(x), _ptr(y), _ptr(par),
                         dead.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)), _ptr(ft), _ptr(buf), n_rec,
                         row_stride, member_stride, a, probe.ctypes.data_as(ctypes.POINTER(_I64)), len(probe), int(step0),
-                        int(rec_every) if n_rec else 0, int(rec_base), _threads())
+                        int(rec_every) if n_rec else 0, int(rec_base), threads())
             X[a:b] = lib.unpack(x, b - a)
             Y[a:b] = lib.unpack(y, b - a)
             newly = dead.reshape(-1)[:b - a].astype(bool) & ~failed[a:b]
@@ -164,7 +173,7 @@ class SimdBatch:
 
     def all_outputs(self, t, X, Y, PAR):
         """Every signal of every member at time ``t`` (Y updated in place)."""
-        for lib, a, b in self._segments(X.shape[0]):
+        for lib, a, b in self.segments(X.shape[0]):
             x, y, par = lib.pack(X[a:b]), lib.pack(Y[a:b]), lib.pack(PAR[a:b])
             lib.outputs(float(t), x.shape[0], _ptr(x), _ptr(y), _ptr(par))
             Y[a:b] = lib.unpack(y, b - a)

@@ -96,14 +96,6 @@ def single_figures(task: str = "Cruise", blocks: int = 7, per_block: int = 200) 
             "c_overhead_cpu_us": cpu_us["env_c"] - cpu_us["physics_c"], "c_physics_step_cpu_us": cpu_us["physics_c"]}
 
 
-def _threads() -> int:
-    try:
-        import numba
-        return int(numba.get_num_threads())   # the C batch's OpenMP threads (robofish.codegen.simd_batch)
-    except ImportError:  # pragma: no cover
-        return 1
-
-
 def run_rl(quick: bool = False, say=print, n: int = 1024, per_block: int | None = None) -> dict:
     """Measure and print the section (``per_block`` steps a block: default 20 for the vector env,
     200 for one env); returns the figures (``skipped`` when it cannot run)."""
@@ -129,7 +121,8 @@ def run_rl(quick: bool = False, say=print, n: int = 1024, per_block: int | None 
         f"N = {n}: {v['env_steps_per_s']:,.0f} env-steps/s (physics alone {v['physics_steps_per_s']:,.0f}; "
         f"env / physics time = {v['physics_steps_per_s'] / v['env_steps_per_s']:.2f}); medians of {blocks} "
         f"alternating blocks; load average {load[0]:.1f} -> {load[1]:.1f} on {os.cpu_count()} cores")
-    threads = _threads()
+    from ..codegen.simd_batch import threads as batch_threads
+    threads = batch_threads()   # the C call's OpenMP threads
     env_cpu_ms = 1e3 * n * (1 / v["env_steps_per_cpu_s"] - 1 / v["physics_steps_per_cpu_s"])
     phys_cpu_ms = 1e3 * n / v["physics_steps_per_cpu_s"]
     v["idle_estimate_env_steps_per_s"] = 1e3 * n / (phys_cpu_ms / threads + max(env_cpu_ms, 0.0))

@@ -129,13 +129,13 @@ class _SimdPeriod:
     and the divergence marks."""
 
     def __init__(self, sim, n_steps: int):
-        from ..codegen.simd_batch import _threads, simd_batch
+        from ..codegen.simd_batch import simd_batch, threads
 
         self.sim, self.n = sim, int(n_steps)
         self.inputs = np.asarray(sim.layout.input_offset, dtype=np.int64)
         self._input_slice = _as_slice(self.inputs)
-        self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in simd_batch(sim.layout)._segments(sim.N)]
-        self.threads = _threads()   # once: asking the OS each period costs more than a period's C
+        self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in simd_batch(sim.layout).segments(sim.N)]
+        self.threads = threads()   # the C call's OpenMP threads, read once per plant
         self._par = None
         self._bound = None
         self._marked = False        # a lane of the chunks holds a divergence mark
