@@ -367,6 +367,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
           f"N = {n_large}: >= 1000 fish·s/s": big["fish_s_per_s"] >= TARGETS["n10000"],
           "N = 10 000 x 60 s recording < 4 GiB (streamed)": big["anon_peak_mib"] < TARGETS["memory_gib"] * 1024}
     ok.update(report.get("simd", {}).get("targets", {}))
+    ok.update(report.get("rl", {}).get("targets", {}))     # (f)'s two, as its own line prints them
     if "skipped" not in d:
         from ..fmu_export.bench import targets as fmu_targets
         ok.update(fmu_targets(d))

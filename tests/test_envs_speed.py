@@ -132,6 +132,12 @@ def test_the_bench_section_runs_and_reports_both_paths():
     assert s["env_step_us"] > 0 and s["c_physics_step_us"] > 0 and s["wrapped_step_us"] > 0
     text = "\n".join(lines)
     assert "load average" in text and "gymnasium.make's wrappers" in text and "backend='c'" in text
+    # the two figures, each on its own line with what it is judged against
+    assert any(l.strip().startswith("N = 8 vector env:") and "physics alone" in l for l in lines)
+    assert any(l.strip().startswith("one env step beyond its physics:") and "µs of CPU" in l for l in lines)
+    assert set(r["targets"]) == {"RL: N = 8 >= 100 000 env-steps/s",
+                                 "RL: one env step <= 50 µs beyond its physics (CPU time, gymnasium.make's env)"}
+    assert s["wrapped_overhead_cpu_us"] == s["wrapped_step_cpu_us"] - s["physics_step_cpu_us"]
 
 
 def test_set_input_goes_through_set_input_columns_after_its_checks(layout, monkeypatch):

@@ -89,7 +89,7 @@ def single_figures(task: str = "Cruise", blocks: int = 7, per_block: int = 200) 
     cpu_us = {k: 1e6 / c for k, (_, c) in r.items()}
     return {"env_step_us": us["env"], "wrapped_step_us": us["wrapped"], "physics_step_us": us["physics"],
             "overhead_us": us["env"] - us["physics"], "overhead_cpu_us": cpu_us["env"] - cpu_us["physics"],
-            "wrapped_overhead_us": us["wrapped"] - us["physics"],
+            "wrapped_overhead_us": us["wrapped"] - us["physics"], "wrapped_step_cpu_us": cpu_us["wrapped"],
             "wrapped_overhead_cpu_us": cpu_us["wrapped"] - cpu_us["physics"],
             "env_step_cpu_us": cpu_us["env"], "physics_step_cpu_us": cpu_us["physics"],
             "c_env_step_us": us["env_c"], "c_physics_step_us": us["physics_c"],
@@ -112,28 +112,31 @@ def run_rl(quick: bool = False, say=print, n: int = 1024, per_block: int | None 
     v = vector_figures(n, blocks=blocks, per_block=per_block or 20)
     s = single_figures(blocks=blocks, per_block=per_block or (50 if quick else 200))
     load = (load_before, os.getloadavg()[0])
-    ok = {f"RL: N = {n} >= 100 000 env-steps/s": v["env_steps_per_s"] >= TARGETS["env_steps_per_s"],
-          # CPU time: a loaded machine's wall time mostly says how long the process waited for a core
-          "RL: one env step <= 50 µs of CPU beyond its physics (gymnasium.make's env)":
-              s["wrapped_overhead_cpu_us"] <= TARGETS["single_overhead_us"]}
-    say(f"(f) RL, robofish/Cruise-v0, {v['control_period_s'] * 1e3:g} ms control period, RK4 dt = "
-        f"{v['dt_s'] * 1e3:g} ms, vector C batch{' (a period in one C call)' if v['one_call'] else ''}: "
-        f"N = {n}: {v['env_steps_per_s']:,.0f} env-steps/s (physics alone {v['physics_steps_per_s']:,.0f}; "
-        f"env / physics time = {v['physics_steps_per_s'] / v['env_steps_per_s']:.2f}); medians of {blocks} "
-        f"alternating blocks; load average {load[0]:.1f} -> {load[1]:.1f} on {os.cpu_count()} cores")
     from ..codegen.simd_batch import threads as batch_threads
     threads = batch_threads()   # the C call's OpenMP threads
+    ok = {f"RL: N = {n} >= 100 000 env-steps/s": v["env_steps_per_s"] >= TARGETS["env_steps_per_s"],
+          # CPU time: a loaded machine's wall time mostly says how long the process waited for a core
+          "RL: one env step <= 50 µs beyond its physics (CPU time, gymnasium.make's env)":
+              s["wrapped_overhead_cpu_us"] <= TARGETS["single_overhead_us"]}
+    say(f"(f) RL, robofish/Cruise-v0, {v['control_period_s'] * 1e3:g} ms control period, RK4 dt = "
+        f"{v['dt_s'] * 1e3:g} ms; medians of {blocks} blocks, env and physics taking turns; load average "
+        f"{load[0]:.1f} -> {load[1]:.1f} on {os.cpu_count()} cores")
+    say(f"    N = {n} vector env: {v['env_steps_per_s']:,.0f} env-steps/s, physics alone "
+        f"{v['physics_steps_per_s']:,.0f} env-steps/s (env / physics time = "
+        f"{v['physics_steps_per_s'] / v['env_steps_per_s']:.2f}; vector C batch"
+        f"{', a period in one C call' if v['one_call'] else ''}, {threads} threads)")
+    say(f"    one env step beyond its physics: {s['wrapped_overhead_cpu_us']:.0f} µs of CPU (gymnasium.make's env: "
+        f"{s['wrapped_step_cpu_us']:.0f} µs a step, physics alone {s['physics_step_cpu_us']:.0f}); wall time "
+        f"{s['wrapped_overhead_us']:.0f} µs ({s['wrapped_step_us']:.0f} - {s['physics_step_us']:.0f})")
     env_cpu_ms = 1e3 * n * (1 / v["env_steps_per_cpu_s"] - 1 / v["physics_steps_per_cpu_s"])
     phys_cpu_ms = 1e3 * n / v["physics_steps_per_cpu_s"]
     v["idle_estimate_env_steps_per_s"] = 1e3 * n / (phys_cpu_ms / threads + max(env_cpu_ms, 0.0))
-    say(f"    CPU time (less sensitive to other work on the machine): {phys_cpu_ms:.2f} ms a step in the physics "
-        f"({threads} threads), {env_cpu_ms:.2f} ms in the env (one thread) -> estimate for idle cores: "
-        f"{v['idle_estimate_env_steps_per_s']:,.0f} env-steps/s")
-    say(f"    one env (simd, the vector env's bits; Python floats around the C call): {s['env_step_cpu_us']:.0f} µs "
-        f"of CPU a step ({s['env_step_us']:.0f} µs wall), physics alone {s['physics_step_cpu_us']:.0f} µs of CPU "
-        f"({s['physics_step_us']:.0f} wall) -> {s['overhead_cpu_us']:.0f} µs of CPU beyond it "
-        f"({s['overhead_us']:.0f} wall); through gymnasium.make's wrappers {s['wrapped_overhead_cpu_us']:.0f} µs of "
-        f"CPU ({s['wrapped_overhead_us']:.0f} wall); load average {load[0]:.1f} -> {load[1]:.1f}")
+    say(f"    N = {n} in CPU time (less sensitive to other work on the machine): {phys_cpu_ms:.2f} ms a step in "
+        f"the physics ({threads} threads), {env_cpu_ms:.2f} ms in the env (one thread) -> estimate for idle "
+        f"cores: {v['idle_estimate_env_steps_per_s']:,.0f} env-steps/s")
+    say(f"    one env without gymnasium.make's wrappers (simd, the vector env's bits; Python floats around the "
+        f"C call): {s['overhead_cpu_us']:.0f} µs of CPU beyond its physics ({s['env_step_cpu_us']:.0f} µs a "
+        f"step; wall {s['overhead_us']:.0f})")
     say(f"    one env on backend='c' (fastest one-member physics, not the vector env's bits): physics "
         f"{s['c_physics_step_us']:.0f} µs ({s['c_physics_step_cpu_us']:.0f} µs of CPU, simd "
         f"{s['physics_step_cpu_us']:.0f}), beyond it {s['c_overhead_cpu_us']:.0f} µs of CPU")
