@@ -79,15 +79,13 @@ class OneEpisode(Episodes):
         """One period: ``action`` the checked action (floats), or None to begin an episode (with
         reset ``options``).  Returns obs (float32 array), reward, terminated, truncated, info."""
         p, task = self.plant, self.task
-        act = self._act
         if action is None:
             self._begin_one(check_options(options, task.options, self.env_id))
-            act[:] = self._start
+            act = self._act = list(self._start)
             xyz = self._start_xyz
         else:   # rate limited toward the action, inside [-1, 1] (Episodes.step's order of operations)
-            lim = self.step_limit
-            for j, a in enumerate(action):
-                act[j] = min(max(act[j] + min(max(a - act[j], -lim), lim), -1.0), 1.0)
+            lim, nlim = self.step_limit, -self.step_limit
+            act = self._act = [min(max(x + min(max(a - x, nlim), lim), -1.0), 1.0) for x, a in zip(self._act, action)]
             xyz = self._xyz
         values = [lo + (act[j] + 1.0) * 0.5 * span for lo, j, span in zip(self._lo_of, self._drives_of, self._span_of)]
         if self._feeds_setpoints:
