@@ -52,6 +52,20 @@ def test_a_period_in_one_call_equals_advance_to_bit_for_bit(layout, backend, n):
     assert np.ptp(fast.X[:, layout.state_decl("body.position")[0]]) > 0 or n == 1   # the members differ
 
 
+def test_the_batch_segments_cover_every_member_once(layout):
+    """SimdBatch.segments (what the one-call period chunks by): consecutive, covering 0..N, whole
+    chunks of its library but for the last segment's tail; threads() a positive count."""
+    from robofish.codegen.simd_batch import simd_batch, threads
+
+    batch = simd_batch(layout)
+    for n in (1, 3, 4, 5, 8, 9, 13, 1024, 1027):
+        segs = batch.segments(n)
+        assert segs[0][1] == 0 and segs[-1][2] == n
+        assert all(b1 == a2 for (_, _, b1), (_, a2, _) in zip(segs, segs[1:]))
+        assert all((b - a) % lib.W == 0 for lib, a, b in segs[:-1]) and all(b > a for _, a, b in segs)
+    assert isinstance(threads(), int) and threads() >= 1
+
+
 def test_parameters_changed_in_place_are_read_after_reload_parameters(layout):
     from robofish.envs.one_call import one_call_advance
 
