@@ -52,6 +52,20 @@ def test_a_period_in_one_call_equals_advance_to_bit_for_bit(layout, backend, n):
     assert np.ptp(fast.X[:, layout.state_decl("body.position")[0]]) > 0 or n == 1   # the members differ
 
 
+def test_the_batch_segments_cover_every_member_once(layout):
+    """SimdBatch.segments (what the one-call period chunks by): consecutive, covering 0..N, whole
+    chunks of its library but for the last segment's tail; threads() a positive count."""
+    from robofish.codegen.simd_batch import simd_batch, threads
+
+    batch = simd_batch(layout)
+    for n in (1, 3, 4, 5, 8, 9, 13, 1024, 1027):
+        segs = batch.segments(n)
+        assert segs[0][1] == 0 and segs[-1][2] == n
+        assert all(b1 == a2 for (_, _, b1), (_, a2, _) in zip(segs, segs[1:]))
+        assert all((b - a) % lib.W == 0 for lib, a, b in segs[:-1]) and all(b > a for _, a, b in segs)
+    assert isinstance(threads(), int) and threads() >= 1
+
+
 def test_parameters_changed_in_place_are_read_after_reload_parameters(layout):
     from robofish.envs.one_call import one_call_advance
 
@@ -132,6 +146,12 @@ def test_the_bench_section_runs_and_reports_both_paths():
     assert s["env_step_us"] > 0 and s["c_physics_step_us"] > 0 and s["wrapped_step_us"] > 0
     text = "\n".join(lines)
     assert "load average" in text and "gymnasium.make's wrappers" in text and "backend='c'" in text
+    # the issue's two figures, each on its own line with what it is judged against
+    assert any(l.strip().startswith("N = 8 vector env:") and "physics alone" in l for l in lines)
+    assert any(l.strip().startswith("one env step beyond its physics:") and "µs of CPU" in l for l in lines)
+    assert set(r["targets"]) == {"RL: N = 8 >= 100 000 env-steps/s",
+                                 "RL: one env step <= 50 µs beyond its physics (CPU time, gymnasium.make's env)"}
+    assert s["wrapped_overhead_cpu_us"] == s["wrapped_step_cpu_us"] - s["physics_step_cpu_us"]
 
 
 def test_set_input_goes_through_set_input_columns_after_its_checks(layout, monkeypatch):
@@ -149,3 +169,58 @@ def test_set_input_goes_through_set_input_columns_after_its_checks(layout, monke
     assert len(seen) == 1 and np.array_equal(sim.U[:, layout.input_column["P3"]], [12.0] * 3)
     sim.set_input_columns([layout.input_column["f"], layout.input_column["O3"]], 0.5)   # a scalar broadcasts
     assert np.array_equal(sim.U[:, [layout.input_column["f"], layout.input_column["O3"]]], np.full((3, 2), 0.5))
+
+
+@pytest.mark.parametrize("task,obs,assembly", [("Cruise", "state", None), ("DepthHold", "sensors", None),
+                                               ("PathFollow", "state", "robofish-heading-hold"),
+                                               ("PoseControl", "state", None), ("Schooling", "state", None)])
+def test_the_one_member_float_path_equals_the_numpy_batch_bit_for_bit(task, obs, assembly):
+    """FishEnv steps its member on Python floats (robofish.envs.one_member); a one-member vector env
+    steps the same task code on numpy arrays: the same observations, rewards, ends and info flags,
+    through autoresets, set-point inputs (an autopilot assembly) and a member that diverges."""
+    pytest.importorskip("gymnasium")
+    from robofish.envs import make
+
+    kw = dict(task=task, obs=obs, assembly=assembly, max_episode_steps=5)
+    one, batch = make(**kw), make(num_envs=1, **kw)
+    o1, _ = one.reset(seed=4)
+    o2, _ = batch.reset(seed=4)
+    assert o1.dtype == np.float32 and np.array_equal(o1, o2[0])
+    rng = np.random.default_rng(1)
+    ends, ended, diverged = 0, False, False
+    for k in range(16):
+        if k == 9:   # diverge both: the float path's checks and NaN handling against numpy's
+            for env in (one, batch):
+                sim = env.core.plant.sim
+                sim.X[0, sim.layout.state_decl(f"{env.core.plant.body}.V")[0]] = np.nan
+        a = rng.uniform(-1, 1, one.action_space.shape).astype(np.float32)
+        o2, r2, te2, tr2, info2 = batch.step(a[None])
+        if ended:   # the vector env's next-step autoreset is the single env's reset()
+            o1, info1 = one.reset()
+            r1, te1, tr1 = 0.0, False, False
+        else:
+            o1, r1, te1, tr1, info1 = one.step(a)
+        assert np.array_equal(o1, o2[0]) and r1 == r2[0] and type(r1) is float
+        assert (te1, tr1) == (bool(te2[0]), bool(tr2[0]))
+        assert info1 == {**{key: bool(v[0]) for key, v in info2.items()}, "t": one.t}
+        ended, diverged = te1 or tr1, diverged or info1["diverged"]
+        ends += ended
+    assert ends >= 3 and diverged and one.t == batch.t
+
+
+def test_the_one_member_maths_equals_numpys_on_arrays():
+    """The float maths (robofish.envs.readings.ONE) gives the bits of numpy's array functions the
+    batch uses, non-finite values included (libm's math.sin(inf) raises; numpy's gives NaN)."""
+    from robofish.envs.readings import BATCH, ONE
+    from robofish.envs.tasks import wrap
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-10, 10, 3000), rng.normal(0, 1e3, 1000), [np.inf, -np.inf, np.nan, 0.0, -0.0]])
+    y = rng.permutation(x)
+    with np.errstate(invalid="ignore"):
+        for name in ("sin", "cos", "sqrt", "degrees", "abs"):
+            arg = np.abs(x) if name == "sqrt" else x
+            got = np.array([getattr(ONE, name)(float(v)) for v in arg])
+            np.testing.assert_array_equal(got, getattr(BATCH, name)(arg), err_msg=name)
+        np.testing.assert_array_equal([ONE.atan2(float(a), float(b)) for a, b in zip(x, y)], BATCH.atan2(x, y))
+        np.testing.assert_array_equal([wrap(float(v)) for v in x], wrap(x))
