@@ -5,10 +5,11 @@
 
 The problem is issue 20's: noise-free synthetic data of a 30 s swim with caudal and pectoral fins
 beating and two turns; six parameters (hydro3.c_L1, hydro3.c_D2, hull.C_D, hull.C_w[2], hydro1.S,
-weight.r_b[2]) from +-30 % of the truth; one start each.  Prints each method's wall time (median
-over the repeats after an untimed warm-up round of both, the compiled sensitivities cached after
-the first build, whose time is printed apart), its CPU time (less disturbed by other jobs on a shared machine), its worst relative
-error and its model runs, and the ratios."""
+weight.r_b[2]) from +-30 % of the truth; one start each.  Prints the gradient fit's stages and
+steps, what one run with sensitivities costs beside the model alone, then each method's wall time
+(median over the repeats after an untimed warm-up round of both, the compiled sensitivities cached
+after the first build, whose time is printed apart), its CPU time (less disturbed by other jobs on
+a shared machine), its worst relative error and its model runs, and the ratios."""
 from __future__ import annotations
 
 import argparse
@@ -67,7 +68,8 @@ def main(argv=None) -> int:
         prob.residuals(prob.default[None, :], progress=False)
         primal.append(time.process_time() - c)
     s, p = np.median(sens), np.median(primal)
-    print(f"one run with {len(truth)} sensitivities {s:.3f} s CPU, the model alone {p:.3f} s: {s / p:.1f}x (medians of 5)")
+    print(f"one run with {len(truth)} sensitivities {s:.3f} s CPU, the model alone {p:.3f} s: {s / p:.1f}x "
+          "(medians of 5)")
     for _ in range(args.warmup):  # the first fit in a process imports scipy.optimize and fills caches
         for method in ("gradient", "lsq"):
             identify(prob, method, starts=1, progress=False)
