@@ -1,13 +1,15 @@
 """Benchmark: ``identify --method gradient`` (exact sensitivities) against ``--method lsq``
 (finite differences) on the same problem, in the same process, one after the other.
 
-    python -m robofish.sims.identify_bench [--repeats 3] [--duration 30]
+    python -m robofish.sims.identify_bench [--repeats 3] [--duration 30] [--warmup 1]
 
 The problem is issue 20's: noise-free synthetic data of a 30 s swim with caudal and pectoral fins
 beating and two turns; six parameters (hydro3.c_L1, hydro3.c_D2, hull.C_D, hull.C_w[2], hydro1.S,
-weight.r_b[2]) from +-30 % of the truth; one start each.  Prints each method's wall time (median
-over the repeats, the compiled sensitivities cached after the first build, whose time is printed
-apart), its worst relative error and its model runs, and the ratio."""
+weight.r_b[2]) from +-30 % of the truth; one start each.  Prints the gradient fit's stages and
+steps, what one run with sensitivities costs beside the model alone, then each method's wall time
+(median over the repeats after an untimed warm-up round of both, the compiled sensitivities cached
+after the first build, whose time is printed apart), its CPU time (less disturbed by other jobs on
+a shared machine), its worst relative error and its model runs, and the ratios."""
 from __future__ import annotations
 
 import argparse
@@ -43,27 +45,53 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--warmup", type=int, default=1, help="untimed rounds of both methods first (imports, caches)")
     args = ap.parse_args(argv)
     prob = problem(args.duration)
     truth = np.array(list(TRUTH.values()))
     t0 = time.perf_counter()
-    from .identify_gradient import GradientProblem
-    GradientProblem(prob)  # trace + compile (cached on disk: later fits load the library)
+    from .identify_gradient import GradientProblem, gradient_fit
+    G = GradientProblem(prob)  # trace + compile (cached on disk: later fits load the library)
     print(f"sensitivity code built in {time.perf_counter() - t0:.2f} s (once per parameter set and channels)")
+    fit = gradient_fit(prob, progress=False, gradient=G)
+    n_whole = int(round(max(r.duration for r in prob.runs) / prob.dt)) * len(prob.runs)
+    print("gradient stages " + ", ".join(f"{s['horizon_s']:g} s x {s['nfev']}" for s in fit["stages"])
+          + f": {G.steps} RK4 steps with sensitivities = {G.steps / n_whole:.2f} whole runs ({fit['status']})")
+    x0, segments = G._setup[0]
+    par = G._par(prob.default)
+    sens, primal = [], []
+    for _ in range(5):  # interleaved, CPU time
+        c = time.process_time()
+        G.sens.run(par, x0, segments, prob.dt, G.every)
+        sens.append(time.process_time() - c)
+        c = time.process_time()
+        prob.residuals(prob.default[None, :], progress=False)
+        primal.append(time.process_time() - c)
+    s, p = np.median(sens), np.median(primal)
+    print(f"one run with {len(truth)} sensitivities {s:.3f} s CPU, the model alone {p:.3f} s: {s / p:.1f}x "
+          "(medians of 5)")
+    for _ in range(args.warmup):  # the first fit in a process imports scipy.optimize and fills caches
+        for method in ("gradient", "lsq"):
+            identify(prob, method, starts=1, progress=False)
     times = {"gradient": [], "lsq": []}
+    cpu = {"gradient": [], "lsq": []}
     for _ in range(args.repeats):
         for method in times:  # interleaved: both see the same machine load
             prob.evaluations = 0
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             rep = identify(prob, method, starts=1, progress=False)
             times[method].append(time.perf_counter() - t)
+            cpu[method].append(time.process_time() - c)
             x = np.array([p["value"] for p in rep["params"]])
             err = float(np.max(np.abs(x / truth - 1)))
             runs = rep.get("sensitivity_runs", 0)
             what = f"{runs} runs with sensitivities" if runs else f"{rep['simulations']} simulations"
-            print(f"{method:8s} {times[method][-1]:6.2f} s  max relative error {err:.1e}  {what}")
+            print(f"{method:8s} {times[method][-1]:6.2f} s (CPU {cpu[method][-1]:5.2f} s)  "
+                  f"max relative error {err:.1e}  {what}")
     g, f = np.median(times["gradient"]), np.median(times["lsq"])
     print(f"median over {args.repeats}: gradient {g:.2f} s, lsq {f:.2f} s, lsq / gradient = {f / g:.2f}x")
+    g, f = np.median(cpu["gradient"]), np.median(cpu["lsq"])
+    print(f"CPU time (this process, all threads): gradient {g:.2f} s, lsq {f:.2f} s, lsq / gradient = {f / g:.2f}x")
     return 0
 
 
