@@ -122,13 +122,14 @@ class FinHydrodynamics(Block):
         inv = where(moving, 1.0, 0.0) / where(moving, speed, 1.0)
         ex, ey, ez = vx * inv, vy * inv, vz * inv  # v̂_i
         n_dot_v = nx * ex + ny * ey + nz * ez
-        alpha = np.abs(np.arcsin(clip(n_dot_v, -1.0, 1.0)))  # (10)
+        cos_nv = clip(n_dot_v, -1.0, 1.0)  # n·v̂ as the cosine of the angle between n and the flow
+        alpha = np.abs(np.arcsin(cos_nv))  # (10)
+        sin_alpha = np.abs(cos_nv)  # sin α of (9): sin |asin c| = |c| exactly, without two roundings
         q = 0.5 * p.rho * speed * speed * p.S
         lift = q * (p.c_L1 * alpha + p.c_L2 * alpha * alpha)  # (5)
         drag = q * (p.c_D0 + p.c_D1 * alpha + p.c_D2 * alpha * alpha)  # (6)
         sign = where(n_dot_v > 0.0, -1.0, 1.0)  # (9): v̂ sin α - n if n·v̂ > 0, else + n
-        sa = np.sin(alpha)
-        wx, wy, wz = ex * sa + sign * nx, ey * sa + sign * ny, ez * sa + sign * nz
+        wx, wy, wz = ex * sin_alpha + sign * nx, ey * sin_alpha + sign * ny, ez * sin_alpha + sign * nz
         lift_per_w = where(moving, lift, 0.0) / np.sqrt(wx * wx + wy * wy + wz * wz + p.delta * p.delta)
         drag = where(moving, drag, 0.0)
         Fx = lift_per_w * wx - drag * ex  # (7) + (9)

@@ -102,36 +102,80 @@ def test_forcing_numba_without_it_says_how_to_get_it(monkeypatch):
 
 
 SHIPPED = sorted(p.stem for p in ASSEMBLY_DIR.glob("*.yaml"))
+#: the agreement every shipped assembly holds on every backend but numpy, in
+#: robofish.backends.agreement.channel_difference (max |a - b| over the channel's range)
+BOUND = 1e-12
+
+
+def _swim(layout):
+    swim = {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}  # every fish's, in a school too (fish2.f)
+    return {n: swim[n.rsplit(".", 1)[-1]] for n in layout.diagram.inputs if n.rsplit(".", 1)[-1] in swim}
+
+
+def _runs(layout, configs, duration):
+    runs = {}
+    for name, batch in configs:
+        sim = Simulator(layout, batch=batch, backend=name)
+        sim.set_inputs(**_swim(layout))
+        res = sim.simulate(duration, record_dt=0.01)
+        res.raise_for_failures()
+        runs[(name, batch)] = res.data[:, 0, :]
+    return runs
+
+
+def _same_maths_everywhere() -> bool:
+    """The C backends and numba call libmvec's 4-lane forms (an AVX2 machine with libmvec): every
+    backend then computes the same operations on the same functions, to the bit."""
+    from robofish.backends import numba_math
+    from robofish.codegen.simd_batch import vector_isa
+    return numba_math.available() and vector_isa()[0] == 4
+
+
+def test_the_agreement_measure_is_relative_to_each_channels_range():
+    from robofish.backends.agreement import channel_difference
+    b = np.array([[0.200, 1.0, 5.0], [0.201, -1.0, 5.0]])  # depth, an oscillation, a constant
+    a = b.copy()
+    a[0, 0] += 1e-15  # 1e-12 of the 1 mm the depth moves (5e-15 of its value)
+    assert channel_difference(a, b) == pytest.approx(1e-12, rel=1e-3)
+    a = b.copy()
+    a[1, 1] += 1e-12  # the oscillation: against its peak 1, not its range 2 (never looser)
+    assert channel_difference(a, b) == pytest.approx(1e-12, rel=1e-3)
+    a = b.copy()
+    a[0, 2] = np.nextafter(5.0, 6.0)  # a constant channel must agree to the bit
+    assert channel_difference(a, b) > 1e200
+    assert channel_difference(b, b) == 0.0 and channel_difference(np.full((2, 1), np.nan), np.full((2, 1), np.nan)) == 0.0
+    assert channel_difference(np.array([[np.nan]]), np.array([[1.0]])) == np.inf
+
+
+@needs_cc
+def test_one_fish_runs_the_same_on_c_simd_and_auto():
+    """Lean (no numba build): one swimming fish for 2 s on the one-member C and the vector batch."""
+    from robofish.backends.agreement import channel_difference
+    runs = _runs(load_layout("robofish"), (("c", 1), ("simd", 1), ("simd", 3), ("auto", 1)), 2.0)
+    ref = runs[("c", 1)]
+    for key, data in runs.items():
+        assert channel_difference(data, ref) <= BOUND, key
+        if _same_maths_everywhere():  # no libm here and libmvec there, no FMA, the block's own sin α
+            assert np.array_equal(data, ref), key
 
 
 @needs_cc
 @pytest.mark.slow
 @pytest.mark.parametrize("assembly", SHIPPED)
 def test_every_shipped_assembly_runs_the_same_on_every_backend(assembly):
+    from robofish.backends.agreement import channel_difference
     layout = load_layout(assembly)
-    swim = {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}  # every fish's, in a school too (fish2.f)
-    cmds = {n: swim[n.rsplit(".", 1)[-1]] for n in layout.diagram.inputs if n.rsplit(".", 1)[-1] in swim}
-    runs = {}
-    for name, batch in (("auto", 1), ("c", 1), ("simd", 2), ("numba", 1), ("auto", 2)):
-        sim = Simulator(layout, batch=batch, backend=name)
-        sim.set_inputs(**cmds)
-        res = sim.simulate(0.3, record_dt=0.01)
-        res.raise_for_failures()
-        runs[(name, batch)] = res.data[:, 0, :]
+    configs = [("auto", 1), ("c", 1), ("simd", 2), ("auto", 2)] + [("numba", 1)] * backends.has_numba()
+    runs = _runs(layout, configs, 1.0)
     ref = runs[("c", 1)]
     assert np.ptp(ref, axis=0).max() > 0  # something moves
-    # relative to the size of each quantity (the largest channel of the same unit: a quaternion's
-    # components together, X Y Z together), as rounding in the kernels is
-    size = {}
-    for j, n in enumerate(res.names):
-        size[res.units[n]] = max(size.get(res.units[n], 0.0), np.abs(ref[:, j]).max())
-    scale = np.array([max(size[res.units[n]], 1e-300) for n in res.names])
     # auto is C for one member and the vector C for a batch: the same bits
     assert np.array_equal(runs[("auto", 1)], ref) and np.array_equal(runs[("auto", 2)], runs[("simd", 2)])
-    # the backends differ only by rounding (operation order, libmvec's last ulp): measured <= 2e-11
     for key, data in runs.items():
-        err = np.abs(data - ref) / scale
-        assert err.max() <= 1e-10, (key, float(err.max()))
+        err = channel_difference(data, ref)
+        assert err <= BOUND, (key, err)
+        if _same_maths_everywhere():
+            assert np.array_equal(data, ref), (key, err)
 
 
 def test_auto_runs_a_diagram_with_python_blocks_off_c_and_says_why(capsys, monkeypatch):

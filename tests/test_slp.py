@@ -146,7 +146,9 @@ class _AngleOfAttack(Block):
         y.y[2] = np.sin(np.arcsin(u.u))        # not clipped: NaN outside [-1, 1], kept
 
 
-def test_sin_of_asin_of_a_clipped_value_folds_and_an_unclipped_one_does_not():
+def test_the_generator_computes_what_the_kernel_writes_sin_of_asin_is_not_folded():
+    """sin(|asin c|) = |c| is the kernel's to write (FinHydrodynamics does): a fold in the generator
+    alone would give the C backends other bits than numba, which runs the kernel as written."""
     d = Diagram("aoa")
     d.add("src", __import__("robofish.blocks.math", fromlist=["Constant"]).Constant(size=1))
     d.add("aoa", _AngleOfAttack())
@@ -154,15 +156,26 @@ def test_sin_of_asin_of_a_clipped_value_folds_and_an_unclipped_one_does_not():
     L = d.compile()
     tr = trace_layout(L)
     off = L.out_offset[("aoa", "y")]
-    folded_abs, folded, kept = (tr.outputs[off + i] for i in range(3))
-    assert folded_abs.op == "abs" and folded_abs.args[0].op == "min"
-    assert folded.op == "min"
-    assert kept.op == "sin" and kept.args[0].op == "asin"
+    roots = [tr.outputs[off + i] for i in range(3)]
+    assert [r.op for r in roots] == ["sin"] * 3
+    assert roots[0].args[0].op == "abs" and roots[0].args[0].args[0].op == "asin"
     for u in (-3.0, -1.0, -0.4, 0.0, 0.7, 1.0, 2.0, np.nan):
-        got = evaluate({0: folded_abs, 1: folded, 2: kept}, lambda kind, i: u if kind == "par" else 0.0)
-        want = [abs(np.sin(abs(np.arcsin(np.clip(u, -1, 1))))), np.sin(np.arcsin(np.clip(u, -1, 1))),
-                np.sin(np.arcsin(u)) if abs(u) <= 1 else np.nan]
-        np.testing.assert_allclose([got[0], got[1], got[2]], want, rtol=4e-16, atol=1e-300, equal_nan=True)
+        got = evaluate(dict(enumerate(roots)), lambda kind, i: u if kind == "par" else 0.0)
+        c = np.clip(u, -1, 1)
+        with np.errstate(invalid="ignore"):  # asin outside [-1, 1]: NaN, on purpose
+            want = [np.sin(np.abs(np.arcsin(c))), np.sin(np.arcsin(c)), np.sin(np.arcsin(u))]
+        np.testing.assert_array_equal([got[0], got[1], got[2]], want)
+
+
+def test_the_fins_lift_direction_is_the_clipped_cosine_itself():
+    """Eq. (9)'s sin α is |n·v̂| (clipped) in the block, with no sin of an asin in the fins' graph."""
+    L = load_layout("robofish")
+    tr = trace_layout(L)
+    for fin in ("hydro1", "hydro2", "hydro3"):
+        F = [tr.outputs[L.out_offset[(fin, "F")] + i] for i in range(3)]
+        ops = {(n.op, getattr(n.args[0], "op", None)) for n in ordered_nodes(F)}
+        assert ("sin", "abs") not in ops and ("sin", "asin") not in ops, fin
+        assert ("abs", "min") in ops  # |clip(n·v̂, -1, 1)|
 
 
 def test_values_of_the_parameters_alone_are_computed_once_per_advance():

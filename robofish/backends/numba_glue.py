@@ -27,6 +27,8 @@ def compiled_glue(layout):
     """(outputs, rhs, advance, all_outputs), all compiled, for ``layout`` (once per process)."""
     import numba
     from robofish import integrators
+    from robofish.backends.numba_math import bind_libmvec
+    bind_libmvec()  # the C backends' sin, cos, asin, atan2, ...: the same trajectories on every backend
     from robofish.io import cache_dir
 
     ns = layout.glue_namespace(jit_kernel)

@@ -163,6 +163,11 @@ def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", 
             continue
         n = item
         ctype = "int" if n.is_bool else "double"
+        if vector_calls and n.op in VECTOR_CALLS:  # a call left alone: libmvec's too (lane 0), as every
+            # other call of this code and numba's (robofish.backends.numba_math), not libm's other bits
+            args = [f"(rf_v4d){{{', '.join([ref(a)] * slp.LANES)}}}" for a in n.args]
+            lines.append(f"{indent}const double {prefix}{n.id} = {slp.vector_call(n.op, args)}[0];")
+            continue
         lines.append(f"{indent}const {ctype} {prefix}{n.id} = {_expression(n, ref)};")
     for lvalue, v in roots.items():
         lines.append(f"{indent}{lvalue} = {ref(v)};")

@@ -34,32 +34,9 @@ _HEADER = """\
 #define NP {NP}
 
 /* Vector forms of libm (glibc's libmvec) for the lane loops; math.h declares them only under
-   __FAST_MATH__, which would also drop IEEE semantics we keep (isfinite, signed zeros, no reassociation). */
-#pragma omp declare simd notinbranch
-double sin(double);
-#pragma omp declare simd notinbranch
-double cos(double);
-#pragma omp declare simd notinbranch
-double tan(double);
-#pragma omp declare simd notinbranch
-double asin(double);
-#pragma omp declare simd notinbranch
-double acos(double);
-#pragma omp declare simd notinbranch
-double atan(double);
-#pragma omp declare simd notinbranch
-double atan2(double, double);
-#pragma omp declare simd notinbranch
-double exp(double);
-#pragma omp declare simd notinbranch
-double log(double);
-#pragma omp declare simd notinbranch
-double pow(double, double);
-#pragma omp declare simd notinbranch
-double tanh(double);
-#pragma omp declare simd notinbranch
-double hypot(double, double);
-
+   __FAST_MATH__, which would also drop IEEE semantics we keep (isfinite, signed zeros, no reassociation).
+   Exactly the functions the one-member C and numba call in libmvec too (c_emit.VECTOR_CALLS). */
+{declare_simd}
 /* gcc turns sin(a) and cos(a) of the same a into one scalar sincos(), which has no vector form and
    keeps the whole lane loop scalar.  cos(a + 0.0) is cos(a) for every a (cos is even and -0.0 + 0.0
    is +0.0; gcc may not fold a + 0.0 without -fno-signed-zeros) but no longer the same argument. */
@@ -203,6 +180,13 @@ _SAME_BITS_AT_EVERY_WIDTH = """\
 """
 
 
+def _declare_simd() -> str:
+    from robofish.codegen.c_emit import VECTOR_CALLS
+    two = {"atan2", "pow", "hypot"}
+    return "\n".join(f"#pragma omp declare simd notinbranch\ndouble {f}(double{', double' if f in two else ''});"
+                     for f in sorted(VECTOR_CALLS))
+
+
 def graph_ops(trace) -> set:
     """The operations of the derivatives' and outputs' graphs."""
     from robofish.codegen.c_emit import ordered_nodes
@@ -228,7 +212,7 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     new_state = rk4_step(layout, trace).new_state
     step = emit_statements({f"xt[{i} * W + l]": v for i, v in enumerate(new_state)},
                            lambda kind, i: "h" if kind == "h" else _lane(kind, i), cluster_calls=True)
-    fields = dict(prelude=PRELUDE, name=layout.diagram.name, W=int(width), NX=max(1, layout.x_size),
+    fields = dict(prelude=PRELUDE, declare_simd=_declare_simd(), name=layout.diagram.name, W=int(width), NX=max(1, layout.x_size),
                   NY=max(1, layout.y_size), NP=max(1, layout.par_size),
                   width_safe=_SAME_BITS_AT_EVERY_WIDTH if mixed_widths else "")
     return (_HEADER.format(**fields)

@@ -19,7 +19,10 @@ import numpy as np
 from robofish.codegen.toolchain import compile_shared, cpu_flags  # noqa: F401  (cpu_flags: read here)
 from robofish.errors import RobofishError
 
-_BASE_FLAGS = ["-O3", "-fopenmp", "-fno-math-errno", "-fno-trapping-math", "-fno-tree-pre", "-fPIC"]
+#: -ffp-contract=off: no FMA contraction, as in the C and numba backends (a contracted a*b + c rounds
+#: once instead of twice: other bits than theirs)
+_BASE_FLAGS = ["-O3", "-fopenmp", "-fno-math-errno", "-fno-trapping-math", "-fno-tree-pre", "-ffp-contract=off",
+               "-fPIC"]
 _LIBS = ("-lmvec", "-lm")
 _LOADED: dict = {}
 
@@ -41,7 +44,7 @@ def vector_isa(width: int | None = None) -> tuple[int, list]:
         raise RobofishError(f"{where} {want} needs {'AVX-512' if want == 8 else 'AVX2 and FMA'}, "
                             f"which this CPU does not have (at most {best} lanes)")
     isa = {8: ["-mavx512f", "-mavx512dq", "-mavx2", "-mfma", "-mprefer-vector-width=512"],
-           4: ["-mavx2", "-mfma", "-mprefer-vector-width=256"], 2: ["-msse2"]}[want]
+           4: ["-mavx2", "-mno-fma", "-mprefer-vector-width=256"], 2: ["-msse2"]}[want]  # no FMA: toolchain.vector_flags
     return want, isa
 
 

@@ -92,10 +92,16 @@ def cpu_flags() -> set:
 
 def vector_flags():
     """(compiler flags, libraries) for grouped libmvec calls on this CPU, or None without AVX2 + FMA.
-    FMA contraction stays off: the arithmetic is the kernels' own, only libmvec's last ulp differs."""
+    No FMA at all: -ffp-contract=off alone does not stop gcc 12's SLP vectoriser from fusing the
+    alternating a*b - c*d, a*b + c*d of a quaternion product into vfmaddsub (measured: another last
+    bit than numba and the vector batch).  The maths functions are libmvec's on every backend."""
     if not {"avx2", "fma"} <= cpu_flags():
         return None
-    return CFLAGS + ["-mavx2", "-mfma", "-ffp-contract=off"], ["-lmvec", "-lm"]
+    return CFLAGS + NO_FMA_AVX2, ["-lmvec", "-lm"]
+
+
+#: AVX2 code generation without FMA instructions (see vector_flags)
+NO_FMA_AVX2 = ["-mavx2", "-mno-fma", "-ffp-contract=off"]
 
 
 def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -> Path:

@@ -236,24 +236,7 @@ def _fold(op, args):
         return args[1] if args[0] else args[2]
     elif op == "pow" and is_c(args[1], 2.0):
         return node("square", args[0])
-    elif op == "sin" and isinstance(args[0], Expr):
-        # sin(asin(u)) = u and sin(|asin(u)|) = |u| for u clipped to [-1, 1] (asin then sin only
-        # round u twice; a libm call pair saved per use)
-        a, outer = args[0], None
-        if a.op == "abs" and isinstance(a.args[0], Expr):
-            a, outer = a.args[0], "abs"
-        if a.op == "asin" and _clipped_to_unit(a.args[0]):
-            return node(outer, a.args[0]) if outer else a.args[0]
     return None
-
-
-def _clipped_to_unit(u) -> bool:
-    """Whether ``u`` is ``clip(v, -1, 1)`` (min(max(v, -1), 1)): in [-1, 1] or NaN."""
-    if not (isinstance(u, Expr) and u.op == "min" and isinstance(u.args[0], Expr)
-            and not isinstance(u.args[1], Expr) and u.args[1] == 1.0):
-        return False
-    inner = u.args[0]
-    return inner.op == "max" and not isinstance(inner.args[1], Expr) and inner.args[1] == -1.0
 
 
 def leaf(kind: str, index: int = 0) -> Expr:
