@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from robofish.framework import jit_kernel
+from ..framework import jit_kernel
 
 
 def _kernel_fingerprint(layout) -> str:
@@ -26,10 +26,10 @@ def _kernel_fingerprint(layout) -> str:
 def compiled_glue(layout):
     """(outputs, rhs, advance, all_outputs), all compiled, for ``layout`` (once per process)."""
     import numba
-    from robofish import integrators
-    from robofish.backends.numba_math import bind_libmvec
+    from .. import integrators
+    from ..io import cache_dir
+    from .numba_math import bind_libmvec
     bind_libmvec()  # the C backends' sin, cos, asin, atan2, ...: the same trajectories on every backend
-    from robofish.io import cache_dir
 
     ns = layout.glue_namespace(jit_kernel)
     key = _kernel_fingerprint(layout)

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from robofish.envs.plant import Plant
-from robofish.envs.spaces import RATE_LIMIT, EnvError, check_options, commands_of
-from robofish.envs.tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
+from .plant import Plant
+from .spaces import RATE_LIMIT, EnvError, check_options, commands_of
+from .tasks import FAIL_REWARD, TANK_MAX, TANK_MIN, TASKS, Readings
 
 OBS_KINDS = ("state", "sensors")
 CONTROL_PERIOD = 0.05   # s
@@ -32,7 +32,7 @@ class Episodes:
     def __init__(self, task, n: int, assembly=None, obs: str = "state", control_period: float = CONTROL_PERIOD,
                  dt: float = DT, rate_limit: float = RATE_LIMIT, max_episode_steps: int | None = None,
                  backend: str = "simd", set: dict | None = None, env_id: str | None = None):
-        from robofish.api import load
+        from ..api import load
 
         self.task = resolve_task(task)()
         self.env_id = env_id or f"robofish/{self.task.name}-v0"
@@ -65,7 +65,6 @@ class Episodes:
         # the commands' input columns, once: every input a command drives, and the command's index
         self._lo = np.array([c.lo for c in self.commands])
         self._span = np.array([c.hi - c.lo for c in self.commands])
-        self._hi = self._lo + self._span
         self._drives = np.array([j for j, c in enumerate(self.commands) for _ in c.inputs])
         self._columns = np.array([p.layout.input_column[name] for c in self.commands for name in c.inputs])
         self.steps = np.zeros(n, dtype=np.int64)
@@ -107,31 +106,44 @@ class Episodes:
         p, task = self.plant, self.task
         members = np.flatnonzero(restart)
         opts = check_options(options, task.options, self.env_id) if len(members) else {}
-        live = ~restart
         # commands: rate limited toward the action; a restarting member holds the start values
-        step = np.clip(actions - self.action, -self.step_limit, self.step_limit)
-        self.action = np.where(live[:, None], np.clip(self.action + step, -1.0, 1.0), self.start_action)
+        # (clip as maximum and minimum: the same values, a fraction of np.clip's time on a few rows)
+        step = np.minimum(np.maximum(actions - self.action, -self.step_limit), self.step_limit)
+        moved = np.minimum(np.maximum(self.action + step, -1.0), 1.0)
+        self.action = np.where(restart[:, None], self.start_action, moved) if len(members) else moved
         position = self._position
-        with p.sim.changing(signals=False):  # the advance below recomputes every signal
-            if len(members):
-                self._begin(members, opts)
-                position = position.copy()
-                position[members] = self._start_position
-            # Command.to_input for every command at once (the same arithmetic, element by element)
-            commanded = np.clip(self._lo + (self.action + 1.0) * 0.5 * self._span, self._lo, self._hi)
-            p.sim.U[:, self._columns] = commanded[:, self._drives]
-            values = {}
-            setpoints = task.setpoints(_At(position), self.goal) if self._feeds_setpoints else {}
-            for name, v in setpoints.items():
-                if name in p.inputs:  # clipped to the input's range; a diverged member's held at the start value
-                    si = p.inputs[name]
-                    values[name] = np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name])
-            p.set_inputs(values)
+        if len(members):
+            self._begin(members, opts)
+            position = position.copy()
+            position[members] = self._start_position
+        # Command.to_input for every command at once (the same arithmetic, element by element)
+        # (no clip: the applied action is in [-1, 1] and rounding is monotonic, so this is in
+        # [lo, lo + span], the bounds a clip would apply)
+        commanded = self._lo + (self.action + 1.0) * 0.5 * self._span
+        columns, values = self._columns, commanded[:, self._drives]
+        if self._feeds_setpoints:
+            columns, values = self._with_setpoints(task.setpoints(_At(position), self.goal), columns, values)
+        p.sim.set_input_columns(columns, values, outputs=False)   # the advance computes the other signals
         p.advance()
         with np.errstate(all="ignore"):  # a diverged member's values may overflow; it is handled below
-            return self._conclude(p, task, members, live)
+            return self._conclude(p, task, members)
 
-    def _conclude(self, p, task, members, live):
+    def _with_setpoints(self, setpoints: dict, columns, values):
+        """The task's set-points for the inputs the plant has, clipped to their ranges (a diverged
+        member's held at the start value), after the commands' columns and values."""
+        p = self.plant
+        extra_columns, extra = [], []
+        for name, v in setpoints.items():
+            if name in p.inputs:
+                si = p.inputs[name]
+                extra_columns.append(p.layout.input_column[name])
+                extra.append(np.where(np.isfinite(v), np.clip(v, si.min, si.max), p.start_inputs[name]))
+        if not extra:
+            return columns, values
+        return (np.concatenate([columns, extra_columns]),
+                np.concatenate([values, np.stack(extra, axis=1)], axis=1))
+
+    def _conclude(self, p, task, members):
         s = Readings(p)
         self.readings = s
         self._position = s.position
@@ -142,20 +154,27 @@ class Episodes:
                 self.goal[k][members] = v
             task.begin(s, self.goal, members)
         obs = self._observe(s)
-        dead = p.sim.failed
-        out = (s.position < TANK_MIN).any(axis=1) | (s.position > TANK_MAX).any(axis=1)
+        # (reductions along a short axis are slow in numpy: the position's three columns or'ed, and
+        # the observation's rows reduced only when some value is beyond the limit)
+        outside = (s.position < TANK_MIN) | (s.position > TANK_MAX)
+        out = outside[:, 0] | outside[:, 1] | outside[:, 2]
         # diverged: non-finite (the simulator's mark) or beyond DIVERGED in any observed SI value
-        bad = dead | ~(np.abs(obs) < DIVERGED).all(axis=1)
+        bad = p.sim.failed | _rows_any(~(np.abs(obs) < DIVERGED))
         lost = task.failed(self.goal)  # the task's own failure (the leader lost): ends like leaving the tank
         fail = out | bad if lost is None else out | bad | lost
-        terminated = live & (success | fail)
-        reward = np.where(live & fail, FAIL_REWARD, np.where(live, reward, 0.0))
-        self.steps = np.where(live, self.steps + 1, 0)
-        truncated = live & ~terminated & (self.steps >= self.max_steps)
+        terminated = success | fail
+        reward = np.where(fail, FAIL_REWARD, reward)
+        self.steps += 1
+        truncated = ~terminated & (self.steps >= self.max_steps)
         obs[bad] = 0.0
-        info = {"success": live & success & ~fail, "left_tank": live & out & ~bad, "diverged": live & bad}
+        info = {"success": success & ~fail, "left_tank": out & ~bad, "diverged": bad}
         if lost is not None:
-            info["lost"] = live & lost & ~out & ~bad
+            info["lost"] = lost & ~out & ~bad
+        if len(members):  # a restarting member's period is its new episode's first: no reward, no end
+            for flags in (terminated, truncated, *info.values()):
+                flags[members] = False
+            reward[members] = 0.0
+            self.steps[members] = 0
         return obs.astype(np.float32), reward, terminated, truncated, info
 
     def _begin(self, members: np.ndarray, options: dict):
@@ -187,6 +206,14 @@ class Episodes:
                 parts.append(p.output(f"{p.cpg}.zeta"))
         parts += [self.action, self.task.observe(s, self.goal)]
         return np.concatenate(parts, axis=1)
+
+
+def _rows_any(mask: np.ndarray) -> np.ndarray:
+    """(N,) whether each row of an (N, k) boolean mask has a True: one pass over the whole mask,
+    and the per-row reduction only when it has one."""
+    if not np.logical_or.reduce(mask, axis=None):
+        return np.zeros(len(mask), dtype=bool)
+    return np.logical_or.reduce(mask, axis=1)
 
 
 class _At:
