@@ -36,7 +36,9 @@ TARGETS = {"realtime": 100.0, "vs_baseline": 50.0, "n10000": 1000.0, "memory_gib
            # issue 13: the vector C batch (backend "simd")
            "simd_n10000": 5000.0, "simd_vs_baseline_batch": 20.0, "simd_realtime": 1500.0, "simd_rel_diff": 1e-9,
            # issue 21: what the default path gives (medians of 5)
-           "default_realtime": 2000.0, "default_n10000": 8000.0}
+           "default_realtime": 2000.0, "default_n10000": 8000.0,
+           # issue 21: every backend but numpy gives the same trajectories (robofish.backends.agreement)
+           "backends_rel_diff": 1e-12}
 SCALING_N = (1, 10, 100, 1000, 10000, 100000)
 
 
@@ -285,6 +287,8 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
          f"(python {m['python']}, numpy {m['numpy']}, numba {m.get('numba')})")
     layout = load_layout("robofish")
     default = report["default"] = default_path(layout, quick, n_large)
+    from .bench_startup import run_startup
+    report["startup"] = run_startup(_say)
 
     a = one_fish(layout, span_one, repeats=3)
     _say(f"(a) robofish, one fish, {span_one:g} s at dt = 1 ms RK4: {a['wall_s']:.3f} s wall "
@@ -366,6 +370,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
           "one fish >= 50x the baseline": b["ratio"] >= TARGETS["vs_baseline"],
           f"N = {n_large}: >= 1000 fish·s/s": big["fish_s_per_s"] >= TARGETS["n10000"],
           "N = 10 000 x 60 s recording < 4 GiB (streamed)": big["anon_peak_mib"] < TARGETS["memory_gib"] * 1024}
+    ok.update(report["startup"]["targets"])
     ok.update(report.get("simd", {}).get("targets", {}))
     if "skipped" not in d:
         from ..fmu_export.bench import targets as fmu_targets

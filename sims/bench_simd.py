@@ -21,9 +21,9 @@ def _say(*a):
 
 
 def _rel_diff(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest difference of any channel over its own scale (the 1e-9 relative of tests/test_batch)."""
-    scale = np.maximum(np.nanmax(np.abs(b), axis=(0, 1)), 1e-12)
-    return float(np.nanmax(np.abs(a - b) / scale))
+    """Largest difference of any channel over its range in ``b`` (robofish.backends.agreement)."""
+    from ..backends.agreement import channel_difference
+    return channel_difference(a, b)
 
 
 def agreement_numpy(layout, members, duration: float) -> dict:
@@ -171,6 +171,8 @@ def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
         f"one fish (simd or c, median) >= {TARGETS['simd_realtime']:.0f}x real time":
             max(a["median_fish_s_per_s"], c1["median_fish_s_per_s"]) >= TARGETS["simd_realtime"],
         "simd agrees with the numpy path to 1e-9": ag["rel_diff"] <= TARGETS["simd_rel_diff"],
+        f"simd and c agree with (a) to {TARGETS['backends_rel_diff']:g} of each channel's range":
+            max(a["rel_diff_numba"], c1["rel_diff_numba"]) <= TARGETS["backends_rel_diff"],
     }
     return out
 
