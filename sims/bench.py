@@ -396,11 +396,13 @@ def plot(report: dict, path: str):
         fast.append(r["fish_s_per_s"])
         slow.append(r["baseline_fish_s_per_s"])
     x = np.arange(len(labels))
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.bar(x - 0.2, fast, 0.4, label="robofish (compiled)")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    chosen = report.get("default", {}).get("backends", {})
+    ax.bar(x - 0.2, fast, 0.4, label=f"robofish, default backend (auto: {chosen.get('one', '?')} for one member, "
+                                     f"{chosen.get('batch', '?')} for batches)")
     ax.bar(x + 0.2, slow, 0.4, label="plain numpy baseline")
-    ax.axhline(TARGETS["n10000"], ls="--", c="gray", lw=0.8,
-               label=f"target for N = 10 000: {TARGETS['n10000']:g} fish·s/s")
+    ax.axhline(TARGETS["default_n10000"], ls="--", c="gray", lw=0.8,
+               label=f"target for N = 10 000 (issue 21): {TARGETS['default_n10000']:g} fish·s/s")
     for xi, v in [(xi - 0.2, v) for xi, v in zip(x, fast)] + [(xi + 0.2, v) for xi, v in zip(x, slow)]:
         ax.annotate(f"{v:.3g}", (xi, v), ha="center", va="bottom", fontsize=7)  # each bar says its value
     ax.set_yscale("log")
@@ -408,8 +410,8 @@ def plot(report: dict, path: str):
     ax.set_xlabel("batch size (members run together)")
     ax.set_ylabel("fish · simulated s / wall s")
     m = report["machine"]
-    ax.set_title(f"robofish bench: {m['cpu'][:40]}, {m['cores']} cores, load average {m.get('load_avg', '?')}",
-                 fontsize=9)
+    ax.set_title(f"robofish bench: {m['cpu'][:40]}, {m['cores']} cores, load average {m.get('load_avg', '?')}"
+                 f" -> {m.get('load_avg_end', '?')}", fontsize=8)
     ax.legend(fontsize=8)
     fig.tight_layout()
     with atomic_path(path) as tmp:
