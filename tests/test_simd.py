@@ -6,6 +6,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from robofish.assembly import load_layout
 from robofish.errors import RobofishError
 from robofish.simulator import Simulator
 from robofish.sims.runner import run_batch
@@ -153,3 +154,21 @@ def test_the_ceiling_adds_each_operation_at_its_throughput(layout):
     # the model's graph: the fins' sin/cos, asin written as atan2 of a sqrt, hundreds of plain operations
     assert real["sin"] >= 3 and real["cos"] >= 3 and real["atan2"] >= 3 and real["sqrt"] >= real["atan2"]
     assert real["simple"] > 10 * real["div"] > 0
+
+
+@pytest.mark.skipif(shutil.which("objdump") is None, reason="needs objdump (binutils)")
+def test_no_build_fuses_multiply_adds():
+    """Issue 21: gcc 12's SLP vectoriser fused a quaternion product's a*b - c*d, a*b + c*d into
+    vfmaddsub despite -ffp-contract=off (other bits than numba's); the AVX2 builds have no FMA."""
+    from robofish.codegen.c_library import batch_library
+    from robofish.codegen.simd_batch import simd_batch
+
+    two_fish = load_layout("leader-follower")  # where the fused quaternion products showed
+    libs = [batch_library(two_fish).path]
+    if simd_batch(two_fish).W == 4:
+        libs.append(simd_batch(two_fish).path)
+    for path in libs:
+        code = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(path)], capture_output=True, text=True,
+                              check=True).stdout
+        fused = [line.strip() for line in code.splitlines() if "\tvfm" in line or "\tvfnm" in line]
+        assert not fused, (path.name, fused[:3])
