@@ -289,6 +289,8 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
     default = report["default"] = default_path(layout, quick, n_large)
     from .bench_startup import run_startup
     report["startup"] = run_startup(_say)
+    from .bench_agreement import run_agreement
+    report["agreement"] = run_agreement(_say)
 
     a = one_fish(layout, span_one, repeats=3)
     _say(f"(a) robofish, one fish, {span_one:g} s at dt = 1 ms RK4: {a['wall_s']:.3f} s wall "
@@ -371,6 +373,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
           f"N = {n_large}: >= 1000 fish·s/s": big["fish_s_per_s"] >= TARGETS["n10000"],
           "N = 10 000 x 60 s recording < 4 GiB (streamed)": big["anon_peak_mib"] < TARGETS["memory_gib"] * 1024}
     ok.update(report["startup"]["targets"])
+    ok.update(report["agreement"]["targets"])
     ok.update(report.get("simd", {}).get("targets", {}))
     if "skipped" not in d:
         from ..fmu_export.bench import targets as fmu_targets
