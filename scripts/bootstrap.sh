@@ -15,3 +15,13 @@ if [ ! -f "$stamp" ]; then
   rm -f .venv/.installed-*
   touch "$stamp"
 fi
+# Byte-compile the package's sources whenever one changed: an editable install writes no .pyc, and with
+# PYTHONDONTWRITEBYTECODE set Python would compile every module again at every start (a third of a
+# warm `robofish simulate`'s CPU).  Python still reads .pyc files, and ignores one older than its source.
+pyc_stamp=".venv/.pyc-stamp"
+src_dirs=(robofish blocks fmu_export sims web_viewer assemblies)
+if [ ! -f "$pyc_stamp" ] || [ -n "$(find "${src_dirs[@]}" -name '*.py' -newer "$pyc_stamp" -print -quit)" ]; then
+  touch "$pyc_stamp.new"   # before compiling: a file edited meanwhile is compiled at the next start
+  .venv/bin/python -m compileall -q "${src_dirs[@]}" > /dev/null 2>&1 || true
+  mv -f "$pyc_stamp.new" "$pyc_stamp"
+fi
