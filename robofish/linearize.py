@@ -94,11 +94,18 @@ class Linearization:
 _BUILT: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # layout -> {backend: Derivatives}
 
 
-def derivatives(layout, backend: str = "c"):
+def derivatives(layout, backend: str = "auto"):
     """The layout's :class:`~robofish.codegen.derivatives.Derivatives` (built once per layout; kept
-    beside it, not on it, so a layout still pickles for a batch)."""
+    beside it, not on it, so a layout still pickles for a batch).  ``auto``: compiled C where a C
+    compiler is found, else the same derivative graph evaluated in numpy (one line says so)."""
     from .codegen.derivatives import Derivatives
 
+    if backend == "auto":
+        from .backends import _SAID, _say
+        from .codegen.toolchain import c_compiler, missing_reason
+        backend = "c" if c_compiler() is not None else "numpy"
+        if backend == "numpy" and not any(line.startswith(missing_reason()) for line in _SAID):
+            _say(f"{missing_reason()}: the derivatives run in numpy")  # one line, unless the run said it
     cache = _BUILT.setdefault(layout, {})
     if backend not in cache:
         cache[backend] = Derivatives(layout, backend)

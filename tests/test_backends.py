@@ -95,6 +95,30 @@ def test_without_a_compiler_or_numba_it_runs_on_numpy_in_one_line(tmp_path):
     assert "exit 0 members 2 False" in res.stdout, res.stdout
 
 
+_COMMANDS = {  # more commands than simulate: each in its own process, each says it once
+    "sweep": ["sweep", "robofish", "f=0.5,1", "--duration", "0.05", "--out", "{tmp}/sweep.csv", "--quiet"],
+    "scenario": ["scenario", "forward", "--duration", "0.05", "--out", "{tmp}/scenario", "--quiet"],
+    "linearize": ["linearize", "robofish", "--cmd", "f=1", "P3=15", "--at", "0.02", "--out", "{tmp}/lin.json"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(_COMMANDS))
+def test_without_a_compiler_or_numba_the_other_commands_run_on_numpy_in_one_line(tmp_path, command):
+    env = {k: v for k, v in os.environ.items() if k not in ("CC", "PYTHONPATH")}
+    (tmp_path / "bin").mkdir()
+    env["PATH"] = str(tmp_path / "bin")
+    (tmp_path / "site").mkdir()
+    (tmp_path / "site" / "sitecustomize.py").write_text(textwrap.dedent(_BLOCK_NUMBA), encoding="utf-8")
+    env["PYTHONPATH"] = str(tmp_path / "site")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in _COMMANDS[command]]
+    res = subprocess.run([sys.executable, "-m", "robofish.cli", *argv], env=env, capture_output=True, text=True,
+                         timeout=400, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = [l for l in res.stderr.splitlines() if "C compiler" in l]
+    assert lines == ["robofish: no C compiler found (tried cc, gcc) and numba is not installed: using numpy"], res.stderr
+    assert "numba" not in res.stderr.replace("numba is not installed", "")
+
+
 def test_forcing_numba_without_it_says_how_to_get_it(monkeypatch):
     monkeypatch.setattr(backends, "has_numba", lambda: False)
     with pytest.raises(RobofishError, match=r"numba is not installed \(pip install 'robofish\[numba\]'\)"):
