@@ -194,7 +194,16 @@ def batch(n: int, duration: float, repeats: int, stream_dir: str | None = None, 
     return {"n": n, "duration_s": duration, "wall_s": wall, "fish_s_per_s": n * duration / wall,
             "median_wall_s": median, "median_fish_s_per_s": n * duration / median, "repeats": repeats,
             "cpu_s": cpu, "failures": len(res.failures), "anon_peak_mib": (mem.peak - mem.base) / 2 ** 20,
-            "streamed": out is not None, "backend": backend or default_backends()["batch"]}
+            "streamed": out is not None, "backend": _resolved(backend, n)}
+
+
+def _resolved(backend, n: int) -> str:
+    """The backend a batch of ``n`` ran on (``None``: run_batch's default)."""
+    import inspect
+
+    from ..backends import resolve
+    from .runner import run_batch
+    return resolve(backend or inspect.signature(run_batch).parameters["backend"].default, batch=n)
 
 
 def default_backends(layout=None) -> dict:
@@ -231,11 +240,11 @@ def default_path(layout, quick: bool, n_large: int) -> dict:
 
 
 def parallel_efficiency(n: int, duration: float) -> dict:
-    """The prange loop over members with one numba thread against all of them (same batch)."""
-    try:
-        import numba
-    except ImportError:  # pragma: no cover
+    """numba's prange loop over members with one numba thread against all of them (same batch)."""
+    from ..backends import has_numba
+    if not has_numba():
         return {}
+    import numba
     from .runner import run_batch
 
     members = grid_members(n)
@@ -244,7 +253,7 @@ def parallel_efficiency(n: int, duration: float) -> dict:
     for k in sorted({1, threads}):
         numba.set_num_threads(k)
         t0 = time.perf_counter()
-        run_batch("robofish", members, duration, record_dt=0.01, channels=["X"], progress=False)
+        run_batch("robofish", members, duration, record_dt=0.01, channels=["X"], progress=False, backend="numba")
         walls[k] = time.perf_counter() - t0
     numba.set_num_threads(threads)
     return {"threads": threads, "speedup": walls[1] / walls[threads],
@@ -293,11 +302,20 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
     report["agreement"] = run_agreement(_say)
 
     a = one_fish(layout, span_one, repeats=3)
-    _say(f"(a) robofish, one fish, {span_one:g} s at dt = 1 ms RK4: {a['wall_s']:.3f} s wall "
-         f"= {a['fish_s_per_s']:.0f}x real time (best of 3; loading the compiled glue took {a['prepare_s']:.1f} s)")
-    b = baseline_fish(span_base)
+    a["backend"] = default["backends"]["one"]
+    _say(f"(a) robofish, one fish, {span_one:g} s at dt = 1 ms RK4, default backend ({a['backend']}): "
+         f"{a['wall_s']:.3f} s wall = {a['fish_s_per_s']:.0f}x real time (best of 3; loading the compiled code "
+         f"took {a['prepare_s']:.1f} s)")
     res = a.pop("result")
     report["_one_fish_result"] = res            # for (e)'s agreement; not in the JSON
+    from ..backends import has_numba
+    if has_numba() and a["backend"] != "numba":  # the numba path, which (e) compares the C backends with
+        an = one_fish(layout, span_one, repeats=3, backend="numba")
+        report["_one_fish_result"] = an.pop("result")
+        report["one_fish_numba"] = an
+        _say(f"(a) the same fish on numba: {an['wall_s']:.3f} s wall = {an['fish_s_per_s']:.0f}x real time "
+             f"(best of 3; loading the compiled glue took {an['prepare_s']:.1f} s)")
+    b = baseline_fish(span_base)
     k = len(b["t"])
     diff_pos = float(np.abs(res.data[:k, 0, 0:3] - b["data"][:, 0, 0:3]).max())
     diff_all = float(np.nanmax(np.abs(res.data[:k, 0, :] - b["data"][:, 0, :])))
@@ -324,7 +342,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
             r["baseline_duration_s"] = bb["duration_s"]
             r["ratio"] = r["fish_s_per_s"] / bb["fish_s_per_s"]
             rows.append(r)
-            _say(f"(c) batch N = {n:>5}, {span[n]:g} s each: {r['fish_s_per_s']:8.0f} fish·s/s "
+            _say(f"(c) batch N = {n:>5}, {span[n]:g} s each, default backend ({r['backend']}): {r['fish_s_per_s']:8.0f} fish·s/s "
                  f"({r['wall_s']:.2f} s wall{', streamed to a memmap' if r['streamed'] else ''}, "
                  f"peak extra memory {r['anon_peak_mib']:.0f} MiB); baseline {bb['fish_s_per_s']:.1f} fish·s/s "
                  f"({bb['duration_s']:g} s) -> {r['ratio']:.0f}x")
@@ -333,7 +351,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
         pe = parallel_efficiency(n_large, span[n_large] / 2)
         report["parallel"] = pe
         if pe:
-            _say(f"    parallel efficiency of the member loop, N = {n_large}: {pe['speedup']:.2f}x on "
+            _say(f"    parallel efficiency of numba's member loop, N = {n_large} x {pe['duration_s']:g} s: {pe['speedup']:.2f}x on "
                  f"{pe['threads']} threads ({100 * pe['efficiency']:.0f} %)")
         full_gib = 6001 * n_large * 19 * 8 / 2 ** 30
         report["memory"] = {"in_memory_60s_gib": full_gib, "streamed_peak_mib": big["anon_peak_mib"]}
@@ -407,8 +425,9 @@ def plot(report: dict, path: str):
     ax.axhline(TARGETS["default_n10000"], ls="--", c="gray", lw=0.8,
                label=f"target for N = 10 000 (issue 21): {TARGETS['default_n10000']:g} fish·s/s")
     for xi, v in [(xi - 0.2, v) for xi, v in zip(x, fast)] + [(xi + 0.2, v) for xi, v in zip(x, slow)]:
-        ax.annotate(f"{v:.3g}", (xi, v), ha="center", va="bottom", fontsize=7)  # each bar says its value
+        ax.annotate(f"{v:.0f}" if v >= 10 else f"{v:.2g}", (xi, v), ha="center", va="bottom", fontsize=7)  # each bar says its value
     ax.set_yscale("log")
+    ax.set_ylim(top=max(fast + slow + [TARGETS["default_n10000"]]) * 30)  # room for the legend above the bars
     ax.set_xticks(x, labels)
     ax.set_xlabel("batch size (members run together)")
     ax.set_ylabel("fish · simulated s / wall s")

@@ -1,5 +1,5 @@
 """Part (e) of ``robofish bench``: the vector C batch (``backend="simd"``, robofish.codegen.c_simd)
-beside the numba path and the plain baselines, in the same run.
+beside the default path, the numba path and the plain baselines, in the same run.
 
 It measures one fish 60 s; N = 10 000 x 2 s with every channel recorded at 100 Hz (streamed to a
 memmap); a scaling sweep N = 1 ... 100 000; the agreement with the numpy path and with the numba
@@ -94,24 +94,26 @@ def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
     out = {}
     a = one_fish(layout, 10.0 if quick else 60.0, repeats=3, backend="simd")
     res = a.pop("result")
-    a["vs_numba"] = a["fish_s_per_s"] / report["one_fish"]["fish_s_per_s"]
+    ref = report.get("one_fish_numba", report["one_fish"])  # the numba path where it is installed
+    ref_name = "the numba path (a)" if "one_fish_numba" in report else f"(a) ({report['one_fish'].get('backend')})"
+    a["vs_numba"] = a["fish_s_per_s"] / ref["fish_s_per_s"]
     a["vs_baseline"] = a["fish_s_per_s"] / report["baseline"]["fish_s_per_s"]
     numba_run = report.pop("_one_fish_result")
     a["rel_diff_numba"] = _rel_diff(res.data, numba_run.data)
     out["one_fish"] = a
     _say(f"(e) vector C (backend simd), one fish {a['duration_s']:g} s: {a['wall_s']:.3f} s wall = "
          f"{a['fish_s_per_s']:.0f}x real time (best of 3; building or loading the C took {a['prepare_s']:.1f} s); "
-         f"{a['vs_numba']:.1f}x the numba path (a), {a['vs_baseline']:.0f}x the baseline (b); largest channel "
-         f"difference from (a) over {a['duration_s']:g} s: {a['rel_diff_numba']:.1e} of the channel's range")
+         f"{a['vs_numba']:.1f}x {ref_name}, {a['vs_baseline']:.0f}x the baseline (b); largest channel "
+         f"difference from it over {a['duration_s']:g} s: {a['rel_diff_numba']:.1e} of the channel's range")
 
     c1 = one_fish(layout, a["duration_s"], repeats=5, backend="c")
     c1["rel_diff_numba"] = _rel_diff(c1.pop("result").data, numba_run.data)
-    c1["vs_numba"] = c1["fish_s_per_s"] / report["one_fish"]["fish_s_per_s"]
+    c1["vs_numba"] = c1["fish_s_per_s"] / ref["fish_s_per_s"]
     out["one_fish_c"] = c1
     _say(f"(e) one-member C (backend c: the RK4 step as one function, the block instances in AVX2 lanes), "
          f"one fish {c1['duration_s']:g} s: {c1['median_fish_s_per_s']:.0f}x real time (median of 5; best "
          f"{c1['fish_s_per_s']:.0f}x); "
-         f"{c1['vs_numba']:.1f}x the numba path (a); largest channel difference from (a): "
+         f"{c1['vs_numba']:.1f}x {ref_name}; largest channel difference from it: "
          f"{c1['rel_diff_numba']:.1e} of the channel's range")
 
     ag = agreement_numpy(layout, grid_members(8), 0.5 if quick else 2.0)
@@ -128,8 +130,7 @@ def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
     _say(f"(e) vector C, N = {n_large} x {big['duration_s']:g} s, every channel at 100 Hz streamed to a memmap: "
          f"{big['fish_s_per_s']:.0f} fish·s/s ({big['wall_s']:.2f} s wall; {big['cpu_s']:.2f} s CPU = "
          f"{big['fish_s_per_cpu_s']:.0f} fish·s per CPU-second; peak extra "
-         f"memory {big['anon_peak_mib']:.0f} MiB); {big['vs_numba']:.1f}x the numba path (c), "
-         f"{big['vs_baseline']:.0f}x the batched numpy baseline")
+         f"memory {big['anon_peak_mib']:.0f} MiB); {big['vs_baseline']:.0f}x the batched numpy baseline")
 
     _say("    scaling (vector C, every channel at 100 Hz):")
     spans = {1: 10.0, 10: 10.0, 100: 5.0, 1000: 2.0, 10000: 2.0, 100000: 0.2}
@@ -178,7 +179,7 @@ def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
 
 
 def plot_scaling(report: dict, path: str):
-    """fish·s/s over N for the vector C, the numba path and the baseline, with the ceiling line."""
+    """fish·s/s over N for the vector C, the default path's batches (c) and the baseline, with the ceiling line."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -197,11 +198,14 @@ def plot_scaling(report: dict, path: str):
     ax.plot([r["n"] for r in sc], [threads(r["n"]) * r["n"] * r["duration_s"] / r["cpu_s"] for r in sc], "o--",
             c="tab:blue", alpha=0.45, label="vector C, fish·s per CPU-second x threads (the cores to itself)")
     cb = report["batches"]
-    ax.plot([r["n"] for r in cb], [r["fish_s_per_s"] for r in cb], "s-", label="numba (backend compiled)")
+    ax.plot([r["n"] for r in cb], [r["fish_s_per_s"] for r in cb], "s-",
+            label="(c) N = " + ", ".join(str(r["n"]) for r in cb) + ": the default backend ("
+                  + ", ".join(f"{r.get('backend', '?')}" for r in cb) + ")")
     ax.plot([r["n"] for r in cb], [r["baseline_fish_s_per_s"] for r in cb], "^-", label="plain batched numpy baseline")
     ax.axhline(e["ceiling_fish_s_per_s"], c="k", lw=1.2, label="hardware ceiling (every op at its vector throughput)")
     ax.axhline(e["kernel_fish_s_per_s"], c="gray", ls=":", lw=1, label="isolated kernel on all cores")
-    ax.axhline(5000, c="tab:red", ls="--", lw=0.8, label="target 5000 fish·s/s")
+    ax.axhline(5000, c="tab:red", ls="--", lw=0.8, label="target 5000 fish·s/s at N = 10 000 (issue 13)")
+    ax.axhline(8000, c="tab:purple", ls="--", lw=0.8, label="target 8000 fish·s/s at N = 10 000 (issue 21)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("members N (every channel recorded at 100 Hz)")

@@ -33,36 +33,3 @@ def channel_difference(a, b) -> float:
     size = np.where(np.isfinite(size), np.maximum(size, TINY), TINY)
     return float(np.max(diff / size)) if diff.size else 0.0
 
-
-def _swim(layout) -> dict:
-    """Every fish swimming (f = 1 Hz, P1 = 10°, P3 = 15°, O3 = 5°; a school's fish2.f too)."""
-    swim = {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}
-    return {n: swim[n.rsplit(".", 1)[-1]] for n in layout.diagram.inputs if n.rsplit(".", 1)[-1] in swim}
-
-
-def shipped_agreement(duration: float = 1.0, configs=None) -> dict:
-    """Every shipped assembly swimming for ``duration`` s on each backend of ``configs`` ((backend,
-    members) pairs; default auto for one and two members, c, simd in a batch of 2, numba if
-    installed), member 0 against ``c``: {assembly: {"backend/members": difference}} in the measure
-    above, and whether each is the same to the bit."""
-    from ..assemblies import ASSEMBLY_DIR
-    from ..assembly import load_layout
-    from ..simulator import Simulator
-    from . import has_numba
-
-    if configs is None:
-        configs = [("auto", 1), ("auto", 2), ("simd", 2)] + [("numba", 1)] * has_numba()
-    out = {}
-    for name in sorted(p.stem for p in ASSEMBLY_DIR.glob("*.yaml")):
-        layout = load_layout(name)
-        runs = {}
-        for backend, members in [("c", 1), *configs]:
-            sim = Simulator(layout, batch=members, backend=backend)
-            sim.set_inputs(**_swim(layout))
-            res = sim.simulate(duration, record_dt=0.01)
-            res.raise_for_failures()
-            runs[f"{backend}/{members}"] = res.data[:, 0, :]
-        ref = runs.pop("c/1")
-        out[name] = {k: {"difference": channel_difference(v, ref), "bitwise": bool(np.array_equal(v, ref))}
-                     for k, v in runs.items()}
-    return out

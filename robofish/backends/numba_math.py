@@ -16,7 +16,7 @@ libmvec themselves: x86-64 with AVX2 and FMA, and glibc's libmvec (>= 2.35) pres
 """
 from __future__ import annotations
 
-from ..codegen.c_emit import VECTOR_CALLS
+from ..cpu import LIBMVEC_CALLS as VECTOR_CALLS  # the C backends' list (robofish.codegen.c_emit)
 
 #: libm function -> arity (the libmvec forms are _ZGVdN4v<v>_<name>)
 _ARITY = {name: 2 if name in ("atan2", "pow", "hypot") else 1 for name in VECTOR_CALLS}
@@ -48,7 +48,7 @@ def _wrapper_ir(names) -> str:
 
 def available() -> bool:
     """Whether the C backends' vector maths exists here (AVX2 + FMA, libmvec loadable)."""
-    from ..codegen.toolchain import cpu_flags
+    from ..cpu import cpu_flags
     if not {"avx2", "fma"} <= cpu_flags():
         return False
     import ctypes

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from . import CodegenError, slp
+from ..cpu import LIBMVEC_CALLS
 from .trace import LEAVES, Expr
 
 _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "gt": ">", "ge": ">=", "lt": "<", "le": "<=",
@@ -76,8 +77,7 @@ def ordered_nodes(roots):
 
 
 #: libm calls that libmvec has in 4-lane form (glibc >= 2.35): grouped by :func:`emit_statements`
-#: (grouping sqrt, one instruction, measured slower: the packing costs more than it saves)
-_LIBMVEC = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh", "tanh"}
+_LIBMVEC = set(LIBMVEC_CALLS)  # (grouping sqrt, one instruction, measured slower)
 VECTOR_CALLS = _LIBMVEC
 
 def _expression(n, ref) -> str:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import CodegenError
+from ..cpu import cpu_flags  # noqa: F401  (re-exported: read here by the generators)
 from ..io import cache_dir
 
 #: the C backend's flags: no fast-math, no FMA contraction (-std=c99 implies -ffp-contract=off)
@@ -77,17 +78,6 @@ def _probe(name: str) -> Compiler | None:
             return None
     ok.write_text(comp.identity + "\n", encoding="utf-8")
     return comp
-
-
-def cpu_flags() -> set:
-    """The CPU's feature flags (Linux /proc/cpuinfo; empty elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
 
 
 def vector_flags():
