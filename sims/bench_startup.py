@@ -56,6 +56,22 @@ def _time(argv, env, repeats: int, fresh_cache: bool) -> dict:
             "wall_max_s": max(walls)}
 
 
+def stale_bytecode() -> list:
+    """The package's modules without an up-to-date .pyc (an editable install writes none; with
+    PYTHONDONTWRITEBYTECODE set they are compiled at every start: scripts/bootstrap.sh writes them)."""
+    import importlib.util
+
+    from .. import blocks, errors, fmu_export
+    stale = []
+    for root in {Path(errors.__file__).parent, Path(blocks.__file__).parent, Path(fmu_export.__file__).parent,
+                 Path(__file__).parent}:
+        for f in root.rglob("*.py"):
+            pyc = Path(importlib.util.cache_from_source(str(f)))
+            if not pyc.exists() or pyc.stat().st_mtime < f.stat().st_mtime:
+                stale.append(f)
+    return stale
+
+
 def run_startup(say, repeats: int = 5) -> dict:
     """Time the three commands (see the module docstring) and print one line each."""
     cmd = _command()
@@ -69,7 +85,14 @@ def run_startup(say, repeats: int = 5) -> dict:
     say(f"start-up (whole processes, medians of {repeats}"
         + ("; PYTHONDONTWRITEBYTECODE is set: a module changed since its .pyc is compiled at every import" if env.get("PYTHONDONTWRITEBYTECODE")
            else "") + "):")
+    stale = stale_bytecode()
+    if stale and env.get("PYTHONDONTWRITEBYTECODE"):
+        say(f"    ({len(stale)} of robofish's modules have no up-to-date .pyc, so they are compiled at every start: "
+            "scripts/bootstrap.sh or ./run.sh writes them)")
+    out["stale_pyc"] = len(stale)
     for key, r in out.items():
+        if key == "stale_pyc":
+            continue
         say(f"    {what[key]}: {r['wall_s']:.3f} s wall ({r['wall_min_s']:.3f}-{r['wall_max_s']:.3f}), "
             f"{r['cpu_s']:.3f} s CPU; target <= {TARGETS[key]:g} s")
     out["targets"] = {f"start-up: {what[k].split(',')[0] if k == 'help' else what[k]} <= {TARGETS[k]:g} s wall (median)":
