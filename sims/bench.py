@@ -393,6 +393,7 @@ def run_bench(quick: bool = False, fmu_path: str | None = None, skip_fmu: bool =
     ok.update(report["startup"]["targets"])
     ok.update(report["agreement"]["targets"])
     ok.update(report.get("simd", {}).get("targets", {}))
+    ok.update(report.get("rl", {}).get("targets", {}))     # (f)'s two, as its own line prints them
     if "skipped" not in d:
         from ..fmu_export.bench import targets as fmu_targets
         ok.update(fmu_targets(d))

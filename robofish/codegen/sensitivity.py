@@ -13,7 +13,9 @@ the primal, and written as C beside the RK4 loop: one function computes k and dk
 node a 4-lane vector whose lane c is column c (the columns side by side in vector registers, four
 at a time); the outputs' tangents likewise.  States no fitted parameter can reach (structurally:
 the oscillators for a hull coefficient) carry no tangent.  The primal's arithmetic is the
-simulator's (same operations, no FMA contraction).
+simulator's (same operations, no FMA contraction; with AVX2 + FMA its libm calls are grouped into
+libmvec's 4-lane calls as the simulator's vector builds do, which differ in the last ulp only:
+measured 9 % faster for six columns).
 
 Sampled (discrete) blocks are not integrated here: :class:`Sensitivities` refuses a diagram that
 has them (:class:`SensitivityError` names the block).  Nothing here knows about fish.
@@ -21,11 +23,12 @@ has them (:class:`SensitivityError` names the block).  Nothing here knows about 
 from __future__ import annotations
 
 import ctypes
+import weakref
 
 import numpy as np
 
-from . import CodegenError, ad
-from .c_emit import PRELUDE
+from . import CodegenError, ad, slp
+from .c_emit import PRELUDE, VECTOR_CALLS
 from .trace import LEAVES, Expr, extending, leaf, trace_layout
 
 
@@ -133,12 +136,14 @@ def lanes(p: int) -> int:
 _LANE_OPS = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
 
 
-def _emit(roots: dict, lane_roots: dict, load, inv, groups: int) -> str:
+def _emit(roots: dict, lane_roots: dict, load, inv, groups: int, vector_calls: bool = False) -> str:
     """C statements: scalar nodes as :func:`robofish.codegen.c_emit.emit_statements` writes them
     (those of the parameters alone go to ``inv``), and every node that depends on a ``dir`` leaf as
     ``groups`` 4-lane vectors (GCC vector extension, one register each): lane c is column c's
-    tangent, so the columns are computed side by side in vector registers."""
-    from .c_emit import _expression, c_const, ordered_nodes
+    tangent, so the columns are computed side by side in vector registers.  ``vector_calls``:
+    independent libm calls of one function made four at a time by libmvec, in the order of
+    :func:`robofish.codegen.slp.schedule` (as the simulator's vector builds do)."""
+    from .c_emit import VECTOR_CALLS, _expression, c_const, ordered_nodes
 
     lane, hoisted = set(), set()
 
@@ -170,34 +175,47 @@ def _emit(roots: dict, lane_roots: dict, load, inv, groups: int) -> str:
             return f"(rf_lanes)((rf_mask)({vec(a[2], g)}) & ({vec(a[0].args[0], g)} != 0.0))"
         raise SensitivityError(f"no vector form for the tangent operation '{n.op}'")
 
-    lines, lane_nodes = [], []
-    for n in ordered_nodes(list(roots.values()) + list(lane_roots.values())):
+    rest = []
+    for n in ordered_nodes(list(roots.values()) + list(lane_roots.values())):  # children first
         if any(is_lane(a) for a in n.args):
             lane.add(n.id)
             if n.op != "eq":  # an eq of a tangent is only a guard's condition, folded into the guard
-                lane_nodes.append(n)
+                rest.append(n)
         elif not n.is_bool and all(not isinstance(a, Expr) or a.op == "par" or a.id in hoisted for a in n.args):
             inv.scalar(n.id, _expression(n, ref))
             hoisted.add(n.id)
         else:
-            lines.append(f"    const {'int' if n.is_bool else 'double'} v{n.id} = {_expression(n, ref)};")
+            rest.append(n)
+    lines = []
+    for item in slp.schedule(rest, {}, VECTOR_CALLS) if vector_calls else rest:
+        if isinstance(item, list):  # independent calls of one function: one libmvec call
+            k, spare = item[0].id, item + [item[0]] * (slp.LANES - len(item))
+            args = [f"(rf_v4d){{{', '.join(ref(n.args[j]) for n in spare)}}}" for j in range(len(item[0].args))]
+            lines.append(f"    const rf_v4d vg{k} = {slp.vector_call(item[0].op, args)};")
+            lines += [f"    const double v{n.id} = vg{k}[{i}];" for i, n in enumerate(item)]
+        elif item.id in lane:
+            # every group's vector where the order puts the node: independent instructions side
+            # by side (measured 11 % faster than one group after the other)
+            lines += [f"    const rf_lanes v{item.id}_{g} = {lane_expression(item, g)};" for g in range(groups)]
+        else:
+            lines.append(f"    const {'int' if item.is_bool else 'double'} v{item.id} = {_expression(item, ref)};")
     for lvalue, v in roots.items():
         lines.append(f"    {lvalue} = {ref(v)};")
-    for g in range(groups):  # one group of four columns after the other: fewer values live at once
-        lines += [f"    const rf_lanes v{n.id}_{g} = {lane_expression(n, g)};" for n in lane_nodes]
-        lines += [f"    rf_store({lvalue} + {4 * g}, {vec(v, g)});" for lvalue, v in lane_roots.items()]
+    lines += [f"    rf_store({lvalue} + {4 * g}, {vec(v, g)});"
+              for lvalue, v in lane_roots.items() for g in range(groups)]
     return "\n".join(lines)
 
 
-def c_source(layout, columns: list, probes: list, trace=None) -> str:
+def c_source(layout, columns: list, probes: list, trace=None, vector_calls: bool | None = None) -> str:
     """The C of the right-hand side with its tangents (``rf_sens_rhs``), the probed outputs with
     theirs (``rf_sens_outputs``) and the RK4 loop with sensitivities (``rf_sens_advance``).
     ``columns``: per sensitivity column the parameter indices it perturbs together (tied slots);
     ``probes``: signal indices (y) of the recorded outputs.  S is (states, RF_NL lanes), row-major:
-    column c of θ is lane c; the spare lanes stay zero."""
-    from . import slp
-
+    column c of θ is lane c; the spare lanes stay zero.  ``vector_calls``: libm calls grouped into
+    libmvec's (default: where :func:`compile_flags` builds them)."""
     trace = trace_layout(layout, updates=False) if trace is None else trace
+    if vector_calls is None:
+        vector_calls = compile_flags()[1] != ["-lm"]
     nx, p = layout.x_size, len(columns)
     nl = lanes(p)
     live = sorted(set().union(*reached_states(trace, nx, columns)))
@@ -224,9 +242,9 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
 
     inv = slp.Invariants(False)
     rhs = _emit({f"k[{i}]": v for i, v in derivs.items()}, {f"dk + {i * nl}": dk[i] for i in range(nx)},
-                load, inv, nl // 4)
+                load, inv, nl // 4, vector_calls)
     out = _emit({f"out[{j}]": v for j, v in outs.items()}, {f"dout + {j * nl}": dy[j] for j in range(len(probes))},
-                load, inv, nl // 4)
+                load, inv, nl // 4, vector_calls)
     seeds = "".join(f"#define RF_SEED_{n}_{g} ((rf_lanes){{"
                     + ", ".join("1.0" if c < p and k in columns[c] else "0.0" for c in range(4 * g, 4 * g + 4)) + "})\n"
                     for n, k in enumerate(seeded) for g in range(nl // 4))
@@ -243,7 +261,7 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
             "#define RF_ZERO ((rf_lanes){0})",
             "static inline rf_lanes rf_load(const double *p) { return *(const rf_lanes_u *)p; }",
             "static inline void rf_store(double *p, rf_lanes v) { *(rf_lanes_u *)p = v; }",
-            seeds, PRELUDE, inv.source()]
+            seeds, PRELUDE, slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector_calls else "", inv.source()]
     sig = "(double t, const double *x, const double *y, const double *par, const rf_inv *inv, const double *S,"
     funcs = [f"static void rf_sens_rhs{sig} double *k, double *dk)\n{{\n"
              "    (void)t; (void)x; (void)y; (void)par; (void)inv; (void)S;\n" + rhs + "\n}\n",
@@ -252,12 +270,16 @@ def c_source(layout, columns: list, probes: list, trace=None) -> str:
     return "\n".join(head + funcs + [_RUNTIME])
 
 
-def compile_flags() -> list:
-    """The toolchain's flags, with AVX2 where the CPU has it (the lane loops become vector
-    instructions); no FMA contraction, so the primal keeps the simulator's arithmetic."""
-    from .toolchain import CFLAGS, cpu_flags
+def compile_flags() -> tuple:
+    """(flags, libraries): the toolchain's flags, with AVX2 where the CPU has it (the lane loops
+    become vector instructions) and libmvec where it has AVX2 + FMA (grouped libm calls); no FMA
+    contraction, so the primal keeps the simulator's arithmetic."""
+    from .toolchain import CFLAGS, cpu_flags, vector_flags
 
-    return CFLAGS + ["-O3", "-ffp-contract=off"] + (["-mavx2"] if "avx2" in cpu_flags() else [])
+    vector = vector_flags()
+    if vector is not None:
+        return vector[0] + ["-O3"], list(vector[1])
+    return CFLAGS + ["-O3", "-ffp-contract=off"] + (["-mavx2"] if "avx2" in cpu_flags() else []), ["-lm"]
 
 
 #: columns per 4-lane vector; with more than one core the columns are split into parts (a library
@@ -276,35 +298,52 @@ class _Part:
     def compile(self):
         from .toolchain import compile_shared
 
-        self.lib = lib = ctypes.CDLL(str(compile_shared({"rf_sens.c": self.source}, flags=compile_flags(),
+        flags, libs = compile_flags()
+        self.lib = lib = ctypes.CDLL(str(compile_shared({"rf_sens.c": self.source}, flags=flags, libs=libs,
                                                         tag="sens")))
         lib.rf_sens_advance.restype = ctypes.c_int64
         lib.rf_sens_record.restype = None
         return self
 
-    def run(self, layout, n_probes, par, x0, segments, dt, rec_every, S0):
+    def run(self, layout, n_probes, par, x0, segments, dt, rec_every, S0, resume=None):
+        """(rec, drec, fail, end); ``resume``: a previous run's ``end`` with the same parameters
+        and inputs over a shorter horizon, continued from its last step instead of from t = 0."""
         P = ctypes.POINTER(ctypes.c_double)
         p = len(self.columns)
-        x = np.ascontiguousarray(x0, dtype=float).copy()
-        S = np.zeros((layout.x_size, self.lanes))
-        if S0 is not None:
-            S[:, :p] = S0
         n_rec = sum(int(n) for n, _ in segments) // rec_every + 1
         rec = np.full((n_rec, n_probes), np.nan)
         drec = np.full((n_rec, n_probes, self.lanes), np.nan)
         ptr = lambda a: a.ctypes.data_as(P)  # noqa: E731
-        ys = [np.ascontiguousarray(y, dtype=float) for _, y in segments]
-        self.lib.rf_sens_record(ctypes.c_double(0.0), ptr(x), ptr(S), ptr(ys[0]), ptr(par), ptr(rec), ptr(drec))
+        if resume is None:
+            x = np.ascontiguousarray(x0, dtype=float).copy()
+            S = np.zeros((layout.x_size, self.lanes))
+            if S0 is not None:
+                S[:, :p] = S0
+            y0 = np.ascontiguousarray(segments[0][1], dtype=float)
+            self.lib.rf_sens_record(ctypes.c_double(0.0), ptr(x), ptr(S), ptr(y0), ptr(par), ptr(rec), ptr(drec))
+            start = 0
+        else:  # the records up to its end are this run's, bit for bit
+            start, x, S, rec_done, drec_done = resume
+            x, S = x.copy(), S.copy()
+            rec[:len(rec_done)], drec[:len(rec_done)] = rec_done, drec_done
         step, fail = 0, None
-        for (n, _), y in zip(segments, ys):  # ctypes lets go of the GIL: the parts run side by side
-            bad = self.lib.rf_sens_advance(ctypes.c_double(step * dt), ctypes.c_double(dt), ctypes.c_int64(int(n)),
-                                           ptr(x), ptr(S), ptr(y), ptr(par), ctypes.c_int64(step),
+        for n, y in segments:  # ctypes lets go of the GIL: the parts run side by side
+            n = int(n)
+            skip = min(n, max(start - step, 0))  # the steps the resumed run has done already
+            if skip == n:
+                step += n
+                continue
+            y = np.ascontiguousarray(y, dtype=float)
+            at, todo = step + skip, n - skip
+            bad = self.lib.rf_sens_advance(ctypes.c_double(at * dt), ctypes.c_double(dt), ctypes.c_int64(todo),
+                                           ptr(x), ptr(S), ptr(y), ptr(par), ctypes.c_int64(at),
                                            ctypes.c_int64(rec_every), ptr(rec), ptr(drec))
             if bad >= 0:
-                fail = (step + bad) * dt
+                fail = (at + bad) * dt
                 break
-            step += int(n)
-        return rec, drec[:, :, :p], fail
+            step += n
+        end = None if fail is not None else (step, x, S, rec, drec)
+        return rec, drec[:, :, :p], fail, end
 
 
 class Sensitivities:
@@ -338,22 +377,28 @@ class Sensitivities:
         parts = [_Part(layout, cols, self.probes) for cols in chunks]
         self.parts = list(self._pool.map(_Part.compile, parts)) if self._pool else [p.compile() for p in parts]
 
-    def run(self, par, x0, segments, dt: float, rec_every: int, S0=None):
+    def run(self, par, x0, segments, dt: float, rec_every: int, S0=None, resume=None):
         """Integrate from t = 0: ``segments`` = [(n_steps, y)] (the signals y with the system inputs
         of that piece; every piece a whole number of steps).  Returns (t, Y, dY, fail_time or None):
         records every ``rec_every`` steps from t = 0 (the rows after a failure are NaN).
-        ``S0``: the initial state sensitivity (states x columns), zero by default."""
+        ``S0``: the initial state sensitivity (states x columns), zero by default.
+        ``resume``: :attr:`end` of an earlier run with the same ``par``, ``x0``, ``S0`` and
+        segments up to its shorter horizon (a multiple of ``rec_every`` steps): this run continues
+        from there (same numbers, fewer steps).  After a run, :attr:`end` is its own (None after
+        a failure)."""
         par = np.ascontiguousarray(par, dtype=float)
         S0 = None if S0 is None else np.asarray(S0, dtype=float)
         jobs, a = [], 0
-        for part in self.parts:
+        for k, part in enumerate(self.parts):
             b = a + len(part.columns)
-            jobs.append((part, None if S0 is None else S0[:, a:b]))
+            jobs.append((part, None if S0 is None else S0[:, a:b], None if resume is None else resume[k]))
             a = b
 
         def go(job):
-            return job[0].run(self.layout, len(self.probes), par, x0, segments, dt, rec_every, job[1])
+            return job[0].run(self.layout, len(self.probes), par, x0, segments, dt, rec_every, job[1], job[2])
         out = list(self._pool.map(go, jobs)) if self._pool else [go(j) for j in jobs]
+        ends = [o[3] for o in out]
+        self.end = None if any(e is None for e in ends) else ends
         rec = out[0][0]
         drec = np.concatenate([o[1] for o in out], axis=2)
         fails = [o[2] for o in out if o[2] is not None]
@@ -363,3 +408,17 @@ class Sensitivities:
             rec[t > fail] = np.nan
             drec[t > fail] = np.nan
         return t, rec, drec, fail
+
+
+_BUILT: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def sensitivities(layout, columns, probes, threads: int | None = None) -> Sensitivities:
+    """:class:`Sensitivities` of ``layout`` built once per process for each (columns, probes,
+    threads): tracing and writing the C costs a few sensitivity runs, and a fit asks again for the
+    same ones (every ``identify`` call, every start)."""
+    key = (tuple(tuple(sorted(int(i) for i in c)) for c in columns), tuple(int(q) for q in probes), threads)
+    built = _BUILT.setdefault(layout, {})
+    if key not in built:
+        built[key] = Sensitivities(layout, columns, probes, threads)
+    return built[key]
