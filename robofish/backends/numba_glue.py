@@ -28,6 +28,8 @@ def compiled_glue(layout):
     import numba
     from .. import integrators
     from ..io import cache_dir
+    from .numba_math import bind_libmvec
+    bind_libmvec()  # the C backends' sin, cos, asin, atan2, ...: the same trajectories on every backend
 
     ns = layout.glue_namespace(jit_kernel)
     key = _kernel_fingerprint(layout)
