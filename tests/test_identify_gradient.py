@@ -192,7 +192,7 @@ def test_cli_defaults_to_gradient_and_writes_std_and_correlation(tmp_path):
                "--params", "hydro3.c_L1", "hydro3.c_D2", "--bounds", "hydro3.c_L1=0:1", "hydro3.c_D2=0:3",
                "--out", str(out), "--quiet"])
     assert rc == 0
-    rep = json.loads(out.read_text())
+    rep = json.loads(out.read_text(encoding="utf-8"))
     assert rep["method"] == "gradient" and rep["identifiable"]
     assert abs(rep["params"][0]["value"] / 0.6 - 1) < 1e-6 and abs(rep["params"][1]["value"] / 1.5 - 1) < 1e-6
     assert len(rep["correlation"]) == 2 and rep["sensitivity_runs"] >= 2
