@@ -9,7 +9,7 @@ import pytest
 from robofish.codegen.toolchain import c_compiler
 from robofish.sims import identify as ident
 from robofish.sims.identify_gradient import GradientProblem, gradient_available, gradient_fit
-from robofish.sims.runner import cached_layout, run_batch
+from robofish.batch import cached_layout, run_batch
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="the sensitivities are compiled C")
 
@@ -192,7 +192,7 @@ def test_cli_defaults_to_gradient_and_writes_std_and_correlation(tmp_path):
                "--params", "hydro3.c_L1", "hydro3.c_D2", "--bounds", "hydro3.c_L1=0:1", "hydro3.c_D2=0:3",
                "--out", str(out), "--quiet"])
     assert rc == 0
-    rep = json.loads(out.read_text())
+    rep = json.loads(out.read_text(encoding="utf-8"))
     assert rep["method"] == "gradient" and rep["identifiable"]
     assert abs(rep["params"][0]["value"] / 0.6 - 1) < 1e-6 and abs(rep["params"][1]["value"] / 1.5 - 1) < 1e-6
     assert len(rep["correlation"]) == 2 and rep["sensitivity_runs"] >= 2

@@ -29,6 +29,8 @@ def compiled_glue(layout):
     """(outputs, rhs, advance, all_outputs), all compiled, for ``layout`` (once per process)."""
     import numba
     from ..io import cache_dir
+    from .numba_math import bind_libmvec
+    bind_libmvec()  # the C backends' sin, cos, asin, atan2, ...: the same trajectories on every backend
 
     ns = layout.glue_namespace(jit_kernel)
     key = _kernel_fingerprint(layout)
