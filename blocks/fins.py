@@ -5,7 +5,7 @@ variant can move, remove or add a fin.  Body frame: x forward, y starboard, z do
 """
 import numpy as np
 
-from ..framework import Block, Param, Port, clip, kernel_helper, register, where
+from ..framework import Block, Param, Port, clip, const, kernel_helper, register, where
 
 _BODY_MOTION = (
     Port("zeta", 1, "rad", "fin angle ζ_i"),
@@ -19,6 +19,7 @@ _FIN_GEOMETRY = (
     Port("n", 3, "1", "fin surface normal n_i (body frame)"),
 )
 _KINEMATICS_FEEDTHROUGH = {"r": ("zeta",), "v": ("zeta", "zeta_dot", "V", "omega"), "n": ("zeta",)}
+LEFT, RIGHT = -1.0, 1.0  # the switch side: a sign, the fin's y is side · (b + r_y)
 
 
 @kernel_helper
@@ -44,7 +45,7 @@ class PectoralFin(Block):
         Param("a", 0.06, "m", "fin-frame origin, x (a_l / a_r)"),
         Param("b", 0.05, "m", "fin-frame origin, |y| (b_l / b_r)", (0.0, None)),
         Param("c", 0.0, "m", "fin-frame origin, z (c_l / c_r)"),
-        Param("side", 1.0, "1", "+1 right (starboard) fin, -1 left fin", (-1.0, 1.0), choices=(-1.0, 1.0)),
+        Param("side", RIGHT, "1", "+1 right (starboard) fin, -1 left fin", (-1.0, 1.0), choices=(LEFT, RIGHT)),
         Param("r_x", 0.03, "m", "C.P. offset along the fin chord", (0.0, None)),
         Param("r_y", 0.05, "m", "C.P. offset along the fin span", (0.0, None)),
         Param("z_sign", -1.0, "1", "sign of r_x sin ζ in eq. 3's z: -1 canonical (matches eqs. 4, 8), +1 as printed", (-1.0, 1.0),
@@ -58,9 +59,9 @@ class PectoralFin(Block):
         ly = p.side * (p.b + p.r_y)
         lz = p.c + p.z_sign * p.r_x * s
         zd = u.zeta_dot  # (4)
-        _fin_velocity(u, lx, ly, lz, p.r_x * zd * s, 0.0 * zd, -p.r_x * zd * c, y)
+        _fin_velocity(u, lx, ly, lz, p.r_x * zd * s, const(0.0, like=zd), -p.r_x * zd * c, y)
         y.n[0] = s  # (8)
-        y.n[1] = 0.0 * s
+        y.n[1] = const(0.0, like=s)
         y.n[2] = -c
 
 
@@ -83,12 +84,12 @@ class CaudalFin(Block):
         s, c = np.sin(u.zeta), np.cos(u.zeta)
         lx = -(p.a + p.r_c * c)  # (3)
         ly = p.b + p.r_c * s
-        lz = p.c + 0.0 * s
+        lz = p.c + const(0.0, like=s)
         zd = u.zeta_dot  # (4)
-        _fin_velocity(u, lx, ly, lz, p.r_c * zd * s, p.r_c * zd * c, 0.0 * zd, y)
+        _fin_velocity(u, lx, ly, lz, p.r_c * zd * s, p.r_c * zd * c, const(0.0, like=zd), y)
         y.n[0] = s  # (8)
         y.n[1] = c
-        y.n[2] = 0.0 * s
+        y.n[2] = const(0.0, like=s)
 
 
 @register
@@ -140,4 +141,4 @@ class FinHydrodynamics(Block):
         y.M[0] = ry * Fz - rz * Fy  # (11)
         y.M[1] = rz * Fx - rx * Fz
         y.M[2] = rx * Fy - ry * Fx
-        y.alpha[0] = alpha
+        y.alpha = alpha

@@ -1,5 +1,5 @@
 """6-DOF rigid body with added mass (eqs. 17-18) and quaternion kinematics (eqs. 19-24)."""
-from .quaternion import euler_from_q
+from .quaternion import body_to_inertial, euler_from_q
 from ..framework import Block, Param, Port, State, register
 
 
@@ -11,12 +11,12 @@ class RigidBody(Block):
         Port("F", 3, "N", "total external force at the C.M. (body frame)"),
         Port("M", 3, "N*m", "total external moment about the C.M. (body frame)"),
     )
-    outputs = (
-        Port("position", 3, "m", "inertial position X, Y, Z (Z down)"),
-        Port("q", 4, "1", "attitude quaternion q0..q3, body to inertial"),
+    outputs = (  # the states themselves (state output ports, copied by the framework) and the Euler angles
+        Port("position", 3, "m", "inertial position X, Y, Z (Z down)", state="position"),
+        Port("q", 4, "1", "attitude quaternion q0..q3, body to inertial", state="q"),
         Port("euler", 3, "rad", "roll φ, pitch θ (nose up +), yaw ψ; Z-Y-X"),
-        Port("V", 3, "m/s", "body linear velocity Vx, Vy, Vz"),
-        Port("omega", 3, "rad/s", "body angular velocity ωx, ωy, ωz"),
+        Port("V", 3, "m/s", "body linear velocity Vx, Vy, Vz", state="V"),
+        Port("omega", 3, "rad/s", "body angular velocity ωx, ωy, ωz", state="omega"),
     )
     connectors = {"wrench": ("F", "M"), "motion": ("V", "omega")}
     feedthrough = {}  # every output is a function of the state
@@ -33,12 +33,6 @@ class RigidBody(Block):
 
     @staticmethod
     def output(t, x, u, p, y):
-        for i in range(3):
-            y.position[i] = x.position[i]
-            y.V[i] = x.V[i]
-            y.omega[i] = x.omega[i]
-        for i in range(4):
-            y.q[i] = x.q[i]
         y.euler[0], y.euler[1], y.euler[2] = euler_from_q(x.q)  # (20)-(22)
 
     @staticmethod
@@ -54,11 +48,8 @@ class RigidBody(Block):
         dx.omega[0] = (u.M[0] - (wy * Jz * wz - wz * Jy * wy)) / Jx
         dx.omega[1] = (u.M[1] - (wz * Jx * wx - wx * Jz * wz)) / Jy
         dx.omega[2] = (u.M[2] - (wx * Jy * wy - wy * Jx * wx)) / Jz
+        dx.position[0], dx.position[1], dx.position[2] = body_to_inertial(x.q, x.V)  # (19) with C(q) of (23)
         q0, q1, q2, q3 = x.q[0], x.q[1], x.q[2], x.q[3]
-        # (19) with C(q) of (23)
-        dx.position[0] = (q0*q0 + q1*q1 - q2*q2 - q3*q3) * Vx + 2*(q1*q2 - q0*q3) * Vy + 2*(q1*q3 + q0*q2) * Vz
-        dx.position[1] = 2*(q1*q2 + q0*q3) * Vx + (q0*q0 - q1*q1 + q2*q2 - q3*q3) * Vy + 2*(q2*q3 - q0*q1) * Vz
-        dx.position[2] = 2*(q1*q3 - q0*q2) * Vx + 2*(q0*q1 + q2*q3) * Vy + (q0*q0 - q1*q1 - q2*q2 + q3*q3) * Vz
         # (24)
         dx.q[0] = 0.5 * (-wx * q1 - wy * q2 - wz * q3)
         dx.q[1] = 0.5 * (wx * q0 + wz * q2 - wy * q3)

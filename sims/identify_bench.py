@@ -28,7 +28,7 @@ CHANNELS = ["X", "Y", "Z", "roll", "pitch", "yaw", "Vx", "Vy", "Vz", "wx", "wy",
 
 def problem(duration=30.0):
     from .identify import Problem, Run, parse_params
-    from .runner import cached_layout, run_batch
+    from ..batch import cached_layout, run_batch
 
     res = run_batch("robofish", [COMMANDS], duration, dt=1e-3, record_dt=0.02, channels=CHANNELS,
                     schedule=SCHEDULE, progress=False)

@@ -9,7 +9,7 @@ import pytest
 from robofish.codegen.toolchain import c_compiler
 from robofish.sims import identify as ident
 from robofish.sims.identify_gradient import GradientProblem, gradient_available, gradient_fit
-from robofish.sims.runner import cached_layout, run_batch
+from robofish.batch import cached_layout, run_batch
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="the sensitivities are compiled C")
 

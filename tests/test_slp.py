@@ -9,8 +9,9 @@ from robofish.codegen.c_library import batch_library
 from robofish.codegen.step import rk4_step
 from robofish.codegen.trace import Expr, evaluate, trace_layout
 from robofish.framework import Block, Port, State, clip, register, where
-from robofish.graph import Diagram
+from robofish.diagram import Diagram
 from robofish.integrators import advance_numpy
+from robofish.layout import Layout
 
 needs_avx2 = pytest.mark.skipif(vector_flags() is None, reason="the packed build needs AVX2 + FMA")
 
@@ -36,7 +37,7 @@ def test_the_traced_rk4_step_is_the_integrators_step():
     leaves = {"x": x, "par": par, "y": y}
     got = evaluate(dict(enumerate(g.new_state)),
                    lambda kind, i: t if kind == "t" else h if kind == "h" else leaves[kind][i])
-    outputs, rhs = L.glue(compiled=False)
+    outputs, rhs = L.glue()
     X, Y, PAR = x[None].copy(), y[None].copy(), par[None].copy()
     failed, fail_time = np.zeros(1, bool), np.zeros(1)
     advance_numpy(outputs, rhs, t, h, 1, X, Y, PAR, L.unit_norm, failed, fail_time)
@@ -103,7 +104,7 @@ def _three_lanes():
     d = Diagram("lanes")
     for k in range(3):
         d.add(f"b{k}", _LaneOps())
-    return d.compile()
+    return Layout(d)
 
 
 @needs_avx2
@@ -122,7 +123,7 @@ def test_packed_arithmetic_gives_the_numpy_bits_on_special_values():
     Y = np.zeros((N, L.y_size))
     PAR = np.tile(L.default_params(), (N, 1)) if L.par_size else np.zeros((N, 0))
     batch_library(L).all_outputs(0.0, X, Y, PAR)
-    outputs, _ = L.glue(compiled=False)
+    outputs, _ = L.glue()
     want = np.zeros((L.y_size, N))
     with np.errstate(all="ignore"):
         outputs(0.0, X.T.copy(), want, PAR.T.copy())
@@ -153,7 +154,7 @@ def test_the_generator_computes_what_the_kernel_writes_sin_of_asin_is_not_folded
     d.add("src", __import__("robofish.blocks.math", fromlist=["Constant"]).Constant(size=1))
     d.add("aoa", _AngleOfAttack())
     d.connect("src.y", "aoa.u")
-    L = d.compile()
+    L = Layout(d)
     tr = trace_layout(L)
     off = L.out_offset[("aoa", "y")]
     roots = [tr.outputs[off + i] for i in range(3)]

@@ -1,6 +1,6 @@
 """Batched runs of one assembly over many members, in-process or on a dask.distributed cluster.
 
-    from robofish.sims.runner import run_batch
+    from robofish.batch import run_batch
     res = run_batch("robofish", [{"f": 1.0, "P3": p} for p in (10, 20, 30)], 10.0)
     res["X"][-1]                                   # final X of each member, in member order
 
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..backends import resolve as resolve_backend
-from ..errors import CommandError, RobofishError
-from ..simulator import Failure, Result, Simulator
+from .backends import resolve as resolve_backend
+from .errors import CommandError, RobofishError
+from .simulator import Failure, Result, Simulator
 
 MAX_CHUNK = 1024              # members per chunk: enough to fill the cores, small enough to move around
 PIECE_BYTES = 32 * 2 ** 20    # a chunk records at most this much before handing the rows on
@@ -61,7 +61,7 @@ class _Job:
 
 def cached_layout(assembly, overrides=()):
     """The layout of ``assembly`` with ``overrides``, loaded once per process (the one every batch uses)."""
-    from ..assembly import load_layout
+    from .assembly import load_layout
 
     key = (str(assembly), tuple(overrides))
     if key not in _LAYOUTS:
@@ -143,8 +143,12 @@ def _set_columns(sim: Simulator, members, start: int):
 
 def _first_bad(sim, name, col) -> int:
     si = sim.layout.diagram.inputs[name]
-    bad = np.flatnonzero(~np.isfinite(col) | (col < si.min) | (col > si.max))
-    return int(bad[0]) if len(bad) else 0
+    for i, v in enumerate(col):
+        try:
+            si.check(v)
+        except CommandError:
+            return i
+    return 0
 
 
 def _first_bad_param(sim, key, rows) -> int:
@@ -294,10 +298,12 @@ def _check_members(members, layout):
         for k, v in m.items():
             x = _number(v, k, i)
             if k in inputs:
-                si = inputs[k]
-                if x.size != 1 or not np.isfinite(x) or not si.min <= float(x) <= si.max:
-                    raise MemberError(f"member {i}: input {k} = {v!r} {si.unit} is not a number in "
-                                      f"[{si.min:g}, {si.max:g}] {si.unit}")
+                if x.size != 1:
+                    raise MemberError(f"member {i}: input {k} = {v!r} is not one number")
+                try:
+                    inputs[k].check(x)  # the one range rule of inputs (robofish.diagram.SystemInput)
+                except CommandError as e:
+                    raise MemberError(f"member {i}: {e}") from None
                 continue
             if "." not in k:
                 raise MemberError(f"member {i}: unknown key '{k}' (inputs: {', '.join(inputs)}; or block.param)")
