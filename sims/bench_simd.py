@@ -75,7 +75,7 @@ def hardware_ceiling(layout) -> dict:
 
 def scaling(spans: dict, stream_dir: str, reuse: dict) -> list[dict]:
     """fish·s/s of the vector C over N (``reuse``: rows already measured, by N)."""
-    from .bench import batch
+    from .bench_measure import batch
 
     rows = []
     for n, dur in spans.items():
@@ -89,7 +89,7 @@ def scaling(spans: dict, stream_dir: str, reuse: dict) -> list[dict]:
 
 def run_simd(layout, report: dict, quick: bool, tmp: str, n_large: int) -> dict:
     """Part (e); reads (a), (b) and (c) from ``report`` for the ratios.  Returns its own report."""
-    from .bench import TARGETS, batch, grid_members, one_fish
+    from .bench_measure import TARGETS, batch, grid_members, one_fish
 
     out = {}
     a = one_fish(layout, 10.0 if quick else 60.0, repeats=3, backend="simd")

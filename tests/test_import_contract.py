@@ -39,14 +39,6 @@ def test_the_import_contract_holds(mirror):
     assert "BROKEN" not in res.stdout and "KEPT" in res.stdout
 
 
-#: circles still there, each with what ends it (a new circle, or one of these growing, fails)
-KNOWN_CIRCLES = {
-    # the benchmark's shared runs (one_fish, batch, grid_members, TARGETS) move to their own module
-    # with the speed work, which owns both files
-    frozenset({"robofish.sims.bench", "robofish.sims.bench_simd"}),
-}
-
-
 def test_no_import_circles(mirror):
     """Every import between robofish's modules, at the top or inside a function, read by grimp: the
     strongly connected groups of more than one module are the circles."""
@@ -63,4 +55,4 @@ for c in nx.strongly_connected_components(G):
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     circles = {frozenset(line.split()) for line in res.stdout.splitlines() if line.strip()}
-    assert circles <= KNOWN_CIRCLES, sorted(sorted(c) for c in circles - KNOWN_CIRCLES)
+    assert circles == set(), sorted(sorted(c) for c in circles)

@@ -16,11 +16,17 @@ import numpy as np
 
 from .spaces import EnvError
 from ..errors import SimulationError
+from ..pose import with_role
 
 
 def _block_of_type(layout, type_name: str, prefix: str = "") -> str | None:
     """The first block of ``type_name`` whose name starts with ``prefix`` (a component, "follower.")."""
     return next((n for n, b in layout.blocks.items() if type(b).__name__ == type_name and n.startswith(prefix)), None)
+
+
+def _body(layout, prefix: str = "") -> str | None:
+    """The first block with the role ``body`` (the rigid body whose states are the pose) in ``prefix``."""
+    return next((n for n in with_role(layout, "body") if n.startswith(prefix)), None)
 
 
 def quaternion_from_yaw(yaw: np.ndarray) -> np.ndarray:
@@ -52,14 +58,14 @@ class Plant:
         if not (period > 0 and math.isfinite(period)) or abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise EnvError(f"control_period = {period!r} s must be a positive multiple of dt = {dt:g} s")
         self.layout, self.N, self.period, self.dt = layout, int(n), float(period), float(dt)
-        self.body = _block_of_type(layout, "RigidBody", fish)
+        self.body = _body(layout, fish)
         if self.body is None:
             where = f" in component '{fish.rstrip('.')}'" if fish else ""
-            raise EnvError(f"assembly '{layout.diagram.name}' has no RigidBody block{where}: an environment "
+            raise EnvError(f"assembly '{layout.diagram.name}' has no block with the role 'body' (a RigidBody){where}: an environment "
                            f"needs the fish's body (position, attitude, velocities)")
-        self.leader = None if leader is None else _block_of_type(layout, "RigidBody", leader)
+        self.leader = None if leader is None else _body(layout, leader)
         if leader is not None and self.leader is None:
-            raise EnvError(f"assembly '{layout.diagram.name}' has no RigidBody block in component "
+            raise EnvError(f"assembly '{layout.diagram.name}' has no block with the role 'body' (a RigidBody) in component "
                            f"'{leader.rstrip('.')}': this task needs a leader fish (e.g. assembly 'schooling')")
         self.cpg = _block_of_type(layout, "CPG", fish)
         self.imu = _block_of_type(layout, "IMU", fish)
