@@ -278,7 +278,7 @@ def test_a_school_runs_from_the_api():
 def test_the_follower_turns_after_the_leader():
     L = load_layout("leader-follower")
     assert "fish2.yaw_ref" not in L.diagram.inputs and "fish2.f" in L.diagram.inputs  # the set-point is wired
-    sim = Simulator(L, backend="numpy")
+    sim = Simulator(L)  # the default backend (C): 6 s of two fish on numpy cost a minute of CPU
     sim.set_inputs(**{"fish1.f": 1.0, "fish1.P3": 20.0, "fish1.O3": 10.0})
     res = sim.simulate(6.0, record_dt=0.5)
     r = {n: res.data[:, 0, j] for j, n in enumerate(res.names)}
@@ -330,17 +330,16 @@ def test_the_users_two_fin_component_and_replacement_work_outside_the_clone(tmp_
 # ------------------------------------------------------------------------------- downstream
 @pytest.mark.fmu
 @pytest.mark.slow
-def test_native_fmu_of_a_school_uses_structured_names_validates_and_matches_the_fish_alone(tmp_path):
+def test_native_fmu_of_a_school_uses_structured_names_validates_and_matches_the_fish_alone(builds):
     if shutil.which("gcc") is None:
         pytest.skip("needs gcc")
     import xml.etree.ElementTree as ET
     import zipfile
     import fmpy
     from fmpy.validation import validate_fmu
-    from robofish.fmu_export.native.builder import build_native_fmu
 
-    school = build_native_fmu("school", tmp_path / "School.fmu", fmi=2)
-    alone = build_native_fmu("robofish", tmp_path / "Fish.fmu", fmi=2)
+    school = builds.native_fmu("school", fmi=2)
+    alone = builds.native_fmu("robofish", fmi=2)
     assert validate_fmu(str(school)) == []
     root = ET.fromstring(zipfile.ZipFile(school).read("modelDescription.xml"))
     names = {v.get("name") for v in root.iter("ScalarVariable")}

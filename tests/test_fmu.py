@@ -33,8 +33,8 @@ SCHEDULE = [(0.0, CMD), (1.0, {"f": 1.5, "O3": 10.0})]  # the input signal below
 
 
 @pytest.fixture(scope="session")
-def fmu(tmp_path_factory):
-    return build_fmu("robofish", tmp_path_factory.mktemp("fmu") / "Robofish.fmu")
+def fmu(builds):
+    return builds.python_fmu("robofish")
 
 
 def native(stop, overrides=(), pose=None, schedule=SCHEDULE, dt=1e-3):
@@ -113,11 +113,11 @@ def test_private_package_and_status_shim_inside(fmu):
     assert {"binaries/linux64/Robofish.so", "binaries/linux64/Robofish_pythonfmu.so"} <= set(names)
 
 
-def test_fmi3_fmu_validates_and_matches_native(tmp_path):
+def test_fmi3_fmu_validates_and_matches_native(builds):
     pytest.importorskip("pythonfmu3")
     from fmpy.validation import validate_fmu
 
-    fmu3 = build_fmu("robofish", tmp_path / "Fish3.fmu", fmi=3)
+    fmu3 = builds.python_fmu("robofish", fmi=3)
     assert validate_fmu(str(fmu3)) == []
     assert read_model_description(str(fmu3)).fmiVersion == "3.0"
     # pythonfmu3's sources/ had no buildDescription.xml (fmpy compile: IndexError) and could not rebuild

@@ -22,13 +22,9 @@ H = 0.05  # the controllers' sample period = the FMUs' communication step
 
 
 @pytest.fixture(scope="module")
-def tail(tmp_path_factory):
-    """A folder with the independent controller YawPI.fmu and the tail-only fish that uses it."""
-    folder = tmp_path_factory.mktemp("tail")
-    yaw_controller.build(folder)
-    (folder / "tail.yaml").write_text(yaw_controller.ASSEMBLY.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml")
-                                      .replace("kp: 3.0", "kp: 2.5"), encoding="utf-8")  # differs from the FMU's own start value
-    return folder
+def tail(builds):
+    """A folder with the independent controller YawPI.fmu and the tail-only fish that uses it (shared: read only)."""
+    return yaw_controller.shared_tail(builds)
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from fmu_helpers import FmuInstance  # noqa: E402
 
 from robofish.assembly import load_layout  # noqa: E402
 from robofish.codegen.simd_batch import cpu_flags  # noqa: E402
-from robofish.fmu_export.native.builder import build_native_fmu, libmvec_archive  # noqa: E402
+from robofish.fmu_export.native.builder import libmvec_archive  # noqa: E402
 
 if not (shutil.which("cc") or shutil.which("gcc")):
     pytest.skip("the native export needs a C compiler", allow_module_level=True)
@@ -24,9 +24,8 @@ RUN = dict(stop_time=1.0, output_interval=0.01, start_values={"f": 1.3, "P1": 10
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    d = tmp_path_factory.mktemp("lanes")
-    return {fmi: build_native_fmu("robofish", d / f"Lanes{fmi}.fmu", fmi=fmi) for fmi in (2, 3)}
+def fmus(builds):
+    return {fmi: builds.native_fmu("robofish", fmi=fmi) for fmi in (2, 3)}
 
 
 def model_of_new_instance(fmu) -> str:

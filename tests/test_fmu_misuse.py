@@ -15,7 +15,6 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 from fmpy import read_model_description  # noqa: E402
 
-from robofish.fmu_export.native.builder import build_native_fmu  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -27,12 +26,13 @@ CASES = ["null_instance", "nan_time", "modes", "step_limits", "corrupt_state", "
 
 
 @pytest.fixture(scope="module")
-def host(tmp_path_factory):
-    exe = tmp_path_factory.mktemp("host") / "fmi_misuse_host"
+def host(builds):
     headers = Path(fmpy.__file__).parent / "c-code"  # the FMI 2 and 3 headers ship with fmpy
-    subprocess.run([CC, "-O1", "-std=c11", "-Wall", "-Werror", f"-I{headers}", str(HOST_SOURCE), "-o", str(exe),
-                    "-ldl", "-lm"], check=True, capture_output=True, text=True)
-    return exe
+
+    def compile_host(exe):
+        subprocess.run([CC, "-O1", "-std=c11", "-Wall", "-Werror", f"-I{headers}", str(HOST_SOURCE), "-o", str(exe),
+                        "-ldl", "-lm"], check=True, capture_output=True, text=True)
+    return builds.file("fmi_misuse_host", compile_host, HOST_SOURCE.read_text(encoding="utf-8"))
 
 
 def run_host(host, fmu: Path, cases, tmp_path, env=None) -> tuple[int, str]:
@@ -48,8 +48,8 @@ def run_host(host, fmu: Path, cases, tmp_path, env=None) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_every_misuse_gets_a_status_and_a_message_never_a_crash(host, fmi, tmp_path):
-    fmu = build_native_fmu("robofish", tmp_path / f"Fish{fmi}.fmu", fmi=fmi)
+def test_every_misuse_gets_a_status_and_a_message_never_a_crash(host, builds, fmi, tmp_path):
+    fmu = builds.native_fmu("robofish", fmi=fmi)
     code, out = run_host(host, fmu, CASES, tmp_path)
     print(out)
     for case in CASES:
@@ -58,9 +58,9 @@ def test_every_misuse_gets_a_status_and_a_message_never_a_crash(host, fmi, tmp_p
 
 
 @pytest.mark.parametrize("fmi", [2])  # the checks are the core's (rf_fmu.c), shared by both faces
-def test_corrupt_sample_counters_of_a_sampled_assembly_are_refused(host, fmi, tmp_path):
+def test_corrupt_sample_counters_of_a_sampled_assembly_are_refused(host, builds, fmi, tmp_path):
     """The depth hold has sampled blocks: their sample counters (an index array) are checked too."""
-    fmu = build_native_fmu("robofish-depth-hold", tmp_path / f"Depth{fmi}.fmu", fmi=fmi)
+    fmu = builds.native_fmu("robofish-depth-hold", fmi=fmi)
     code, out = run_host(host, fmu, ["corrupt_state", "modes"], tmp_path)
     print(out)
     assert code == 0 and "corrupt_state: ok" in out and "modes: ok" in out, out
@@ -82,16 +82,16 @@ def test_the_host_finds_a_crash(host, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_the_python_backed_fmu_runs_in_a_c_host_from_an_empty_environment(host, fmi, tmp_path):
+def test_the_python_backed_fmu_runs_in_a_c_host_from_an_empty_environment(host, builds, fmi, tmp_path):
     """What fmusim or any C tool does: no Python in the process, PATH=/usr/bin:/bin (the system
     Python first), no PYTHONHOME or PYTHONPATH, the C locale.  The status shim loads the Python the
     FMU was built with; the assembly (non-ASCII bytes) is read as UTF-8."""
     pytest.importorskip("pythonfmu3" if fmi == 3 else "pythonfmu")
-    from robofish.fmu_export.builder import build_fmu, python_runtime
+    from robofish.fmu_export.builder import python_runtime
 
     if not python_runtime()["RF_PYTHON_LIB"]:
         pytest.skip("this Python has no shared libpython: a C host cannot embed it")
-    fmu = build_fmu("robofish", tmp_path / f"Py{fmi}.fmu", fmi=fmi, backend="numpy")
+    fmu = builds.python_fmu("robofish", fmi=fmi, backend="numpy")
     code, out = run_host(host, fmu, ["swim"], tmp_path, env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)})
     print(out)
     assert code == 0 and "swim: ok" in out, out

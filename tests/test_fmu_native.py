@@ -21,7 +21,6 @@ from fmu_helpers import FmuInstance, libcosim_script, run_host, write_ssp  # noq
 from robofish.assembly import load_layout  # noqa: E402
 from robofish.cli import main as cli_main  # noqa: E402
 from robofish.fmu_export.interface import input_starts  # noqa: E402
-from robofish.fmu_export.native.builder import build_native_fmu  # noqa: E402
 from robofish.pose import apply_pose  # noqa: E402
 from robofish.simulator import Simulator  # noqa: E402
 
@@ -35,9 +34,8 @@ SWITCHES = ["hull.strike_model", "fin1.side", "fin2.side", "fin1.z_sign", "fin2.
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    d = tmp_path_factory.mktemp("native")
-    return {fmi: build_native_fmu("robofish", d / f"Fish{fmi}.fmu", fmi=fmi) for fmi in (2, 3)}
+def fmus(builds):
+    return {fmi: builds.native_fmu("robofish", fmi=fmi) for fmi in (2, 3)}
 
 
 def native(stop, overrides=(), pose=None, schedule=((0.0, CMD),), assembly="robofish", seed=0):
@@ -122,9 +120,9 @@ def glibc_versions(lib: Path) -> set[str]:
     return set(re.findall(r"\bGLIBC_([0-9.]+)", table))
 
 
-def test_a_sampled_assemblys_binary_needs_glibc_2_29_at_most(tmp_path):
+def test_a_sampled_assemblys_binary_needs_glibc_2_29_at_most(builds, tmp_path):
     """docs/fmu.md: kernels that call log (the noisy sensors) add GLIBC_2.29, nothing newer."""
-    fmu = build_native_fmu("robofish-depth-hold", tmp_path / "Depth.fmu")
+    fmu = builds.native_fmu("robofish-depth-hold")
     lib = tmp_path / "Depth.so"
     with zipfile.ZipFile(fmu) as z:
         lib.write_bytes(z.read(next(n for n in z.namelist() if n.endswith(".so"))))
@@ -133,18 +131,11 @@ def test_a_sampled_assemblys_binary_needs_glibc_2_29_at_most(tmp_path):
 
 
 # ------------------------------------------------------------------- the model description
-def _python_fmus(tmp_path_factory):
+@pytest.fixture(scope="module")
+def python_fmus(builds):
     pytest.importorskip("pythonfmu")
     pytest.importorskip("pythonfmu3")
-    from robofish.fmu_export.builder import build_fmu
-
-    d = tmp_path_factory.mktemp("python")
-    return {fmi: build_fmu("robofish", d / f"Py{fmi}.fmu", fmi=fmi) for fmi in (2, 3)}
-
-
-@pytest.fixture(scope="module")
-def python_fmus(tmp_path_factory):
-    return _python_fmus(tmp_path_factory)
+    return {fmi: builds.python_fmu("robofish", fmi=fmi) for fmi in (2, 3)}
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -245,8 +236,8 @@ def test_native_fmu_equals_the_python_backed_fmu(fmus, python_fmus, fmi):
     assert np.max(np.abs(A - B) / np.maximum(1.0, np.abs(B))) < 1e-9 and A[-1, 0] > 1e-3
 
 
-def test_noisy_closed_loop_depth_hold_equals_the_native_simulator_and_the_python_fmu(tmp_path):
-    fmu = build_native_fmu("robofish-depth-hold", tmp_path / "DepthHold.fmu", seed=3)
+def test_noisy_closed_loop_depth_hold_equals_the_native_simulator_and_the_python_fmu(builds):
+    fmu = builds.native_fmu("robofish-depth-hold", seed=3)
     names = ["Z", "pressure", "depth_meas", "O_pect", "kf_X"]
     res = fmpy.simulate_fmu(str(fmu), stop_time=2.0, output_interval=H, output=names,
                             start_values={"depth_ref": 0.35, "seed": 3})
@@ -254,10 +245,8 @@ def test_noisy_closed_loop_depth_hold_equals_the_native_simulator_and_the_python
     rows = np.column_stack([res[n] for n in names])
     assert relative_error(rows, names, ref) < 1e-9 and np.ptp(res["pressure"]) > 0
     pytest.importorskip("pythonfmu")
-    from robofish.fmu_export.builder import build_fmu
-
     # the Python-backed FMU on the numpy backend (no numba compile of its private copy for 0.5 s)
-    py = build_fmu("robofish-depth-hold", tmp_path / "DepthHoldPy.fmu", backend="numpy", seed=3)
+    py = builds.python_fmu("robofish-depth-hold", backend="numpy", seed=3)
     res_py = fmpy.simulate_fmu(str(py), stop_time=0.5, output_interval=H, output=names,
                                start_values={"depth_ref": 0.35, "seed": 3})
     rows_py = np.column_stack([res_py[n] for n in names])
@@ -438,11 +427,11 @@ SHIPPED = sorted(p.stem for p in Path(__import__("robofish.assemblies").assembli
 
 
 @pytest.mark.parametrize("assembly", SHIPPED)
-def test_every_shipped_assembly_exports_natively_and_equals_the_numpy_path(assembly, tmp_path):
+def test_every_shipped_assembly_exports_natively_and_equals_the_numpy_path(assembly, builds):
     from fmpy.validation import validate_fmu
 
     layout = load_layout(assembly)
-    fmu = build_native_fmu(assembly, tmp_path / "A.fmu")
+    fmu = builds.native_fmu(assembly)
 
     assert validate_fmu(str(fmu)) == []
     names = list(layout.channels)

@@ -34,17 +34,17 @@ def _has_native_export() -> bool:
 
 
 @pytest.fixture(scope="module", params=["python", "native"])
-def fuzz_fmu(request, tmp_path_factory):
+def fuzz_fmu(request, builds):
     """An FMI 2 FMU of the tail-only fish (numpy backend: nothing compiles in the host)."""
-    out = tmp_path_factory.mktemp(f"fuzz-{request.param}") / "Tail.fmu"
     if request.param == "native":
         if not _has_native_export():
             pytest.skip("export-fmu --native is not available on this branch")
         from robofish.cli import main
-        assert main(["export-fmu", "robofish-tail-only", "--native", "-o", str(out)]) == 0
-        return out
-    from robofish.fmu_export.builder import build_fmu
-    return build_fmu("robofish-tail-only", out, backend="numpy")
+
+        def export(out):
+            assert main(["export-fmu", "robofish-tail-only", "--native", "-o", str(out)]) == 0
+        return builds.file("Tail.fmu", export, "cli native", "robofish-tail-only")
+    return builds.python_fmu("robofish-tail-only", backend="numpy")
 
 
 def run_host(fmu: Path, seed: int, calls: int, cycles: int) -> dict:

@@ -8,7 +8,6 @@ pytest.importorskip("fmpy")
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
-from robofish.fmu_export.builder import build_fmu  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 H = 0.01
@@ -16,10 +15,9 @@ SENSORS = ["imu_yaw", "imu_wz", "imu_az", "pressure", "depth_meas", "cam_X", "kf
 
 
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
+def fmu(builds):
     # numpy backend: no numba compile of the FMU's private package copy for a 1 s run
-    return build_fmu("robofish-depth-hold", tmp_path_factory.mktemp("fmu") / "RobofishDepthHold.fmu",
-                     backend="numpy")
+    return builds.python_fmu("robofish-depth-hold", backend="numpy")
 
 
 def instance(fmu, name):

@@ -4,6 +4,7 @@ component of its own, with its wiring and parameter set; --native SSPs (FMI 2 an
 and of a fish with an FMU block run in ecos and on fmpy's FMU classes, each connector and bound
 value typed as its FMU variable, the fish swimming under the SSP's own parameter set."""
 import os
+import shutil
 import sysconfig
 import zipfile
 from pathlib import Path
@@ -29,12 +30,10 @@ H, T = 0.05, 2.0  # communication step = the controller's step; duration
 
 
 @pytest.fixture(scope="module")
-def system(tmp_path_factory):
+def system(tmp_path_factory, builds):
     """(folder, the SSP archive, robofish's own run of the same assembly)."""
-    folder = tmp_path_factory.mktemp("ssp")
-    yaw_controller.build(folder)
-    (folder / "tail.yaml").write_text(yaw_controller.ASSEMBLY.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml")
-                                      .replace("kp: 3.0", "kp: 2.5"), encoding="utf-8")
+    folder = tmp_path_factory.mktemp("ssp") / "tail"
+    shutil.copytree(yaw_controller.shared_tail(builds), folder)
     ssp = folder / "Tail.ssp"
     assert cli_main(["export-ssp", str(folder / "tail.yaml"), "-o", str(ssp), "--stop-time", str(T),
                      "--set", "hydro3.c_L1=0.9"]) == 0

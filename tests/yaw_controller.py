@@ -101,3 +101,19 @@ inputs:
 outputs:
   O3: {{from: "ctrl.O3[0]", unit: deg}}
 """
+
+
+def build_tail(dest: Path) -> Path:
+    """A folder ``dest`` with YawPI.fmu and tail.yaml, the tail-only fish whose caudal offset it sets
+    (kp 2.5 in the assembly: it differs from the FMU's own start value)."""
+    from robofish.assembly import ASSEMBLY_DIR
+
+    build(dest)
+    (dest / "tail.yaml").write_text(ASSEMBLY.format(base=ASSEMBLY_DIR / "robofish-tail-only.yaml")
+                                    .replace("kp: 3.0", "kp: 2.5"), encoding="utf-8")
+    return dest
+
+
+def shared_tail(builds) -> Path:
+    """build_tail's folder, built once per test session (tests/conftest.py's ``builds``): read only."""
+    return builds.file("tail", build_tail, SOURCE, ASSEMBLY)
