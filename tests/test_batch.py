@@ -117,6 +117,6 @@ def test_a_member_may_set_one_element_of_a_vector_parameter():
     """hull.A[0] changes that element only: the same run as the whole vector with it changed."""
     swim = {"f": 1.0, "P3": 20.0}
     res = run_batch("robofish", [{**swim, "hull.A[0]": 0.09}, {**swim, "hull.A": [0.09, 0.05, 0.05]}, swim],
-                    2.0, record_dt=0.1, backend="numpy", progress=False)
+                    2.0, record_dt=0.1, progress=False)  # the compiled path: numpy took 9 CPU-s
     np.testing.assert_array_equal(res.data[:, 0, :], res.data[:, 1, :])
     assert res["X"][-1][0] < res["X"][-1][2]  # more frontal area, more drag, less distance
