@@ -306,11 +306,11 @@ def test_the_users_two_fin_component_and_replacement_work_outside_the_clone(tmp_
     assert _doc_components(tmp_path) == ["my_fins.py", "twofin.yaml", "pair.yaml"]
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     cmd = [sys.executable, "-m", "robofish.cli", "simulate", "pair.yaml", "--cmd", "a.f=1", "a.P1=30", "a.P2=30",
-           "b.f=1", "b.P1=30", "b.P2=30", "--duration", "1.5", "--out", "pair.csv", "--quiet", "--backend", "numpy"]
+           "b.f=1", "b.P1=30", "b.P2=30", "--duration", "1.5", "--out", "pair.csv", "--quiet"]
     r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     code = ("import json, robofish; m = robofish.load('pair.yaml'); "
-            "run = m.simulate(1.5, cmd={'a.f': 1, 'a.P1': 30, 'a.P2': 30, 'b.f': 1, 'b.P1': 30, 'b.P2': 30}, backend='numpy'); "
+            "run = m.simulate(1.5, cmd={'a.f': 1, 'a.P1': 30, 'a.P2': 30, 'b.f': 1, 'b.P1': 30, 'b.P2': 30}); "
             "rows = {p['name']: p for p in m.params()}; "
             "print(json.dumps([float(run['a.yaw'][-1]), float(run['b.yaw'][-1]), float(run['a.X'][-1]), "
             "float(run['b.Y'][0]), rows['b.rho']['value'], sorted(rows['b.rho']['drives']), "
@@ -371,7 +371,7 @@ def test_a_sweep_over_an_inner_parameter_of_one_fish(tmp_path, capsys):
     from robofish.cli import main
     out = tmp_path / "sweep"
     rc = main(["sweep", "school", "fish2.hydro3.S=0.004,0.012", "fish2.f=1.5", "fish2.P3=30", "--duration", "0.4",
-               "--backend", "numpy", "--metric", "fish2.Vx", "fish1.Vx", "--out", str(out)])
+               "--metric", "fish2.Vx", "fish1.Vx", "--out", str(out)])
     io = capsys.readouterr()
     assert rc == 0, io.err
     import csv
