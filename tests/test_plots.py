@@ -56,7 +56,7 @@ def test_title_says_assembly_and_commands(ascent):
 
 def test_closed_loop_panels_and_waypoints():
     layout = load_layout("robofish-waypoints")
-    sim = Simulator(layout, backend="numpy", seed=3)
+    sim = Simulator(layout, seed=3)  # the default backend: the figure is the subject, not numpy (10 CPU-s)
     res = sim.simulate(2.0, record_dt=0.02)
     fig = run_figure(res, layout)
     depth = panel(fig, "DepthHold 'depth'")
@@ -87,7 +87,7 @@ def test_closed_loop_panels_and_waypoints():
 
 def test_set_point_from_an_input_follows_the_schedule():
     layout = load_layout("robofish-depth-hold")
-    sim = Simulator(layout, backend="numpy", seed=1)
+    sim = Simulator(layout, seed=1)
     sched = [(0.5, {"depth_ref": 0.4})]
     res = sim.simulate(1.0, record_dt=0.05, schedule=sched)
     fig = run_figure(res, layout, schedule=sched)
