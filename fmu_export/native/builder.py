@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -174,35 +175,128 @@ def libmvec_archive(cc: str) -> str | None:
     return path if proc.returncode == 0 and Path(path).is_absolute() and Path(path).is_file() else None
 
 
+def compiler_identity(cc: str) -> str:
+    """What a cached object is keyed by besides its sources and flags: the compiler binary's resolved
+    path, size and modification time (as the C backend's cache keys it: a new compiler builds anew)."""
+    real = Path(cc).resolve()
+    st = real.stat()
+    return f"{real}:{st.st_size}:{int(st.st_mtime)}"
+
+
+_LOCAL_INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*["<]([^">]+)[">]', re.M)
+
+
+def _local_headers(src: Path, name: str, seen: set | None = None) -> set:
+    """The headers in ``src`` that ``name`` includes, directly or through each other (the system's
+    headers are the compiler's: its identity keys them)."""
+    seen = set() if seen is None else seen
+    for h in _LOCAL_INCLUDE.findall((src / name).read_text(encoding="utf-8")):
+        if h not in seen and (src / h).is_file():
+            seen.add(h)
+            _local_headers(src, h, seen)
+    return seen
+
+
+def _key(*parts) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(p if isinstance(p, bytes) else str(p).encode())
+        h.update(b"\0")
+    return h.hexdigest()[:24]
+
+
+def _store(cache: Path, name: str, built: Path) -> None:
+    """Put ``built`` into the cache under ``name`` in one rename (a concurrent build of the same file
+    writes the same bytes; the cache may be on another file system than the build)."""
+    part = cache / f".{name}.{uuid.uuid4().hex}"
+    shutil.copyfile(built, part)
+    os.replace(part, cache / name)
+
+
+def compile_objects(cc: str, src: Path, flags_of: dict, cache: Path | None):
+    """Compile each source ``name`` of ``flags_of`` (name -> flags) into an object file, the ones not
+    in ``cache`` in parallel.  An object is keyed by the compiler's identity, its flags, its text and
+    the text of the local headers it includes, so a build of the same generated code (the same model
+    in an FMI 2 and an FMI 3 FMU, co-simulation and Model Exchange, a rebuild) compiles it once.
+    Returns ({object path: its key}, None) or (None, the first failed compile's process)."""
+    ident = compiler_identity(cc)
+    objs, jobs = {}, []
+    for s, flags in flags_of.items():
+        texts = [(h, (src / h).read_bytes()) for h in sorted(_local_headers(src, s) | {s})]
+        key = f"{Path(s).stem}-{_key(ident, *flags, s, *(x for ht in texts for x in ht))}.o"
+        obj = src / f"{Path(s).stem}.o"
+        objs[str(obj)] = key
+        if cache is not None and (cache / key).is_file():
+            shutil.copyfile(cache / key, obj)
+            continue
+        jobs.append((key, obj, [cc, *flags, "-c", "-I", str(src), str(src / s), "-o", str(obj)], (src / s).stat().st_size))
+    if jobs:
+        from concurrent.futures import ThreadPoolExecutor
+
+        jobs.sort(key=lambda job: -job[3])  # the largest first: the pool's last compile is a short one
+        with ThreadPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as pool:
+            done = list(pool.map(lambda job: subprocess.run(job[2], capture_output=True, text=True), jobs))
+        failed = next((proc for proc in done if proc.returncode), None)
+        if failed:
+            return None, failed
+        if cache is not None:
+            for (key, obj, _, _), proc in zip(jobs, done):
+                _store(cache, key, obj)
+    return objs, None
+
+
+def _build_cache() -> Path | None:
+    """$ROBOFISH_CACHE/fmu-native (compiled objects and binaries), or None when there is no such folder
+    to write (then everything is compiled)."""
+    from ...io import cache_dir
+
+    try:
+        return cache_dir("fmu-native")
+    except OSError:
+        return None
+
+
 def compile_binary(src: Path, sources: list[str], dest: Path, lanes: bool = True) -> bool:
     """Compile the FMU's binary; ``lanes``: with the lane-packed model where this compiler and C
-    library can build it (returns whether it did).  Only libc and libm are linked dynamically."""
+    library can build it (returns whether it did).  Only libc and libm are linked dynamically.
+    Objects and the binary come from the content-keyed cache (:func:`compile_objects`) when they
+    were built before; the link of a new combination is the only step always run."""
     cc = shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise FmuBuildError("--native needs a C compiler (cc or gcc) on PATH")
+    cache = _build_cache()
     mvec = libmvec_archive(cc) if lanes and "rf_model_lanes.c" in sources else None
     if mvec:
-        objs = []
-        for s in sources:
-            obj = src / f"{Path(s).stem}.o"
-            flags = {"rf_model_lanes.c": [*CFLAGS, *LANE_FLAGS], "rf_models.c": [*CFLAGS, "-DRF_FMU_LANES"],
-                     "rf_deriv.c": [*CFLAGS, *DERIV_FLAGS]}.get(s, list(CFLAGS))
-            proc = subprocess.run([cc, *flags, "-c", "-I", str(src), str(src / s), "-o", str(obj)],
-                                  capture_output=True, text=True)
-            if proc.returncode:
-                break
-            objs.append(str(obj))
-        else:
-            proc = subprocess.run([cc, *CFLAGS, *objs, "-o", str(dest), "-Wl,--exclude-libs,ALL", mvec, "-lm"],
-                                  capture_output=True, text=True)
-            if proc.returncode == 0:
+        flags_of = {s: {"rf_model_lanes.c": [*CFLAGS, *LANE_FLAGS], "rf_models.c": [*CFLAGS, "-DRF_FMU_LANES"],
+                        "rf_deriv.c": [*CFLAGS, *DERIV_FLAGS]}.get(s, list(CFLAGS)) for s in sources}
+        objs, proc = compile_objects(cc, src, flags_of, cache)
+        if objs:
+            if _link(cc, [*CFLAGS, *objs, "-o", str(dest), "-Wl,--exclude-libs,ALL", mvec, "-lm"], objs, dest, cache, mvec).returncode == 0:
                 return True
         # this C library's libmvec cannot be linked in: the portable model alone
-    cmd = [cc, *CFLAGS, "-I", str(src), *[str(src / s) for s in sources], "-o", str(dest), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    objs, proc = compile_objects(cc, src, {s: list(CFLAGS) for s in sources}, cache)
+    if objs:
+        proc = _link(cc, [*CFLAGS, *objs, "-o", str(dest), "-lm"], objs, dest, cache)
     if proc.returncode:
         raise FmuBuildError(f"compiling the FMU's C sources failed: {_fail(proc)}")
     return False
+
+
+def _link(cc: str, args: list, objs: dict, dest: Path, cache: Path | None, archive: str | None = None):
+    """``cc args`` (which writes ``dest`` from the objects ``objs``: path -> key), or the binary that
+    the same objects and flags made before."""
+    parts = [compiler_identity(cc), *(objs.get(a, a) for a in args if a != str(dest))]
+    if archive:
+        st = Path(archive).stat()
+        parts.append(f"{Path(archive).resolve()}:{st.st_size}:{int(st.st_mtime)}")
+    key = f"{dest.stem}-{_key(*parts)}.so"
+    if cache is not None and (cache / key).is_file():
+        shutil.copyfile(cache / key, dest)
+        return subprocess.CompletedProcess(args, 0, "", "")
+    proc = subprocess.run([cc, *args], capture_output=True, text=True)
+    if proc.returncode == 0 and cache is not None:
+        _store(cache, key, dest)
+    return proc
 
 
 def build_native_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=(), dt: float = 1e-3,
