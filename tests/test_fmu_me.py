@@ -23,7 +23,6 @@ from fmpy.fmi3 import FMU3Model  # noqa: E402
 from helpers import one_line_error  # noqa: E402
 from robofish.assembly import load_layout  # noqa: E402
 from robofish.fmu_export.interface import input_starts  # noqa: E402
-from robofish.fmu_export.native.builder import build_native_fmu  # noqa: E402
 from robofish.simulator import Simulator  # noqa: E402
 
 pytestmark = pytest.mark.fmu
@@ -34,16 +33,11 @@ H = 0.01
 POSITION = ["X", "Y", "Z"]
 
 
-@pytest.fixture(scope="module")
-def build(tmp_path_factory):
-    """(assembly, fmi, kind) -> the FMU, each built once for the module."""
-    d, made = tmp_path_factory.mktemp("me"), {}
-
+@pytest.fixture(scope="session")
+def build(builds):
+    """(assembly, fmi, kind) -> the FMU, each built once for the session (both xdist workers)."""
     def get(assembly, fmi, kind="both"):
-        key = (assembly, fmi, kind)
-        if key not in made:
-            made[key] = build_native_fmu(assembly, d / f"{assembly}-{kind}{fmi}.fmu", fmi=fmi, kind=kind)
-        return made[key]
+        return builds.native_fmu(assembly, fmi=fmi, kind=kind)
     return get
 
 
