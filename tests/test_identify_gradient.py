@@ -192,7 +192,7 @@ def test_cli_defaults_to_gradient_and_writes_std_and_correlation(tmp_path):
                "--params", "hydro3.c_L1", "hydro3.c_D2", "--bounds", "hydro3.c_L1=0:1", "hydro3.c_D2=0:3",
                "--out", str(out), "--quiet"])
     assert rc == 0
-    rep = json.loads(out.read_text())
+    rep = json.loads(out.read_text(encoding="utf-8"))
     assert rep["method"] == "gradient" and rep["identifiable"]
     assert abs(rep["params"][0]["value"] / 0.6 - 1) < 1e-6 and abs(rep["params"][1]["value"] / 1.5 - 1) < 1e-6
     assert len(rep["correlation"]) == 2 and rep["sensitivity_runs"] >= 2
@@ -250,6 +250,53 @@ def test_compressed_residual_keeps_cost_gradient_and_model():
         assert np.isclose(np.sum((rc + Jc @ d) ** 2), np.sum((r + J @ d) ** 2))
 
 
+def test_gauss_newton_convergence_test_is_relative_per_parameter_inside_the_bounds():
+    """A linear least squares r = A x - b: converged at its solution (δ = 0), not a step away, and
+    not where the step would leave the bounds; a small parameter beside a large one counts alone."""
+    from robofish.sims.identify_gradient import gauss_newton_converged
+
+    A = np.array([[2.0, 0.0], [1.0, 3.0], [0.0, 1.0]])
+    x_star = np.array([0.5, 1.5])
+    b = A @ x_star
+    lo, hi = np.array([0.0, 0.0]), np.array([2.0, 2.0])
+    assert gauss_newton_converged(x_star, A @ x_star - b, A, lo, hi, 1e-12)
+    near = x_star * (1 + 1e-6)
+    assert not gauss_newton_converged(near, A @ near - b, A, lo, hi, 1e-12)
+    assert gauss_newton_converged(near, A @ near - b, A, lo, hi, 1e-4)  # |δ| ~ 1e-6 |x|
+    assert not gauss_newton_converged(near, A @ near - b, A, lo, np.array([2.0, 1.5]), 1e-4)  # x* on a bound
+    big, small = np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([1000.0, 0.01])  # r = x - x*
+    off = small * np.array([1.0, 1.0 + 1e-3])  # the small one 1e-3 off: ‖δ‖ / ‖x‖ ~ 1e-8, yet not converged
+    lo2, hi2 = np.array([0.0, 0.0]), np.array([2000.0, 1.0])
+    assert not gauss_newton_converged(off, big @ off - small, big, lo2, hi2, 1e-4)
+    assert gauss_newton_converged(off, big @ off - small, big, lo2, hi2, 1e-2)
+
+
+def test_a_stage_hands_on_its_gauss_newton_point_only_when_it_is_near():
+    from robofish.sims.identify_gradient import JUMP, stage_jump
+
+    A = np.array([[2.0, 0.0], [1.0, 3.0], [0.0, 1.0]])
+    x_star = np.array([0.5, 1.5])
+    lo, hi = np.array([0.0, 0.0]), np.array([2.0, 2.0])
+    near = x_star * (1 + 0.1 * JUMP)
+    assert np.allclose(stage_jump(near, A @ near - A @ x_star, A, lo, hi), x_star, rtol=0, atol=1e-14)
+    far = x_star * (1 + 10 * JUMP)
+    assert np.array_equal(stage_jump(far, A @ far - A @ x_star, A, lo, hi), far)  # not near: where it was
+    assert np.array_equal(stage_jump(near, A @ near - A @ x_star, A, lo, np.array([2.0, 1.5])), near)  # bound
+
+
+def test_fit_from_a_converged_start_costs_one_run():
+    """From the truth of noise-free data the exact Gauss-Newton step is nil: one sensitivity run,
+    no evaluation only to confirm it (trust-region reflective alone takes two or more)."""
+    names, truth = ["hydro3.c_L1", "hull.C_w[2]"], np.array([0.6, 0.03])
+    problem = _problem({"f": 1.0, "P3": 20, "O3": 20}, 3.0, names, {}, channels=IMU,
+                       truth=[f"{n}={v}" for n, v in zip(names, truth)])
+    fit = gradient_fit(problem, x0=truth, progress=False, grow=False)
+    assert fit["nfev"] == 1 and fit["evaluations"] == 1, fit["status"]
+    assert np.abs(fit["x"] / truth - 1).max() < 1e-8
+    start = gradient_fit(problem, x0=truth * 1.05, progress=False, grow=False)  # a real fit still runs
+    assert start["nfev"] >= 2 and np.abs(start["x"] / truth - 1).max() < 1e-6
+
+
 def test_model_records_where_the_data_are():
     from robofish.sims.identify_data import data_record_dt
 
@@ -258,3 +305,23 @@ def test_model_records_where_the_data_are():
     assert data_record_dt([ident.Run("a", {}, 5.0, t=t[::2])], 1e-3) == pytest.approx(0.02)
     jitter = t + np.r_[0, np.full(len(t) - 1, 3e-4)]  # off the grid: interpolate the default records
     assert data_record_dt([ident.Run("a", {}, 5.0, t=jitter)], 1e-3) == 0.02
+
+
+def test_a_run_resumed_from_a_shorter_horizon_is_the_whole_run():
+    """The growing horizons' last point is the next stage's first: continued from the shorter run's
+    end (a schedule piece cut in the middle) the records equal a run from t = 0, bit for bit,
+    and only the new steps are integrated."""
+    schedule = [(1.0, {"O3": 15}), (2.5, {"O3": -10})]
+    problem = _problem({"f": 1.0, "P3": 20}, 3.0, ["hydro3.c_L1", "hull.C_w[2]"], {}, channels=IMU,
+                       schedule=schedule)
+    G = GradientProblem(problem)
+    theta = problem.default * 1.1
+    r0, J0 = G.residuals_jacobian(theta, horizon=2.0)
+    steps = G.steps
+    r, J = G.residuals_jacobian(theta)
+    assert G.steps - steps == 1000  # 2 s were done already
+    G2 = GradientProblem(problem)  # no earlier run: from t = 0
+    r2, J2 = G2.residuals_jacobian(theta)
+    assert np.array_equal(r, r2) and np.array_equal(J, J2) and len(r0) < len(r)
+    other = G.residuals_jacobian(theta * 1.01)  # another θ is not resumed
+    assert G.steps - steps == 1000 + 3000 and not np.array_equal(other[0], r)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from . import CodegenError, slp
+from ..cpu import LIBMVEC_CALLS
 from .trace import LEAVES, Expr
 
 _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "gt": ">", "ge": ">=", "lt": "<", "le": "<=",
@@ -76,8 +77,7 @@ def ordered_nodes(roots):
 
 
 #: libm calls that libmvec has in 4-lane form (glibc >= 2.35): grouped by :func:`emit_statements`
-#: (grouping sqrt, one instruction, measured slower: the packing costs more than it saves)
-_LIBMVEC = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh", "tanh"}
+_LIBMVEC = set(LIBMVEC_CALLS)  # (grouping sqrt, one instruction, measured slower)
 VECTOR_CALLS = _LIBMVEC
 
 def _expression(n, ref) -> str:
@@ -163,6 +163,11 @@ def emit_statements(roots: dict, load, indent: str = "    ", prefix: str = "v", 
             continue
         n = item
         ctype = "int" if n.is_bool else "double"
+        if vector_calls and n.op in VECTOR_CALLS:  # a call left alone: libmvec's too (lane 0), as every
+            # other call of this code and numba's (robofish.backends.numba_math), not libm's other bits
+            args = [f"(rf_v4d){{{', '.join([ref(a)] * slp.LANES)}}}" for a in n.args]
+            lines.append(f"{indent}const double {prefix}{n.id} = {slp.vector_call(n.op, args)}[0];")
+            continue
         lines.append(f"{indent}const {ctype} {prefix}{n.id} = {_expression(n, ref)};")
     for lvalue, v in roots.items():
         lines.append(f"{indent}{lvalue} = {ref(v)};")

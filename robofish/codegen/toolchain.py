@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import CodegenError
+from ..cpu import cpu_flags  # noqa: F401  (re-exported: read here by the generators)
 from ..io import cache_dir
 
 #: the C backend's flags: no fast-math, no FMA contraction (-std=c99 implies -ffp-contract=off)
@@ -79,23 +80,18 @@ def _probe(name: str) -> Compiler | None:
     return comp
 
 
-def cpu_flags() -> set:
-    """The CPU's feature flags (Linux /proc/cpuinfo; empty elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
-
-
 def vector_flags():
     """(compiler flags, libraries) for grouped libmvec calls on this CPU, or None without AVX2 + FMA.
-    FMA contraction stays off: the arithmetic is the kernels' own, only libmvec's last ulp differs."""
+    No FMA at all: -ffp-contract=off alone does not stop gcc 12's SLP vectoriser from fusing the
+    alternating a*b - c*d, a*b + c*d of a quaternion product into vfmaddsub (measured: another last
+    bit than numba and the vector batch).  The maths functions are libmvec's on every backend."""
     if not {"avx2", "fma"} <= cpu_flags():
         return None
-    return CFLAGS + ["-mavx2", "-mfma", "-ffp-contract=off"], ["-lmvec", "-lm"]
+    return CFLAGS + NO_FMA_AVX2, ["-lmvec", "-lm"]
+
+
+#: AVX2 code generation without FMA instructions (see vector_flags)
+NO_FMA_AVX2 = ["-mavx2", "-mno-fma", "-ffp-contract=off"]
 
 
 def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -> Path:
