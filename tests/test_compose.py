@@ -279,7 +279,7 @@ def test_a_school_runs_from_the_api():
 def test_the_follower_turns_after_the_leader():
     L = load_layout("leader-follower")
     assert "fish2.yaw_ref" not in L.diagram.inputs and "fish2.f" in L.diagram.inputs  # the set-point is wired
-    sim = Simulator(L, backend="numpy")
+    sim = Simulator(L)  # the default backend (C): 6 s of two fish on numpy cost a minute of CPU
     sim.set_inputs(**{"fish1.f": 1.0, "fish1.P3": 20.0, "fish1.O3": 10.0})
     res = sim.simulate(6.0, record_dt=0.5)
     r = {n: res.data[:, 0, j] for j, n in enumerate(res.names)}
@@ -307,11 +307,11 @@ def test_the_users_two_fin_component_and_replacement_work_outside_the_clone(tmp_
     assert _doc_components(tmp_path) == ["my_fins.py", "twofin.yaml", "pair.yaml"]
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     cmd = [sys.executable, "-m", "robofish.cli", "simulate", "pair.yaml", "--cmd", "a.f=1", "a.P1=30", "a.P2=30",
-           "b.f=1", "b.P1=30", "b.P2=30", "--duration", "1.5", "--out", "pair.csv", "--quiet", "--backend", "numpy"]
+           "b.f=1", "b.P1=30", "b.P2=30", "--duration", "1.5", "--out", "pair.csv", "--quiet"]
     r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     code = ("import json, robofish; m = robofish.load('pair.yaml'); "
-            "run = m.simulate(1.5, cmd={'a.f': 1, 'a.P1': 30, 'a.P2': 30, 'b.f': 1, 'b.P1': 30, 'b.P2': 30}, backend='numpy'); "
+            "run = m.simulate(1.5, cmd={'a.f': 1, 'a.P1': 30, 'a.P2': 30, 'b.f': 1, 'b.P1': 30, 'b.P2': 30}); "
             "rows = {p['name']: p for p in m.params()}; "
             "print(json.dumps([float(run['a.yaw'][-1]), float(run['b.yaw'][-1]), float(run['a.X'][-1]), "
             "float(run['b.Y'][0]), rows['b.rho']['value'], sorted(rows['b.rho']['drives']), "
@@ -331,17 +331,16 @@ def test_the_users_two_fin_component_and_replacement_work_outside_the_clone(tmp_
 # ------------------------------------------------------------------------------- downstream
 @pytest.mark.fmu
 @pytest.mark.slow
-def test_native_fmu_of_a_school_uses_structured_names_validates_and_matches_the_fish_alone(tmp_path):
+def test_native_fmu_of_a_school_uses_structured_names_validates_and_matches_the_fish_alone(builds):
     if shutil.which("gcc") is None:
         pytest.skip("needs gcc")
     import xml.etree.ElementTree as ET
     import zipfile
     import fmpy
     from fmpy.validation import validate_fmu
-    from robofish.fmu_export.native.builder import build_native_fmu
 
-    school = build_native_fmu("school", tmp_path / "School.fmu", fmi=2)
-    alone = build_native_fmu("robofish", tmp_path / "Fish.fmu", fmi=2)
+    school = builds.native_fmu("school", fmi=2)
+    alone = builds.native_fmu("robofish", fmi=2)
     assert validate_fmu(str(school)) == []
     root = ET.fromstring(zipfile.ZipFile(school).read("modelDescription.xml"))
     names = {v.get("name") for v in root.iter("ScalarVariable")}
@@ -373,7 +372,7 @@ def test_a_sweep_over_an_inner_parameter_of_one_fish(tmp_path, capsys):
     from robofish.cli import main
     out = tmp_path / "sweep"
     rc = main(["sweep", "school", "fish2.hydro3.S=0.004,0.012", "fish2.f=1.5", "fish2.P3=30", "--duration", "0.4",
-               "--backend", "numpy", "--metric", "fish2.Vx", "fish1.Vx", "--out", str(out)])
+               "--metric", "fish2.Vx", "fish1.Vx", "--out", str(out)])
     io = capsys.readouterr()
     assert rc == 0, io.err
     import csv
