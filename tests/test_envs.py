@@ -293,7 +293,7 @@ def test_schooling_station_keeping_physics():
         ends.append((te, tr, r, info.get("lost")))
     assert returns[0] > returns[1]
     assert ends[1] == (True, False, -10.0, True)          # at rest: lost
-    with pytest.raises(EnvError, match="no block with the role 'body' \(a RigidBody\) in component 'follower'"):
+    with pytest.raises(EnvError, match=r"no block with the role 'body' \(a RigidBody\) in component 'follower'"):
         make("robofish", task="Schooling")
 
 
