@@ -114,7 +114,8 @@ def _set_columns(sim: Simulator, members, start: int):
             try:
                 sim.set_param(base, rows)
             except (RobofishError, ValueError) as e:
-                raise MemberError(f"member {start + _first_bad_param(sim, base, rows)}: {e}") from None
+                bad = _first_failing(sim.layout.param_decl(base)[1].check, rows, ValueError)
+                raise MemberError(f"member {start + bad}: {e}") from None
             continue
         if k in names:
             col = sim.inputs()[k].copy()
@@ -124,7 +125,8 @@ def _set_columns(sim: Simulator, members, start: int):
             try:
                 sim.set_input(k, col)
             except CommandError as e:
-                raise MemberError(f"member {start + _first_bad(sim, k, col)}: {e}") from None
+                bad = _first_failing(sim.layout.diagram.inputs[k].check, col, CommandError)
+                raise MemberError(f"member {start + bad}: {e}") from None
         elif "." in k:
             cur = sim.get_param(k)
             rows = cur.copy()
@@ -134,29 +136,19 @@ def _set_columns(sim: Simulator, members, start: int):
             try:
                 sim.set_param(k, rows)
             except (RobofishError, ValueError) as e:
-                bad = _first_bad_param(sim, k, rows)
+                bad = _first_failing(sim.layout.param_decl(k)[1].check, rows, ValueError)
                 raise MemberError(f"member {start + bad}: {e}") from None
         else:
             raise MemberError(f"member {start + next(i for i, m in enumerate(members) if k in m)}: "
                                f"unknown key '{k}' (inputs: {', '.join(names)}; or block.param)")
 
 
-def _first_bad(sim, name, col) -> int:
-    si = sim.layout.diagram.inputs[name]
-    for i, v in enumerate(col):
+def _first_failing(check, values, error) -> int:
+    """The index of the first value ``check`` refuses with ``error`` (0 if none does)."""
+    for i, v in enumerate(values):
         try:
-            si.check(v)
-        except CommandError:
-            return i
-    return 0
-
-
-def _first_bad_param(sim, key, rows) -> int:
-    _, decl = sim.layout.param_decl(key)
-    for i, r in enumerate(rows):
-        try:
-            decl.check(r)
-        except ValueError:
+            check(v)
+        except error:
             return i
     return 0
 

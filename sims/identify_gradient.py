@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 from .identify_params import IdentifyError
-from .identify_problem import _PENALTY, Problem
+from .identify_problem import _PENALTY, Problem, start_points
 
 
 class _Recorded:
@@ -254,13 +254,7 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
     from tqdm import tqdm
 
     G = GradientProblem(problem) if gradient is None else gradient
-    rng = np.random.default_rng(seed)
-    first = np.clip(problem.default if x0 is None else np.asarray(x0, float), problem.lo, problem.hi)
-    n_random = max(0, starts - 1)
-    cands = problem.lo + rng.random((max(n_random, explore), len(first))) * (problem.hi - problem.lo)
-    if explore and n_random:
-        r = problem.residuals(cands, progress=progress)
-        cands = cands[np.argsort(np.sum(r * r, axis=1))]
+    points = start_points(problem, starts, seed, x0, explore, progress)
     seen: dict = {}
     bar = tqdm(desc="least squares (exact Jacobian)", unit="run", disable=not progress, leave=False)
 
@@ -294,7 +288,7 @@ def gradient_fit(problem: Problem, starts=1, seed=0, x0=None, progress=True, max
 
     longest = max(r.duration for r in problem.runs)
     fits = []
-    for s in [first] + list(cands[:n_random]):
+    for s in points:
         x, used = s, 0
         stages = []
         for h in growing_horizons(longest) if grow else ():  # short runs first: cheap, and less wiggly

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 from .identify_params import IdentifyError
-from .identify_problem import Problem
+from .identify_problem import Problem, start_points
 from .identify_report import report_dict
 
 def check_grid_size(params, max_points: int) -> None:
@@ -54,14 +54,7 @@ def least_squares_fit(problem: Problem, starts=3, seed=0, x0=None, progress=True
     from scipy.optimize import least_squares
     from tqdm import tqdm
 
-    rng = np.random.default_rng(seed)
-    first = np.clip(problem.default if x0 is None else np.asarray(x0, float), problem.lo, problem.hi)
-    n_random = max(0, starts - 1)
-    cands = problem.lo + rng.random((max(n_random, explore), len(first))) * (problem.hi - problem.lo)
-    if explore and n_random:
-        r = problem.residuals(cands, progress=progress)
-        cands = cands[np.argsort(np.sum(r * r, axis=1))]
-    points = [first] + list(cands[:n_random])
+    points = start_points(problem, starts, seed, x0, explore, progress)
     fits = []
     bar = tqdm(desc="least squares", unit="sim", disable=not progress, leave=False)
     cache = {}

@@ -134,3 +134,16 @@ class Problem:
                 r[f.member] = _PENALTY
             rows.append(r)
         return np.concatenate(rows, axis=1)
+
+
+def start_points(problem: Problem, starts: int, seed, x0=None, explore: int = 0, progress=True) -> list:
+    """The fits' starts: the given/default start (inside the bounds), then ``starts`` - 1 seeded random
+    points; with ``explore`` = K, the best of K random points (their residuals in one batch)."""
+    rng = np.random.default_rng(seed)
+    first = np.clip(problem.default if x0 is None else np.asarray(x0, float), problem.lo, problem.hi)
+    n_random = max(0, starts - 1)
+    cands = problem.lo + rng.random((max(n_random, explore), len(first))) * (problem.hi - problem.lo)
+    if explore and n_random:
+        r = problem.residuals(cands, progress=progress)
+        cands = cands[np.argsort(np.sum(r * r, axis=1))]
+    return [first] + list(cands[:n_random])
