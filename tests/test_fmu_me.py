@@ -177,6 +177,34 @@ def test_euler_on_the_me_fmu_converges_to_the_cs_trajectory_at_first_order(build
     assert np.max(np.abs(2 * fine - coarse - cs)) <= 1e-6 < e_fine
 
 
+@pytest.mark.slow
+def test_euler_on_the_waypoint_mission_is_first_order_and_its_camera_rounding_is_what_breaks_it(build):
+    """The waypoint mission closes its loops through the camera, whose reading is rounded to a pixel.
+    A rounding is a step in the state: an integrator error ε flips a reading whenever the true value
+    is within ε of a rounding edge, and the flipped pixel then steers the rest of the run.  With the
+    rounding off (camera.quantum = 0, a parameter of the FMU) Euler is first order on the whole
+    closed loop (docs/fmu.md: with it on, Euler's first flipped pixel is where its floor comes from)."""
+    fmu = build("robofish-waypoints", 2)
+    stop, smooth = 2.0, {"camera.quantum": 0.0}
+    cs = fmpy_run(fmu, "CoSimulation", stop, start_values=smooth)
+    coarse, fine = (fmpy_run(fmu, "ModelExchange", stop, h, solver="Euler", step_size=h, start_values=smooth)
+                    for h in (2e-4, 1e-4))
+    e_coarse, e_fine = np.max(np.abs(coarse - cs)), np.max(np.abs(fine - cs))
+    assert 1.7 < e_coarse / e_fine < 2.3, (e_coarse, e_fine)
+    assert np.max(np.abs(2 * fine - coarse - cs)) <= 0.1 * e_fine
+
+
+def test_euler_check_reports_the_error_and_the_camera_readings_that_differ(build):
+    """The tool behind docs/fmu.md's Euler table: a coarse step is further off than a fine one, and
+    with the rounding off every camera reading differs (by the Euler error) from the first frame on."""
+    from robofish.fmu_export.euler_check import compare
+    fmu = str(build("robofish-waypoints", 2))
+    coarse, fine = compare(fmu, 2e-4, stop=0.5), compare(fmu, 1e-4, stop=0.5)
+    assert 0 < fine["max_position_error"] < coarse["max_position_error"]
+    smooth = compare(fmu, 1e-4, stop=0.5, start_values={"camera.quantum": 0.0})
+    assert smooth["camera_differs"] > 0 and smooth["first_difference_t"] < 0.1
+
+
 # ---------------------------------------------------------------------------- derivatives
 def knowns_of(me):
     """The knowns a Jacobian column can be: continuous states, inputs, tunable real parameters."""
