@@ -131,6 +131,21 @@ SHIPPED = sorted(p.stem for p in ASSEMBLY_DIR.glob("*.yaml"))
 BOUND = 1e-12
 
 
+def _numba_cover(names) -> set:
+    """The fewest assemblies that between them use every block type the shipped ones use (greedy:
+    the most new types, then the fewest blocks).  numba compiles each assembly's glue for 15-80 s of
+    CPU, the block kernels one by one; `robofish bench` checks all of them on numba in its agreement
+    line, the suite the kernels and the glue generator on this cover."""
+    types = {n: {type(b).__name__ for b in load_layout(n).blocks.values()} for n in names}
+    size = {n: len(load_layout(n).blocks) for n in names}
+    left, cover = set().union(*types.values()), set()
+    while left:
+        best = max(sorted(names), key=lambda n: (len(types[n] & left), -size[n]))
+        cover.add(best)
+        left -= types[best]
+    return cover
+
+
 def _swim(layout):
     swim = {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}  # every fish's, in a school too (fish2.f)
     return {n: swim[n.rsplit(".", 1)[-1]] for n in layout.diagram.inputs if n.rsplit(".", 1)[-1] in swim}
@@ -183,13 +198,23 @@ def test_one_fish_runs_the_same_on_c_simd_and_auto():
             assert np.array_equal(data, ref), key
 
 
+def test_the_numba_cover_uses_every_block_type_of_the_shipped_assemblies():
+    cover = _numba_cover(SHIPPED)
+    used = {type(b).__name__ for n in SHIPPED for b in load_layout(n).blocks.values()}
+    assert {type(b).__name__ for n in cover for b in load_layout(n).blocks.values()} == used
+    assert len(cover) < len(SHIPPED)
+
+
 @needs_cc
 @pytest.mark.slow
 @pytest.mark.parametrize("assembly", SHIPPED)
 def test_every_shipped_assembly_runs_the_same_on_every_backend(assembly):
+    """auto, c and simd on every one; numba (the fallback) on the cover of every block type."""
     from robofish.backends.agreement import channel_difference
     layout = load_layout(assembly)
-    configs = [("auto", 1), ("c", 1), ("simd", 2), ("auto", 2)] + [("numba", 1)] * backends.has_numba()
+    configs = [("auto", 1), ("c", 1), ("simd", 2), ("auto", 2)]
+    if backends.has_numba() and assembly in _numba_cover(SHIPPED):
+        configs.append(("numba", 1))
     runs = _runs(layout, configs, 1.0)
     ref = runs[("c", 1)]
     assert np.ptp(ref, axis=0).max() > 0  # something moves

@@ -190,7 +190,7 @@ def test_sampled_noisy_closed_loop_in_c_draws_the_same_noise(name, cmd):
     s = m.new(seed=11)
     for k, v in cmd.items():
         m.set_input(s, k, v)
-    for t_end in (0.5, 1.25, 2.5):
+    for t_end in (0.4, 0.8, 1.2):  # the camera, the Kalman, the autopilots and the guidance each hit
         sim.advance_to(t_end)
         m.advance_to(s, t_end)
         ref, got = sim.Y[0], np.array(s.y[:L.y_size])
@@ -199,5 +199,5 @@ def test_sampled_noisy_closed_loop_in_c_draws_the_same_noise(name, cmd):
     other = m.new(seed=12)
     for k, v in cmd.items():
         m.set_input(other, k, v)
-    m.advance_to(other, 2.5)
+    m.advance_to(other, 1.2)
     assert not np.allclose(np.array(other.y[:L.y_size]), np.array(s.y[:L.y_size]))  # the seed matters

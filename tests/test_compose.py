@@ -56,9 +56,10 @@ def test_rewritten_assembly_gives_the_trajectories_of_the_flat_one(name):
     _same(a, b, rel=0.0)                         # bit for bit on the numpy path
 
 
-@pytest.mark.parametrize("backend", ["compiled", "c", "simd"])
-@pytest.mark.parametrize("name", ["robofish", pytest.param("robofish-tail-only", marks=pytest.mark.slow),
-                                  pytest.param("robofish-sensors", marks=pytest.mark.slow)])
+# numba (the fallback backend, 15-20 s of CPU to compile an assembly) on the prototype only
+@pytest.mark.parametrize("name,backend", [("robofish", "numba"), ("robofish", "c"), ("robofish", "simd"),
+                                          *(pytest.param(n, b, marks=pytest.mark.slow)
+                                            for n in ("robofish-tail-only", "robofish-sensors") for b in ("c", "simd"))])
 def test_rewritten_assembly_is_unchanged_on_every_backend(name, backend):
     if backend in ("c", "simd") and shutil.which("gcc") is None:
         pytest.skip("needs gcc")
@@ -85,7 +86,7 @@ def _alone_and_in_school(backend, duration=0.3):
             {n: ra.data[:, 0, j] for j, n in enumerate(ra.names)})
 
 
-@pytest.mark.parametrize("backend", ["numpy", "compiled", "c", "simd"])
+@pytest.mark.parametrize("backend", ["numpy", "c", "simd"])  # numba: test_backends runs a composed pair on it
 def test_a_fish_used_as_a_component_gives_the_trajectory_of_the_fish_alone(backend):
     if backend in ("c", "simd") and shutil.which("gcc") is None:
         pytest.skip("needs gcc")
