@@ -227,14 +227,16 @@ def test_every_shipped_assembly_runs_the_same_on_every_backend(assembly):
             assert np.array_equal(data, ref), (key, err)
 
 
-def test_auto_runs_a_diagram_with_python_blocks_off_c_and_says_why(capsys, monkeypatch):
-    """A block whose update is Python (an FMU's calls: native = False) cannot be generated as C."""
-    layout = load_layout("robofish")
-    layout.blocks["hull"].native = False  # this instance only
+@needs_cc
+def test_auto_keeps_c_for_a_diagram_whose_sampled_update_is_python(capsys, monkeypatch):
+    """A block whose update is Python (an FMU's calls: native = False) runs that update at its sample
+    hits in the simulator on every backend; its kernels are C like any other: auto stays on C, says
+    nothing, and gives the numpy run."""
+    from robofish.backends.agreement import channel_difference
+    layout = load_layout("robofish-depth-hold")
+    layout.blocks["depth"].native = False  # this instance only
     monkeypatch.setattr(backends, "_SAID", set())
-    monkeypatch.setattr(backends, "has_numba", lambda: True)
-    assert backends.resolve("auto", 3, layout) == "numba"
-    assert backends.resolve("auto", 1, layout) == "numba"
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["robofish: block hull (BodyHydrodynamics) runs Python code that C cannot call: using numba"]
-    assert backends.resolve("c", 1, layout) == "c"  # forced: the C build itself then says what fails
+    assert backends.resolve("auto", 1, layout) == "c" and backends.resolve("auto", 3, layout) == "simd"
+    runs = _runs(layout, (("auto", 1), ("numpy", 1)), 0.3)
+    assert capsys.readouterr().err == ""
+    assert channel_difference(runs[("auto", 1)], runs[("numpy", 1)]) <= 1e-9

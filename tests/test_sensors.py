@@ -291,12 +291,13 @@ def test_same_seed_same_sensor_trace_also_across_save_and_restore(depth_layout):
 
 def test_batch_member_b_is_the_single_run_with_seed_s_plus_b(depth_layout):
     names = ["imu_yaw", "imu_ax", "pressure", "cam_X", "kf_X", "O_pect", "Z"]
-    # one backend for both (auto runs a batch and one member on different C code, equal to rounding)
-    batch = Simulator(depth_layout, batch=3, seed=20, backend="compiled")
+    # one backend for both (auto runs a batch and one member on different C code, equal to rounding);
+    # the vector C gives a member the same instructions whatever its lane and the batch's size
+    batch = Simulator(depth_layout, batch=3, seed=20, backend="simd")
     batch.set_inputs(depth_ref=0.3)
     together = batch.simulate(1.0, record_dt=0.01, channels=names).data
     for b in range(3):
-        one = Simulator(depth_layout, seed=20 + b, backend="compiled")
+        one = Simulator(depth_layout, seed=20 + b, backend="simd")
         one.set_inputs(depth_ref=0.3)
         np.testing.assert_array_equal(one.simulate(1.0, record_dt=0.01, channels=names).data[:, 0], together[:, b])
     assert not np.array_equal(together[:, 0], together[:, 1])
@@ -308,7 +309,7 @@ def test_the_generated_c_model_draws_the_same_noise_per_member(depth_layout):
     codegen = pytest.importorskip("robofish.codegen.c_library")
     names = ["imu_yaw", "imu_wz", "imu_ax", "pressure", "cam_X", "kf_X", "O_pect", "Z"]
     model = codegen.ModelLibrary(depth_layout)
-    sim = Simulator(depth_layout, batch=2, seed=8, backend="compiled")  # the reference this was measured on
+    sim = Simulator(depth_layout, batch=2, seed=8, backend="simd")  # the batch's own generated code
     sim.set_inputs(depth_ref=0.3)
     members = [model.new(seed=8 + b) for b in range(2)]
     for m in members:

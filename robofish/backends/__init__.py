@@ -158,8 +158,8 @@ def _without_c(reason: str) -> str:
 
 def resolve(name: str = "auto", batch: int = 1, layout=None) -> str:
     """The backend ``name`` stands for: a forced one as given (``compiled`` -> ``numba``), ``auto`` by
-    what this machine has and what ``layout`` allows (a block that runs Python code, an FMU's calls,
-    cannot be generated as C), saying so in one line when it falls back."""
+    what this machine has, saying so in one line when it falls back (prepare() falls back too when a
+    kernel of ``layout`` cannot be generated as C)."""
     name = ALIASES.get(name, name)
     if name not in NAMES:
         raise RobofishError(f"unknown backend '{name}' (choose from {', '.join(NAMES)})")
@@ -168,10 +168,8 @@ def resolve(name: str = "auto", batch: int = 1, layout=None) -> str:
                             "choose auto, c, simd or numpy")
     if name != "auto":
         return name
-    python = [f"{n} ({type(b).__name__})" for n, b in (layout.blocks.items() if layout is not None else ())
-              if getattr(b, "native", True) is False]
-    if python:
-        return _without_c(f"block {python[0]} runs Python code that C cannot call")
+    # a block whose update is Python (an FMU's calls) is no reason to leave C: the C backends compile
+    # the continuous-time kernels and the simulator runs that update at its sample hits
     from ..codegen.toolchain import c_compiler, missing_reason
     if c_compiler() is not None:
         return "c" if batch == 1 else "simd"
