@@ -56,8 +56,8 @@ def test_rewritten_assembly_gives_the_trajectories_of_the_flat_one(name):
     _same(a, b, rel=0.0)                         # bit for bit on the numpy path
 
 
-# numba (the fallback backend, 15-20 s of CPU to compile an assembly) on the prototype only
-@pytest.mark.parametrize("name,backend", [("robofish", "numba"), ("robofish", "c"), ("robofish", "simd"),
+# numba, the fallback, compiles each assembly for 15-80 s: test_backends runs it on every block type
+@pytest.mark.parametrize("name,backend", [("robofish", "c"), ("robofish", "simd"),
                                           *(pytest.param(n, b, marks=pytest.mark.slow)
                                             for n in ("robofish-tail-only", "robofish-sensors") for b in ("c", "simd"))])
 def test_rewritten_assembly_is_unchanged_on_every_backend(name, backend):
