@@ -124,7 +124,7 @@ def write_yaml(spec: dict, path: Path) -> Path:
 
 
 def export_block(assembly, bname: str, out, fmi: int = 2, name: str | None = None, overrides=(),
-                 backend: str = "compiled", dt: float = 1e-3, stop_time: float = 10.0,
+                 backend: str = "auto", dt: float = 1e-3, stop_time: float = 10.0,
                  step_size: float | None = None, layout=None, native: bool = False) -> Path:
     """Write block ``bname`` of ``assembly`` as the FMU ``out``; an FMU block's own file is copied."""
     from ..assembly import load_layout

@@ -41,7 +41,7 @@ def _package_files() -> dict[str, str]:
     imports itself relatively, so the copy works under the private package's name)."""
     here = Path(__file__).resolve().parent
     trees = {"": Path(errors.__file__).parent, "blocks": Path(blocks.__file__).parent,
-             "backends": Path(errors.__file__).parent / "backends"}
+             "backends": Path(errors.__file__).parent / "backends", "codegen": Path(errors.__file__).parent / "codegen"}
     files = {}
     for sub, root in trees.items():
         for f in sorted(root.glob("*.py")):
@@ -315,7 +315,7 @@ def copy_block_files(layout, dest: Path) -> list[Path]:
     return list(copied)
 
 
-def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=(), backend: str = "compiled",
+def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=(), backend: str = "auto",
               dt: float = 1e-3, seed: int = 0, stop_time: float = 10.0, step_size: float = 0.01,
               status_shim: bool = True, events_at_step_end: bool = True, starts: dict | None = None) -> Path:
     """Export ``assembly`` (a path or shipped name) as ``out`` (an .fmu file); returns its path.

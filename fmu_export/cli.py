@@ -31,8 +31,8 @@ def add_arguments(p):
     p.add_argument("--name", help="model identifier (a C identifier; default from the assembly name)")
     p.add_argument("--set", nargs="*", action="extend", default=[], metavar="block.param=V", help="parameter values baked in as start values")
     p.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="the Python-backed FMU's simulator (not with --native): compiled (numba; default, first instantiation on a machine compiles ~20-60 s, then cached) "
-                        "or numpy (no compile, ~5 s wall per simulated second)")
+                   help="the Python-backed FMU's simulator (not with --native): auto (default: C where the host has a C compiler, "
+                        "else numba, else numpy, as everywhere), c, simd, numba (compiled) or numpy (no compile, ~5 s wall per simulated second)")
     p.add_argument("--dt", type=V.positive, default=1e-3, help="default internal step [s] (an FMU parameter, default 0.001)")
     p.add_argument("--stop-time", type=V.positive, default=10.0, help="DefaultExperiment stop time [s] (default 10)")
     p.add_argument("--step-size", type=V.positive, default=0.01, help="DefaultExperiment communication step [s] (default 0.01)")
@@ -75,7 +75,7 @@ def run(args) -> int:
     if args.native and args.backend is not None:
         raise UsageError(f"--backend {args.backend} does not apply to --native (a native FMU is the diagram in C; "
                          f"--backend chooses the Python-backed FMU's simulator): drop one of them")
-    args.backend = args.backend or "compiled"
+    args.backend = args.backend or "auto"
     from ..assembly import load_layout
 
     layout = load_layout(args.assembly, args.set)

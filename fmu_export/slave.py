@@ -165,7 +165,7 @@ class FishModel:
     def fish_exit_init(self):
         """Make the real simulator with the parameters, inputs and pose set so far."""
         try:
-            sim = Simulator(self._layout, batch=1, dt=self._dt, backend=self._config.get("backend", "compiled"),
+            sim = Simulator(self._layout, batch=1, dt=self._dt, backend=self._config.get("backend", "auto"),
                             seed=self._seed)
             sim.PAR[0] = self._par
             sim.set_inputs(**self._u)
@@ -233,7 +233,7 @@ class FishModel:
         if state["initialised"] and (not self._initialised or state["dt"] != self._dt):
             self._dt, self._seed = state["dt"], state["seed"]
             self._sim = Simulator(self._layout, batch=1, dt=self._dt,
-                                  backend=self._config.get("backend", "compiled"), seed=self._seed)
+                                  backend=self._config.get("backend", "auto"), seed=self._seed)
         self._sim.set_state(SimState.from_bytes(state["sim"]))
         self._u, self._par, self._pose = dict(state["u"]), state["par"].copy(), dict(state["pose"])
         self._dt, self._seed, self._t_start = state["dt"], state["seed"], state["t_start"]
@@ -265,10 +265,21 @@ class FmiFace(FishModel):
         return status
 
     def _check_backend(self):
-        """numba missing in the host: the compiled backend falls back to numpy, ~300x slower; say so."""
+        """The host's log hears what the simulator inside will run on when it is slower than C: no C
+        compiler in the host (auto falls back to numba, compiling ~20-60 s once, or to numpy, ~300x
+        slower), or numba asked for and missing."""
         import importlib.util
 
-        if self._config.get("backend", "compiled") == "compiled" and importlib.util.find_spec("numba") is None:
+        from ..codegen.toolchain import c_compiler, missing_reason
+
+        backend = self._config.get("backend", "auto")
+        numba = importlib.util.find_spec("numba") is not None
+        if backend == "auto" and c_compiler() is None:
+            self._warn(f"{missing_reason()} in the host: this FMU runs on "
+                       + ("numba (its first instantiation compiles the model, ~20-60 s)" if numba else
+                          "the numpy backend, about 300x slower (install a C compiler or numba, see "
+                          "resources/requirements.txt)"))
+        elif backend in ("compiled", "numba") and not numba:
             self._warn("numba is not installed in the host's Python: this FMU runs on the numpy backend, about "
                        "300x slower (pip install numba, see resources/requirements.txt)")
 

@@ -53,7 +53,7 @@ def add_arguments(p):
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version of the exported FMUs (default 2)")
     p.add_argument("--native", action="store_true",
                    help="the fish and the split parts as native FMUs (the diagram compiled to C, no Python in the host)")
-    p.add_argument("--backend", choices=BACKENDS, default="compiled", help="backend inside the Python-backed FMUs")
+    p.add_argument("--backend", choices=BACKENDS, default="auto", help="backend inside the Python-backed FMUs (default auto)")
     p.add_argument("--dt", type=float, default=1e-3, help="internal step of the fish FMU [s] (default 0.001)")
     p.add_argument("--stop-time", type=float, default=10.0, help="DefaultExperiment stop time [s] (default 10)")
     p.add_argument("--parameter-set", default="assembly", help="name of the parameter sets (default assembly)")
@@ -212,7 +212,7 @@ def ssd_xml(name: str, components: dict, links, bound: dict, parameter_set: str,
     return minidom.parseString(tostring(root)).toprettyxml(indent="  ", encoding="UTF-8")
 
 
-def export_ssp(assembly, out, split=(), overrides=(), fmi: int = 2, backend: str = "compiled", dt: float = 1e-3,
+def export_ssp(assembly, out, split=(), overrides=(), fmi: int = 2, backend: str = "auto", dt: float = 1e-3,
                stop_time: float = 10.0, parameter_set: str = "assembly", native: bool = False) -> dict:
     """Write the SSP archive ``out``; returns {components, connections}."""
     from ..assembly import load_layout

@@ -33,7 +33,7 @@ INTEGRATORS = ("rk4", "adaptive")
 VERSION = 2  # of SimState: 2 = counter-based noise (seeds + sample counters)
 #: what an exported Python FMU can carry inside (robofish.fmu_export); a simulator takes
 #: robofish.backends.NAMES
-BACKENDS = ("compiled", "numpy", "c", "simd")
+BACKENDS = ("auto", "c", "simd", "numba", "compiled", "numpy")
 
 
 @dataclass

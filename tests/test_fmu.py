@@ -512,3 +512,22 @@ def test_a_host_without_numba_is_warned_of_the_numpy_backend(monkeypatch):
     face._config = {"backend": "compiled"}
     face._check_backend()
     assert len(warned) == 1 and "numba is not installed" in warned[0] and "300x slower" in warned[0]
+    warned.clear()
+    face._config = {"backend": "auto"}
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("CC", raising=False)
+    face._check_backend()
+    assert len(warned) == 1 and "no C compiler found" in warned[0] and "numpy backend" in warned[0], warned
+
+
+def test_the_python_backed_fmu_runs_its_model_as_c_by_default(builds):
+    """auto inside the FMU, as everywhere: where the host has a C compiler the simulator inside is the
+    one-member C model, and numba is never imported."""
+    fmu = builds.python_fmu("robofish")
+    code = ("import sys, fmpy; r = fmpy.simulate_fmu(sys.argv[1], stop_time=0.2, output=['X'], "
+            "start_values={'f': 1.5, 'P3': 20.0}); "
+            "print(r['X'][-1], 'numba' in sys.modules, any(m.endswith('.codegen.c_library') for m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code, str(fmu)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    x, numba, c = proc.stdout.split()[-3:]
+    assert float(x) != 0.0 and numba == "False" and c == "True", proc.stdout
