@@ -255,7 +255,7 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
     overrides = tuple(overrides)
     # fail fast on bad input here, not on a remote worker
     layout = cached_layout(assembly, overrides)
-    backend = resolve_backend(backend, n, layout)  # once for the whole batch: every chunk runs the same code
+    backend = resolve_backend(backend, n)  # once for the whole batch: every chunk runs the same code
     names = list(layout.channels) if channels is None else list(channels)
     sched = None if schedule is None else tuple((float(t), tuple(dict(c).items())) for t, c in schedule)
     every = record_dt / dt

@@ -236,7 +236,7 @@ def test_auto_keeps_c_for_a_diagram_whose_sampled_update_is_python(capsys, monke
     layout = load_layout("robofish-depth-hold")
     layout.blocks["depth"].native = False  # this instance only
     monkeypatch.setattr(backends, "_SAID", set())
-    assert backends.resolve("auto", 1, layout) == "c" and backends.resolve("auto", 3, layout) == "simd"
     runs = _runs(layout, (("auto", 1), ("numpy", 1)), 0.3)
+    assert backends.prepare(layout, "auto", 1).name == "c" and backends.prepare(layout, "auto", 3).name == "simd"
     assert capsys.readouterr().err == ""
     assert channel_difference(runs[("auto", 1)], runs[("numpy", 1)]) <= 1e-9

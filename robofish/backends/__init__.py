@@ -156,10 +156,12 @@ def _without_c(reason: str) -> str:
     return "numpy"
 
 
-def resolve(name: str = "auto", batch: int = 1, layout=None) -> str:
+def resolve(name: str = "auto", batch: int = 1) -> str:
     """The backend ``name`` stands for: a forced one as given (``compiled`` -> ``numba``), ``auto`` by
     what this machine has, saying so in one line when it falls back (prepare() falls back too when a
-    kernel of ``layout`` cannot be generated as C)."""
+    layout's kernel cannot be generated as C).  A block whose update is Python (an FMU's calls) is
+    no reason to leave C: the C backends compile the continuous-time kernels and the simulator runs
+    that update at its sample hits, as on every backend."""
     name = ALIASES.get(name, name)
     if name not in NAMES:
         raise RobofishError(f"unknown backend '{name}' (choose from {', '.join(NAMES)})")
@@ -168,8 +170,6 @@ def resolve(name: str = "auto", batch: int = 1, layout=None) -> str:
                             "choose auto, c, simd or numpy")
     if name != "auto":
         return name
-    # a block whose update is Python (an FMU's calls) is no reason to leave C: the C backends compile
-    # the continuous-time kernels and the simulator runs that update at its sample hits
     from ..codegen.toolchain import c_compiler, missing_reason
     if c_compiler() is not None:
         return "c" if batch == 1 else "simd"
@@ -181,7 +181,7 @@ _PREPARED: dict = {}
 
 def prepare(layout, name: str = "auto", batch: int = 1) -> Backend:
     """The backend ``name`` of ``layout``, built (once per layout and backend in this process)."""
-    kind = resolve(name, batch, layout)
+    kind = resolve(name, batch)
     key = (id(layout), kind)
     hit = _PREPARED.get(key)
     if hit is None or hit[0] is not layout:
