@@ -151,6 +151,14 @@ def test_twenty_random_clients_and_the_viewer_keeps_serving():
         asyncio.run(_steer_until(url, f, 1.25, lambda: app.sim.inputs()["f"][0] == 1.25, timeout=120))
         assert app.sim.inputs()["f"][0] == 1.25, (app.sim.inputs(), app.sliders["f"].value)
         t0 = app.frame.t
-        assert _wait_for(lambda: app.frame.t > t0 + 0.05), "the simulation no longer advances"
+
+        def advancing():
+            # viser runs GUI callbacks on a thread pool: on a loaded machine a storm client's Pause or
+            # Step click can still land after its connection is gone, so play again until time moves
+            if not app.playing:
+                app.set_playing(True)
+            return app.frame.t > t0 + 0.05
+        assert _wait_for(advancing), ("the simulation no longer advances", app.error, app.sim.failed)
+        assert app.error is None and not app.sim.failed.any()
     finally:
         app.stop()
