@@ -18,7 +18,14 @@ POSITION = ["X", "Y", "Z"]
 CAMERA = ["cam_X", "cam_Y"]
 
 
+def check_step(step: float) -> None:
+    """A ValueError unless ``step`` is a positive divisor of KEEP (fmpy's Euler steps once per output)."""
+    if not 0 < step <= KEEP or abs(KEEP / step - round(KEEP / step)) > 1e-6:
+        raise ValueError(f"the Euler step {step} s must divide {KEEP} s")
+
+
 def compare(fmu: str, step: float, stop: float = 10.0, start_values: dict | None = None) -> dict:
+    check_step(step)
     import fmpy
     import fmpy.simulation as sim
 
@@ -40,8 +47,7 @@ def compare(fmu: str, step: float, stop: float = 10.0, start_values: dict | None
         wall = time.perf_counter() - t0
     finally:
         sim.Recorder = recorder
-    if len(me) != len(cs) or not np.allclose(me["time"], cs["time"], atol=1e-9):
-        raise SystemExit(f"euler_check: {step} s does not divide {KEEP} s")
+    assert len(me) == len(cs) and np.allclose(me["time"], cs["time"], atol=1e-9)  # check_step's promise
     error = np.max([np.abs(me[n] - cs[n]) for n in POSITION], axis=0)
     differ = np.zeros(len(cs), bool)
     for c in output[3:]:
@@ -60,10 +66,12 @@ def main(argv=None) -> int:
     from pathlib import Path
     if not Path(a.fmu).is_file():
         ap.error(f"no such FMU: {a.fmu}")
-    if not 0 < a.step <= KEEP:
-        ap.error(f"--step {a.step}: wants 0 < h <= {KEEP} s")
-    if abs(KEEP / a.step - round(KEEP / a.step)) > 1e-6:
-        ap.error(f"--step {a.step}: does not divide {KEEP} s")
+    try:
+        check_step(a.step)
+    except ValueError as e:
+        ap.error(f"--step: {e}")
+    if not a.stop > 0:
+        ap.error(f"--stop {a.stop}: wants a positive end time, s")
     try:
         start = {k: float(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     except ValueError:

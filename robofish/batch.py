@@ -105,8 +105,8 @@ def _set_columns(sim: Simulator, members, start: int):
     keys.sort(key=lambda k: _ELEMENT.match(k) is not None)  # whole parameters first, then their elements
     for k in keys:
         element = _element(sim.layout, k, start)
-        if element is not None:
-            base, index = element
+        if element is not None or ("." in k and k not in names):
+            base, index = element if element is not None else (k, slice(None))
             rows = sim.get_param(base)
             for i, m in enumerate(members):
                 if k in m:
@@ -116,8 +116,7 @@ def _set_columns(sim: Simulator, members, start: int):
             except (RobofishError, ValueError) as e:
                 bad = _first_failing(sim.layout.param_decl(base)[1].check, rows, ValueError)
                 raise MemberError(f"member {start + bad}: {e}") from None
-            continue
-        if k in names:
+        elif k in names:
             col = sim.inputs()[k].copy()
             for i, m in enumerate(members):
                 if k in m:
@@ -126,17 +125,6 @@ def _set_columns(sim: Simulator, members, start: int):
                 sim.set_input(k, col)
             except CommandError as e:
                 bad = _first_failing(sim.layout.diagram.inputs[k].check, col, CommandError)
-                raise MemberError(f"member {start + bad}: {e}") from None
-        elif "." in k:
-            cur = sim.get_param(k)
-            rows = cur.copy()
-            for i, m in enumerate(members):
-                if k in m:
-                    rows[i] = np.broadcast_to(_number(m[k], k, start + i), rows.shape[1:])
-            try:
-                sim.set_param(k, rows)
-            except (RobofishError, ValueError) as e:
-                bad = _first_failing(sim.layout.param_decl(k)[1].check, rows, ValueError)
                 raise MemberError(f"member {start + bad}: {e}") from None
         else:
             raise MemberError(f"member {start + next(i for i, m in enumerate(members) if k in m)}: "

@@ -10,14 +10,26 @@ from pathlib import Path
 #: (grouping sqrt, one instruction, measured slower: the packing costs more than it saves)
 LIBMVEC_CALLS = frozenset({"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "exp", "log", "sinh", "cosh",
                            "tanh"})
+#: the maths calls of two arguments (the others take one)
+BINARY_CALLS = frozenset({"atan2", "pow", "hypot"})
+
+
+def _cpuinfo(key: str) -> str | None:
+    """The value of the first ``key`` line of /proc/cpuinfo (Linux; None elsewhere)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            if line.startswith(key):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
 
 
 def cpu_flags() -> set:
-    """The CPU's feature flags (Linux /proc/cpuinfo; empty elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
+    """The CPU's feature flags (empty where /proc/cpuinfo is not)."""
+    return set((_cpuinfo("flags") or "").split())
+
+
+def cpu_model() -> str | None:
+    """The CPU's model name, as /proc/cpuinfo gives it."""
+    return _cpuinfo("model name")

@@ -414,7 +414,9 @@ def lowered_output(fn: Callable, copies: tuple = (), owner: str = ""):
     return _LOWERED[key]
 
 
-def _lower(fn, copies, owner):
+def function_tree(fn):
+    """(module tree holding ``fn``'s definition, its file) with the file's line numbers, or None where
+    the source cannot be read: what the kernel lowering and the kernel rules read kernels from."""
     import ast
     import inspect
     import textwrap
@@ -423,10 +425,21 @@ def _lower(fn, copies, owner):
         lines, first = inspect.getsourcelines(fn)
         filename = inspect.getsourcefile(fn) or fn.__code__.co_filename
     except (OSError, TypeError):
-        return fn, {}
+        return None
     tree = ast.parse(textwrap.dedent("".join(lines)))
     ast.increment_lineno(tree, first - 1)
+    return tree, filename
+
+
+def _lower(fn, copies, owner):
+    import ast
+
+    found = function_tree(fn)
+    if found is None:
+        return fn, {}
+    tree, filename = found
     fdef = tree.body[0]
+    first = fdef.lineno
     xname, yname = [a.arg for a in fdef.args.args][1:5:3]
     stored: dict[str, str] = {}
 

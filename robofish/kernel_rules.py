@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import ast
 import inspect
-import textwrap
 import types
 
 #: blocks (class, sizes) whose kernels have passed: a layout made only of these needs no new trace
@@ -86,12 +85,13 @@ def _undecorated(fn, cls, seen: set, via: str = ""):
     if fn in seen:
         return None
     seen.add(fn)
-    try:
-        lines, first = inspect.getsourcelines(fn)
-        filename = inspect.getsourcefile(fn) or fn.__code__.co_filename
-    except (OSError, TypeError):
+    from .framework import function_tree
+
+    found = function_tree(fn)
+    if found is None:
         return None
-    fdef = ast.parse(textwrap.dedent("".join(lines))).body[0]
+    tree, filename = found
+    fdef = tree.body[0]
     params = [a.arg for a in fdef.args.args]
     local = set(params) | {n.id for n in ast.walk(fdef) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
     local |= {n.name for n in ast.walk(fdef) if isinstance(n, (ast.FunctionDef, ast.Lambda)) and n is not fdef
@@ -111,7 +111,7 @@ def _undecorated(fn, cls, seen: set, via: str = ""):
                 name, value = f"{node.value.id}.{node.attr}", getattr(owner, node.attr, None)
         if not isinstance(value, types.FunctionType) or (value.__module__ or "").split(".")[0] == "numpy":
             continue
-        at = f"{filename}:{first + node.lineno - 1}"
+        at = f"{filename}:{node.lineno}"
         if not (method or getattr(value, "kernel_helper", False)):
             return name, at, via
         found = _undecorated(value, cls if method else None, seen, via or f" (called from {name} at {at})")

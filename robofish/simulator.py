@@ -540,18 +540,20 @@ class Simulator:
                 for bname in L.order:
                     b = L.blocks[bname]
                     xv, u, p, yv = L.block_views(bname, {"x": xs, "y": y, "par": par})
-                    if b.outputs and L.kernel(bname, "output") is not None:
-                        L.kernel(bname, "output")(tt, xv, u, p, yv)
+                    output = L.kernel(bname, "output") if b.outputs else None
+                    if output is not None:
+                        output(tt, xv, u, p, yv)
                         for port in b.outputs:
                             sl = L.output_slice(f"{bname}.{port.name}")
                             if not np.all(np.isfinite(y[sl])):
                                 return f"{bname}.{port.name} ({type(b).__name__})"
                 for bname in L.order:
                     b = L.blocks[bname]
-                    if b.states and L.kernel(bname, "derivative") is not None:
+                    derivative = L.kernel(bname, "derivative") if b.states else None
+                    if derivative is not None:
                         xv, u, p, dxv = L.block_views(bname, {"x": xs, "y": y, "par": par, "dx": k},
                                                       ("x", "u", "p", "dx"))
-                        L.kernel(bname, "derivative")(tt, xv, u, p, dxv)
+                        derivative(tt, xv, u, p, dxv)
                         if not np.all(np.isfinite(k)):
                             return f"derivative of {bname} ({type(b).__name__})"
             return None

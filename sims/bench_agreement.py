@@ -22,10 +22,25 @@ def run_agreement(say, duration: float = 1.0) -> dict:
                         f"(<= {TARGET:g} of each channel's range)": worst[0] <= TARGET}}
 
 
-def _swim(layout) -> dict:
+def swim_inputs(layout) -> dict:
     """Every fish swimming (f = 1 Hz, P1 = 10°, P3 = 15°, O3 = 5°; a school's fish2.f too)."""
     swim = {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}
     return {n: swim[n.rsplit(".", 1)[-1]] for n in layout.diagram.inputs if n.rsplit(".", 1)[-1] in swim}
+
+
+def backend_runs(layout, configs, duration: float) -> dict:
+    """{(backend, members): member 0's (records, channels)} of ``layout`` swimming for ``duration`` s
+    on each (backend, members) of ``configs``."""
+    from ..simulator import Simulator
+
+    runs = {}
+    for backend, members in configs:
+        sim = Simulator(layout, batch=members, backend=backend)
+        sim.set_inputs(**swim_inputs(layout))
+        res = sim.simulate(duration, record_dt=0.01)
+        res.raise_for_failures()
+        runs[(backend, members)] = res.data[:, 0, :]
+    return runs
 
 
 def shipped_agreement(duration: float = 1.0, configs=None) -> dict:
@@ -37,21 +52,13 @@ def shipped_agreement(duration: float = 1.0, configs=None) -> dict:
     from ..assembly import load_layout
     from ..backends import has_numba
     from ..backends.agreement import channel_difference
-    from ..simulator import Simulator
 
     if configs is None:
         configs = [("auto", 1), ("auto", 2), ("simd", 2)] + [("numba", 1)] * has_numba()
     out = {}
     for name in sorted(p.stem for p in ASSEMBLY_DIR.glob("*.yaml")):
-        layout = load_layout(name)
-        runs = {}
-        for backend, members in [("c", 1), *configs]:
-            sim = Simulator(layout, batch=members, backend=backend)
-            sim.set_inputs(**_swim(layout))
-            res = sim.simulate(duration, record_dt=0.01)
-            res.raise_for_failures()
-            runs[f"{backend}/{members}"] = res.data[:, 0, :]
-        ref = runs.pop("c/1")
-        out[name] = {k: {"difference": channel_difference(v, ref), "bitwise": bool(np.array_equal(v, ref))}
-                     for k, v in runs.items()}
+        runs = backend_runs(load_layout(name), [("c", 1), *configs], duration)
+        ref = runs.pop(("c", 1))
+        out[name] = {f"{b}/{m}": {"difference": channel_difference(v, ref), "bitwise": bool(np.array_equal(v, ref))}
+                     for (b, m), v in runs.items()}
     return out

@@ -33,14 +33,8 @@ SCALING_N = (1, 10, 100, 1000, 10000, 100000)
 
 # ---------------------------------------------------------------------------------- machine
 def machine() -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from ..cpu import cpu_model
+    cpu = cpu_model() or platform.processor() or platform.machine()
     info = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
             "numpy": np.__version__, "load_avg": [round(x, 2) for x in os.getloadavg()]}
     try:

@@ -1,5 +1,6 @@
 """The backend choice (robofish.backends): ``auto`` picks C where a compiler works, else numba, else
 numpy, and says so in one line; forced names are kept; every shipped assembly runs the same on each."""
+import functools
 import os
 import shutil
 import subprocess
@@ -13,6 +14,7 @@ from robofish import backends
 from robofish.assemblies import ASSEMBLY_DIR
 from robofish.assembly import load_layout
 from robofish.errors import RobofishError
+from robofish.sims.bench_agreement import backend_runs
 from robofish.simulator import Simulator
 
 HAS_CC = bool(shutil.which("cc") or shutil.which("gcc"))
@@ -131,35 +133,25 @@ SHIPPED = sorted(p.stem for p in ASSEMBLY_DIR.glob("*.yaml"))
 BOUND = 1e-12
 
 
-def _numba_cover(names) -> set:
+@functools.lru_cache(maxsize=None)
+def _block_types(name: str) -> tuple:
+    """(block type names, number of blocks) of a shipped assembly, loaded once."""
+    blocks = load_layout(name).blocks.values()
+    return frozenset(type(b).__name__ for b in blocks), len(blocks)
+
+
+@functools.lru_cache(maxsize=None)
+def _numba_cover(names: tuple) -> frozenset:
     """The fewest assemblies that between them use every block type the shipped ones use (greedy:
     the most new types, then the fewest blocks).  numba compiles each assembly's glue for 15-80 s of
     CPU, the block kernels one by one; `robofish bench` checks all of them on numba in its agreement
     line, the suite the kernels and the glue generator on this cover."""
-    types = {n: {type(b).__name__ for b in load_layout(n).blocks.values()} for n in names}
-    size = {n: len(load_layout(n).blocks) for n in names}
-    left, cover = set().union(*types.values()), set()
+    left, cover = set().union(*(_block_types(n)[0] for n in names)), set()
     while left:
-        best = max(sorted(names), key=lambda n: (len(types[n] & left), -size[n]))
+        best = max(sorted(names), key=lambda n: (len(_block_types(n)[0] & left), -_block_types(n)[1]))
         cover.add(best)
-        left -= types[best]
-    return cover
-
-
-def _swim(layout):
-    swim = {"f": 1.0, "P1": 10.0, "P3": 15.0, "O3": 5.0}  # every fish's, in a school too (fish2.f)
-    return {n: swim[n.rsplit(".", 1)[-1]] for n in layout.diagram.inputs if n.rsplit(".", 1)[-1] in swim}
-
-
-def _runs(layout, configs, duration):
-    runs = {}
-    for name, batch in configs:
-        sim = Simulator(layout, batch=batch, backend=name)
-        sim.set_inputs(**_swim(layout))
-        res = sim.simulate(duration, record_dt=0.01)
-        res.raise_for_failures()
-        runs[(name, batch)] = res.data[:, 0, :]
-    return runs
+        left -= _block_types(best)[0]
+    return frozenset(cover)
 
 
 def _same_maths_everywhere() -> bool:
@@ -190,7 +182,7 @@ def test_the_agreement_measure_is_relative_to_each_channels_range():
 def test_one_fish_runs_the_same_on_c_simd_and_auto():
     """Lean (no numba build): one swimming fish for 2 s on the one-member C and the vector batch."""
     from robofish.backends.agreement import channel_difference
-    runs = _runs(load_layout("robofish"), (("c", 1), ("simd", 1), ("simd", 3), ("auto", 1)), 2.0)
+    runs = backend_runs(load_layout("robofish"), (("c", 1), ("simd", 1), ("simd", 3), ("auto", 1)), 2.0)
     ref = runs[("c", 1)]
     for key, data in runs.items():
         assert channel_difference(data, ref) <= BOUND, key
@@ -199,7 +191,7 @@ def test_one_fish_runs_the_same_on_c_simd_and_auto():
 
 
 def test_the_numba_cover_uses_every_block_type_of_the_shipped_assemblies():
-    cover = _numba_cover(SHIPPED)
+    cover = _numba_cover(tuple(SHIPPED))
     used = {type(b).__name__ for n in SHIPPED for b in load_layout(n).blocks.values()}
     assert {type(b).__name__ for n in cover for b in load_layout(n).blocks.values()} == used
     assert len(cover) < len(SHIPPED)
@@ -213,9 +205,9 @@ def test_every_shipped_assembly_runs_the_same_on_every_backend(assembly):
     from robofish.backends.agreement import channel_difference
     layout = load_layout(assembly)
     configs = [("auto", 1), ("c", 1), ("simd", 2), ("auto", 2)]
-    if backends.has_numba() and assembly in _numba_cover(SHIPPED):
+    if backends.has_numba() and assembly in _numba_cover(tuple(SHIPPED)):
         configs.append(("numba", 1))
-    runs = _runs(layout, configs, 1.0)
+    runs = backend_runs(layout, configs, 1.0)
     ref = runs[("c", 1)]
     assert np.ptp(ref, axis=0).max() > 0  # something moves
     # auto is C for one member and the vector C for a batch: the same bits
@@ -236,7 +228,7 @@ def test_auto_keeps_c_for_a_diagram_whose_sampled_update_is_python(capsys, monke
     layout = load_layout("robofish-depth-hold")
     layout.blocks["depth"].native = False  # this instance only
     monkeypatch.setattr(backends, "_SAID", set())
-    runs = _runs(layout, (("auto", 1), ("numpy", 1)), 0.3)
+    runs = backend_runs(layout, (("auto", 1), ("numpy", 1)), 0.3)
     assert backends.prepare(layout, "auto", 1).name == "c" and backends.prepare(layout, "auto", 3).name == "simd"
     assert capsys.readouterr().err == ""
     assert channel_difference(runs[("auto", 1)], runs[("numpy", 1)]) <= 1e-9

@@ -16,10 +16,10 @@ libmvec themselves: x86-64 with AVX2 and FMA, and glibc's libmvec (>= 2.35) pres
 """
 from __future__ import annotations
 
-from ..cpu import LIBMVEC_CALLS as VECTOR_CALLS  # the C backends' list (robofish.codegen.c_emit)
+from ..cpu import BINARY_CALLS, LIBMVEC_CALLS as VECTOR_CALLS  # the C backends' list (robofish.codegen.c_emit)
 
 #: libm function -> arity (the libmvec forms are _ZGVdN4v<v>_<name>)
-_ARITY = {name: 2 if name in ("atan2", "pow", "hypot") else 1 for name in VECTOR_CALLS}
+_ARITY = {name: 2 if name in BINARY_CALLS else 1 for name in VECTOR_CALLS}
 
 _BOUND: list = []  # the compiled wrappers' engine (kept alive: their code lives in it)
 

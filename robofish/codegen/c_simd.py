@@ -181,9 +181,9 @@ _SAME_BITS_AT_EVERY_WIDTH = """\
 
 
 def _declare_simd() -> str:
+    from ..cpu import BINARY_CALLS
     from .c_emit import VECTOR_CALLS
-    two = {"atan2", "pow", "hypot"}
-    return "\n".join(f"#pragma omp declare simd notinbranch\ndouble {f}(double{', double' if f in two else ''});"
+    return "\n".join(f"#pragma omp declare simd notinbranch\ndouble {f}(double{', double' if f in BINARY_CALLS else ''});"
                      for f in sorted(VECTOR_CALLS))
 
 

@@ -397,12 +397,13 @@ def _trace(layout, table, updates=True) -> DiagramTrace:
 
     for bname in layout.order:
         b = layout.blocks[bname]
-        if not b.outputs or layout.kernel(bname, "output") is None:
+        output = layout.kernel(bname, "output") if b.outputs else None
+        if output is None:
             continue
         x, u, p = _views(layout, bname, yget)
         Y = b.tuple_types()[3]
         ports = [ExprVec([None] * q.size, q.name) for q in b.outputs]
-        _call(bname, b, "output", layout.kernel(bname, "output"), t, x, u, p, Y(*ports))
+        _call(bname, b, "output", output, t, x, u, p, Y(*ports))
         for q, vec in zip(b.outputs, ports):
             off = layout.out_offset[(bname, q.name)]
             for i, v in enumerate(vec.items):
@@ -410,11 +411,12 @@ def _trace(layout, table, updates=True) -> DiagramTrace:
     for bname, b in layout.blocks.items():
         offsets = [(layout.state_offset[(bname, s.name)], s.size) for s in b.states]
         vals = None
-        if b.states and layout.kernel(bname, "derivative") is not None:
+        derivative = layout.kernel(bname, "derivative") if b.states else None
+        if derivative is not None:
             x, u, p = _views(layout, bname, yget)
             DX = b.tuple_types()[4]
             ports = [ExprVec([0.0] * s.size, s.name) for s in b.states]
-            _call(bname, b, "derivative", layout.kernel(bname, "derivative"), t, x, u, p, DX(*ports))
+            _call(bname, b, "derivative", derivative, t, x, u, p, DX(*ports))
             vals = [v for vec in ports for v in vec.items]
         flat = [o + i for o, n in offsets for i in range(n)]
         for j, xi in enumerate(flat):
