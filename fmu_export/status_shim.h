@@ -77,6 +77,21 @@ static void start_python(void) {
     }
 }
 
+/* pythonfmu's binary (both versions) keeps its interpreter handle in a static std::shared_ptr, and its
+ * unload hook (a destructor function) assigns nullptr to it.  At exit() the C++ static destructor runs
+ * first, so the hook then writes to a destroyed handle: a use after free that glibc sometimes catches
+ * ("corrupted double-linked list", SIGABRT after a clean fmpy run).  An exit handler registered after
+ * the binary's statics runs before their destructors: it empties the handle (what the hook does), and
+ * the destructor and the hook then find nothing.  The binary is pinned so that the handler always has
+ * code to call. */
+extern int __cxa_atexit(void (*fn)(void *), void *arg, void *dso);
+
+static void release_interpreter_at_exit(const char *path) {
+    void (*release)(void) = (void (*)(void))dlsym(real_lib, "finalizePythonInterpreter");
+    if (release && dlopen(path, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE))
+        __cxa_atexit((void (*)(void *))release, NULL, NULL);
+}
+
 static void *sym(const char *name) {
     if (!real_lib) {
         Dl_info info;
@@ -95,6 +110,7 @@ static void *sym(const char *name) {
             fprintf(stderr, "robofish FMU: cannot load %s: %s%s%s\n", path, dlerror(), hint ? "\n" : "", hint ? hint : "");
             return NULL;
         }
+        release_interpreter_at_exit(path);
     }
     return dlsym(real_lib, name);
 }

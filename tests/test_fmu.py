@@ -1,6 +1,7 @@
 """The exported FMU in FMI tools: validation, results equal to the native simulator, complete state,
 reset, two instances, refused inputs, the cross-check bundle, libcosimpy and ecos (a C++ host)."""
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -531,3 +532,22 @@ def test_the_python_backed_fmu_runs_its_model_as_c_by_default(builds):
     assert proc.returncode == 0, proc.stderr[-2000:]
     x, numba, c = proc.stdout.split()[-3:]
     assert float(x) != 0.0 and numba == "False" and c == "True", proc.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_the_python_backed_fmu_leaves_no_use_after_free_at_host_exit(builds, tmp_path, fmi):
+    """pythonfmu's binaries destroy their static interpreter handle at exit() and then assign to it from
+    their unload hook; the status shim's exit handler empties the handle first (status_shim.h).  Before
+    it, fmpy's clean runs ended now and then in 'corrupted double-linked list' (SIGABRT): valgrind sees
+    the invalid access every time, the abort was chance."""
+    fmu = builds.python_fmu("robofish", fmi=fmi)
+    log = tmp_path / "valgrind.log"
+    code = "import sys, fmpy; r = fmpy.simulate_fmu(sys.argv[1], stop_time=0.02, output=['X']); print(r['X'][-1])"
+    proc = subprocess.run(["valgrind", "--undef-value-errors=no", f"--log-file={log}", sys.executable, "-c", code, str(fmu)],
+                          capture_output=True, text=True, timeout=600, env={**os.environ, "PYTHONMALLOC": "malloc"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = re.sub(r"(?m)^==\d+== ?", "", log.read_text(encoding="utf-8", errors="replace"))  # one report per paragraph
+    in_fmu = [r for r in text.split("\n\n") if r.startswith("Invalid") and "/binaries/" in r]
+    assert in_fmu == [], in_fmu[0]
