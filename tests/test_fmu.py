@@ -536,13 +536,13 @@ def test_the_python_backed_fmu_runs_its_model_as_c_by_default(builds):
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
-@pytest.mark.parametrize("fmi", [2, 3])
-def test_the_python_backed_fmu_leaves_no_use_after_free_at_host_exit(builds, tmp_path, fmi):
+def test_the_python_backed_fmu_leaves_no_use_after_free_at_host_exit(builds, tmp_path):
     """pythonfmu's binaries destroy their static interpreter handle at exit() and then assign to it from
     their unload hook; the status shim's exit handler empties the handle first (status_shim.h).  Before
     it, fmpy's clean runs ended now and then in 'corrupted double-linked list' (SIGABRT): valgrind sees
-    the invalid access every time, the abort was chance."""
-    fmu = builds.python_fmu("robofish", fmi=fmi)
+    the invalid access every time, the abort was chance.  FMI 2 only: both shims load their binary
+    through the same code (status_shim.h), and a run under valgrind costs ~25 s of CPU."""
+    fmu = builds.python_fmu("robofish")
     log = tmp_path / "valgrind.log"
     code = "import sys, fmpy; r = fmpy.simulate_fmu(sys.argv[1], stop_time=0.02, output=['X']); print(r['X'][-1])"
     proc = subprocess.run(["valgrind", "--undef-value-errors=no", f"--log-file={log}", sys.executable, "-c", code, str(fmu)],
