@@ -101,11 +101,11 @@ def derivatives(layout, backend: str = "auto"):
     from .codegen.derivatives import Derivatives
 
     if backend == "auto":
-        from .backends import _SAID, _say
+        from .backends import say_once
         from .codegen.toolchain import c_compiler, missing_reason
         backend = "c" if c_compiler() is not None else "numpy"
-        if backend == "numpy" and not any(line.startswith(missing_reason()) for line in _SAID):
-            _say(f"{missing_reason()}: the derivatives run in numpy")  # one line, unless the run said it
+        if backend == "numpy":  # one line, unless the run said it
+            say_once(f"{missing_reason()}: the derivatives run in numpy", unless=missing_reason())
     cache = _BUILT.setdefault(layout, {})
     if backend not in cache:
         cache[backend] = Derivatives(layout, backend)

@@ -140,19 +140,21 @@ def has_numba() -> bool:
 _SAID: set = set()
 
 
-def _say(line: str) -> None:
-    """A fallback's one line, once per process, on stderr."""
-    if line not in _SAID:
-        _SAID.add(line)
-        print(f"robofish: {line}", file=sys.stderr)
+def say_once(line: str, unless: str | None = None) -> None:
+    """A fallback's one line, once per process, on stderr; none if a line said before starts with
+    ``unless`` (the same reason, said by another part)."""
+    if line in _SAID or (unless and any(said.startswith(unless) for said in _SAID)):
+        return
+    _SAID.add(line)
+    print(f"robofish: {line}", file=sys.stderr)
 
 
 def _without_c(reason: str) -> str:
     """auto's choice when the C backends cannot run: numba, else numpy, said in one line."""
     if has_numba():
-        _say(f"{reason}: using numba")
+        say_once(f"{reason}: using numba")
         return "numba"
-    _say(f"{reason} and numba is not installed: using numpy")
+    say_once(f"{reason} and numba is not installed: using numpy")
     return "numpy"
 
 
