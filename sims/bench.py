@@ -30,8 +30,7 @@ import numpy as np
 
 from ..errors import RobofishError
 
-from .bench_measure import (  # noqa: F401  (the parts, re-exported for callers of sims.bench)
-    COMMAND, MANEUVER, TARGETS, SCALING_N, AnonMemory, machine, _walls, _best, _say, one_fish, baseline_fish, accuracy, grid_members, batch, _resolved)
+from .bench_measure import TARGETS, _say, accuracy, baseline_fish, batch, grid_members, machine, one_fish
 
 
 def default_backends(layout=None) -> dict:
