@@ -30,7 +30,8 @@ def compare(fmu: str, step: float, stop: float = 10.0, start_values: dict | None
     import fmpy.simulation as sim
 
     names = {v.name for v in fmpy.read_model_description(fmu).modelVariables}
-    output = POSITION + [c for c in CAMERA if c in names]
+    cameras = [c for c in CAMERA if c in names]
+    output = POSITION + cameras
 
     class EveryKeep(sim.Recorder):
         def sample(self, t, force=False):
@@ -50,7 +51,7 @@ def compare(fmu: str, step: float, stop: float = 10.0, start_values: dict | None
     assert len(me) == len(cs) and np.allclose(me["time"], cs["time"], atol=1e-9)  # check_step's promise
     error = np.max([np.abs(me[n] - cs[n]) for n in POSITION], axis=0)
     differ = np.zeros(len(cs), bool)
-    for c in output[3:]:
+    for c in cameras:
         differ |= me[c] != cs[c]
     return {"step": step, "stop": stop, "max_position_error": float(error.max()), "wall_s": wall,
             "camera_differs": int(differ.sum()), "first_difference_t": float(cs["time"][differ][0]) if differ.any() else None}

@@ -55,6 +55,15 @@ class FishModel:
     """Everything of the FMU except the FMI base class.  ``config`` comes from the entry script:
     assembly (path relative to the resources folder), backend, dt, seed, overrides."""
 
+    @property
+    def _backend(self) -> str:
+        """The simulator's backend inside (the export's --backend; auto as everywhere)."""
+        return self._config.get("backend", "auto")
+
+    @property
+    def _events_at_step_end(self) -> bool:
+        return self._config.get("events_at_step_end", True)
+
     def _fish_init(self, resources: str | None, config: dict):
         self._config = dict(config)
         res = Path(resources) if resources else Path(__file__).resolve().parent.parent
@@ -165,14 +174,14 @@ class FishModel:
     def fish_exit_init(self):
         """Make the real simulator with the parameters, inputs and pose set so far."""
         try:
-            sim = Simulator(self._layout, batch=1, dt=self._dt, backend=self._config.get("backend", "auto"),
+            sim = Simulator(self._layout, batch=1, dt=self._dt, backend=self._backend,
                             seed=self._seed)
             sim.PAR[0] = self._par
             sim.set_inputs(**self._u)
             changed = {k: v for k, v in self._pose.items() if v != self._pose_start.get(k)}
             if changed:  # only touch the state when asked, so the default start is the assembly's exactly
                 apply_pose(sim, changed)
-            if self._config.get("events_at_step_end", True):
+            if self._events_at_step_end:
                 # the sample hits due at the start (Simulator.advance_to does them first): the held outputs
                 # a master reads after initialisation already reflect them, as the framework's convention says
                 # (a --block FMU takes them at the start of the first doStep, on the inputs set for it)
@@ -215,7 +224,7 @@ class FishModel:
         try:
             # a block's own FMU (export-fmu --block) leaves a sample due at the step's end to the next
             # doStep, which then reads the inputs the host sets for that instant
-            self._sim.advance_to(t_sim + step_size, self._config.get("events_at_step_end", True))
+            self._sim.advance_to(t_sim + step_size, self._events_at_step_end)
         except SimulationError as e:
             self._failure = str(e)
             raise FmuError(f"doStep from t = {current_time:g} s by {step_size:g} s: {e}") from None
@@ -233,7 +242,7 @@ class FishModel:
         if state["initialised"] and (not self._initialised or state["dt"] != self._dt):
             self._dt, self._seed = state["dt"], state["seed"]
             self._sim = Simulator(self._layout, batch=1, dt=self._dt,
-                                  backend=self._config.get("backend", "auto"), seed=self._seed)
+                                  backend=self._backend, seed=self._seed)
         self._sim.set_state(SimState.from_bytes(state["sim"]))
         self._u, self._par, self._pose = dict(state["u"]), state["par"].copy(), dict(state["pose"])
         self._dt, self._seed, self._t_start = state["dt"], state["seed"], state["t_start"]
@@ -272,7 +281,7 @@ class FmiFace(FishModel):
 
         from ..codegen.toolchain import c_compiler, missing_reason
 
-        backend = self._config.get("backend", "auto")
+        backend = self._backend
         numba = importlib.util.find_spec("numba") is not None
         if backend == "auto" and c_compiler() is None:
             self._warn(f"{missing_reason()} in the host: this FMU runs on "
@@ -315,7 +324,7 @@ class FmiFace(FishModel):
                 bound = getattr(v, key)
                 if bound is not None and key not in typed.attrib:
                     typed.set(key, str(int(bound)) if v.integer else f"{bound:.16g}")
-        late = not self._config.get("events_at_step_end", True)  # samples read inputs set after a step
+        late = not self._events_at_step_end  # samples read inputs set after a step
         deps = {"outputs": interface.output_dependencies(self._layout, through_samplers=late),
                 "initial": interface.initial_dependencies(self._layout, self.fish_specs)}
         interface.model_structure(root, fmi, [el.get("name") for el in variables], deps)

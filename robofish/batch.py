@@ -104,19 +104,7 @@ def _set_columns(sim: Simulator, members, start: int):
                 keys.append(k)
     keys.sort(key=lambda k: _ELEMENT.match(k) is not None)  # whole parameters first, then their elements
     for k in keys:
-        element = _element(sim.layout, k, start)
-        if element is not None or ("." in k and k not in names):
-            base, index = element if element is not None else (k, slice(None))
-            rows = sim.get_param(base)
-            for i, m in enumerate(members):
-                if k in m:
-                    rows[i, index] = _number(m[k], k, start + i)
-            try:
-                sim.set_param(base, rows)
-            except (RobofishError, ValueError) as e:
-                bad = _first_failing(sim.layout.param_decl(base)[1].check, rows, ValueError)
-                raise MemberError(f"member {start + bad}: {e}") from None
-        elif k in names:
+        if k in names:  # an input (a school's are dotted: fish2.f)
             col = sim.inputs()[k].copy()
             for i, m in enumerate(members):
                 if k in m:
@@ -126,9 +114,21 @@ def _set_columns(sim: Simulator, members, start: int):
             except CommandError as e:
                 bad = _first_failing(sim.layout.diagram.inputs[k].check, col, CommandError)
                 raise MemberError(f"member {start + bad}: {e}") from None
-        else:
+            continue
+        target = _element(sim.layout, k, start) or ((k, slice(None)) if "." in k else None)  # block.param[i] or block.param
+        if target is None:
             raise MemberError(f"member {start + next(i for i, m in enumerate(members) if k in m)}: "
-                               f"unknown key '{k}' (inputs: {', '.join(names)}; or block.param)")
+                              f"unknown key '{k}' (inputs: {', '.join(names)}; or block.param)")
+        base, index = target
+        rows = sim.get_param(base)
+        for i, m in enumerate(members):
+            if k in m:
+                rows[i, index] = _number(m[k], k, start + i)
+        try:
+            sim.set_param(base, rows)
+        except (RobofishError, ValueError) as e:
+            bad = _first_failing(sim.layout.param_decl(base)[1].check, rows, ValueError)
+            raise MemberError(f"member {start + bad}: {e}") from None
 
 
 def _first_failing(check, values, error) -> int:
