@@ -165,5 +165,9 @@ def all_outputs(t, X, Y, PAR):
 def compiled_entry_points() -> str:
     """Source of the compiled entry points appended to a diagram's glue module."""
     import inspect
+    loop = inspect.getsource(advance)
+    # the same loop under a second name, compiled without parallel=True for one member: numba's
+    # parallel transform is a fifth of a diagram's first compile and gains nothing on one member
+    serial = loop.replace("def advance(", "def advance_serial(", 1)
     return ("\n\nimport numba\nimport numpy as np\nfrom " + __name__ + " import raw_view\n\n\n"
-            + inspect.getsource(advance) + "\n\n" + inspect.getsource(all_outputs))
+            + loop + "\n\n" + serial + "\n\n" + inspect.getsource(all_outputs))

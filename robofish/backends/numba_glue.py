@@ -52,5 +52,11 @@ def compiled_glue(layout):
     # path) instead of raising inside compiled code, and drops a check from every division
     for name in ("outputs", "rhs", "all_outputs"):  # callees first: callers see them compiled
         setattr(mod, name, numba.njit(cache=True, error_model="numpy")(getattr(mod, name)))
-    mod.advance = numba.njit(cache=True, parallel=True, error_model="numpy")(mod.advance)
+    members = numba.njit(cache=True, parallel=True, error_model="numpy")(mod.advance)
+    one = numba.njit(cache=True, error_model="numpy")(mod.advance_serial)  # compiled at its first call
+
+    def advance(t0, dt, n_steps, X, *rest):
+        (one if X.shape[0] == 1 else members)(t0, dt, n_steps, X, *rest)
+
+    mod.advance = advance
     return mod.outputs, mod.rhs, mod.advance, mod.all_outputs
