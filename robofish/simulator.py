@@ -374,9 +374,8 @@ class Simulator:
         if bar is not None:
             bar.close()
         with np.errstate(all="ignore"):  # a diverged member's last values may overflow
-            data = rec * scale if out is None else rec
-            if out is not None:
-                rec *= scale
+            rec *= scale  # in place: a copy of a long record costs more than the run's own recording
+            data = rec
         times = t0 + np.arange(n_rec) * every * self.dt
         # members that failed keep NaN after their failure
         for f in self._failures:

@@ -79,9 +79,10 @@ def _noise_source(trace) -> str:
     return noise.C_SOURCE
 
 
-def _functions(layout, trace, vector: bool = False) -> str:
+def _functions(layout, trace, vector: bool = False, channels: bool = False) -> str:
     """The diagram's static C functions: outputs, derivatives, one update per sampled block
-    (``vector``: libm calls grouped into 4-lane libmvec calls, see :func:`emit_statements`)."""
+    (``vector``: libm calls grouped into 4-lane libmvec calls, see :func:`emit_statements`;
+    ``channels``: also ``rf_channels``, the output channels alone, for the batch's record)."""
     parts = [PRELUDE, slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector else "",
              _noise_source(trace)]
     load = _scalar_load({"x": "x", "par": "par", "y": "y"})
@@ -93,9 +94,15 @@ def _functions(layout, trace, vector: bool = False) -> str:
     outputs = ("static void rf_outputs(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
                "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
                + emit_statements(outs, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
+    if channels:  # what a record reads: the channels' cone is a few dozen operations of the outputs' hundreds
+        rows = {i for i, _ in layout.channels.values()}
+        chans = {k: v for k, v in outs.items() if int(k[2:-1]) in rows}
+        outputs += ("static void rf_channels(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
+                    "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
+                    + emit_statements(chans, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
     step = _step_function(layout, trace, load, vector, seeds, inv, sizes)
     diagnosis = _diagnosis_function(layout, trace, load, inv)
-    parts += [inv.source(), outputs, step, diagnosis]  # the invariants of all three, known once they are written
+    parts += [inv.source(), outputs, step, diagnosis]  # the invariants of all of them, known once they are written
     for k, up in enumerate(trace.updates):
         news = {f"x[{i}]": v for i, v in sorted(up.states.items())
                 if not (isinstance(v, Expr) and v.op == "x" and v.args[0] == i)}
@@ -334,11 +341,14 @@ RF_EXPORT void rf_batch_advance(double t0, double dt, int64_t n_steps, int64_t N
         const double *par = PAR + b * RF_NPAR;
         rf_inv inv;
         rf_invariants(par, &inv);
+        /* steps to the next record, counted down: no integer division per step */
+        int64_t to_rec = rec_every > 0 ? rec_every - step0 % rec_every : -1;
         for (int64_t s = 0; s < n_steps; ++s) {
             const double t = t0 + s * dt;
             if (rf_rk4_step(t, dt, x, y, par, &inv)) { failed[b] = 1; fail_time[b] = t; break; }
-            if (rec_every > 0 && (step0 + s + 1) % rec_every == 0) {
-                rf_outputs(t + dt, x, y, par, &inv);
+            if (--to_rec == 0) {
+                to_rec = rec_every;
+                rf_channels(t + dt, x, y, par, &inv);  /* the probe reads channels only; y is whole at the end */
                 double *r = rec + (((step0 + s + 1) / rec_every - rec_base) * N + b) * n_probe;
                 for (int64_t i = 0; i < n_probe; ++i) r[i] = y[probe[i]];
             }
@@ -396,7 +406,7 @@ def model_sources(layout, trace=None, batch: bool = False, vector: bool = False,
             f"diagram {layout.diagram.name!r}; do not edit */",
             "#include <math.h>", "#include <stdio.h>", "#include <string.h>", "#include <stdint.h>", '#include "rf_model.h"',
             "#ifndef RF_EXPORT\n#define RF_EXPORT\n#endif",
-            _tables(layout, trace), _functions(layout, trace, vector), _dispatch(trace), _RUNTIME]
+            _tables(layout, trace), _functions(layout, trace, vector, channels=batch), _dispatch(trace), _RUNTIME]
     if batch:
         body.append(_BATCH)
     return {"rf_model.h": header(layout, events_at_end), "rf_model.c": "\n".join(body)}
