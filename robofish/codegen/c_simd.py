@@ -62,6 +62,16 @@ static void outputs_chunk(const double t, const double *restrict x, double *rest
     }}
 }}
 
+/* the output channels alone (what a record reads: a small cone of the outputs) at time t */
+__attribute__((noinline))
+static void channels_chunk(const double t, const double *restrict x, double *restrict y, const double *restrict par)
+{{
+#pragma omp simd simdlen(W)
+    for (int l = 0; l < W; l++) {{
+{channels}
+    }}
+}}
+
 /* one RK4 step of h from t as one graph (robofish.codegen.step): the four stages, the combination
    and the unit-norm renormalisation, with no stage state stored between them */
 __attribute__((noinline))
@@ -118,7 +128,7 @@ static void advance_chunk(const int64_t c, const double t0, const double dt, con
                 x[i * W + l] = keep[l] ? x[i * W + l] : xt[i * W + l];
         if (rec_every > 0 && (step0 + s + 1) % rec_every == 0) {{
             const int64_t r = (step0 + s + 1) / rec_every - rec_base;
-            outputs_chunk(t + dt, x, y, par);
+            channels_chunk(t + dt, x, y, par);  /* y is whole again at the end */
             if (r >= 0 && r < n_rec)
                 for (int l = 0; l < W; l++) {{
                     const int64_t b = c * W + l;
@@ -207,8 +217,10 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     from .c_emit import PRELUDE, emit_statements
     from .step import rk4_step
 
-    outputs = emit_statements({f"y[{i} * W + l]": node for i, node in sorted(trace.outputs.items())
-                               if not _is_leaf(node, "y", i)}, _lane)
+    outs = {i: node for i, node in sorted(trace.outputs.items()) if not _is_leaf(node, "y", i)}
+    outputs = emit_statements({f"y[{i} * W + l]": node for i, node in outs.items()}, _lane)
+    rows = {i for i, _ in layout.channels.values()}
+    channels = emit_statements({f"y[{i} * W + l]": node for i, node in outs.items() if i in rows}, _lane)
     new_state = rk4_step(layout, trace).new_state
     step = emit_statements({f"xt[{i} * W + l]": v for i, v in enumerate(new_state)},
                            lambda kind, i: "h" if kind == "h" else _lane(kind, i), cluster_calls=True)
@@ -216,5 +228,5 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
                   NY=max(1, layout.y_size), NP=max(1, layout.par_size),
                   width_safe=_SAME_BITS_AT_EVERY_WIDTH if mixed_widths else "")
     return (_HEADER.format(**fields)
-            + _KERNELS.format(outputs=_indent(outputs or "(void)x;"), step=_indent(step or "(void)xt;"))
+            + _KERNELS.format(outputs=_indent(outputs or "(void)x;"), channels=_indent(channels or "(void)x;"), step=_indent(step or "(void)xt;"))
             + _DRIVER.format())
