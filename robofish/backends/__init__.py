@@ -100,22 +100,60 @@ class NumbaBackend(_Compiled):
         return advance, all_outputs
 
 
-class CBackend(_Compiled):
+class _Specialised(_Compiled):
+    """A C backend whose code is compiled for the members' switches (parameters with ``choices``,
+    fixed during a run), so that the branches they turn off are not computed at all.  The code
+    refuses members with other values (doing nothing); the backend then takes the code for theirs:
+    specialised when every member has the same values, else the general code (switches read at run
+    time).  Each is compiled once, on first need, and cached like any other."""
+
+    def _build(self):
+        from ..codegen.trace import switch_indices
+        self._index = switch_indices(self.layout)
+        self._libs: dict = {}
+        self._lib = self._library_for(self.layout.default_params()[None, :])
+        return self._advance_any, self._outputs_any
+
+    def _library_for(self, PAR):
+        rows = PAR[:, self._index]
+        same = bool(len(rows)) and bool((rows == rows[0]).all())
+        key = tuple(zip(self._index, map(float, rows[0]))) if same else ()
+        if key not in self._libs:
+            self._libs[key] = self._make(dict(key))
+        return self._libs[key]
+
+    def _library(self, PAR):
+        """The current code, or the specialised one when it is the general code and the members agree
+        (the backend is shared by the layout's simulators: a mixed batch must not leave it general)."""
+        if self._lib is self._libs.get(()) and self._index:
+            self._lib = self._library_for(PAR)
+        return self._lib
+
+    def _advance_any(self, t0, dt, n_steps, X, Y, PAR, *rest):
+        if not self._library(PAR).advance(t0, dt, n_steps, X, Y, PAR, *rest):
+            self._lib = self._library_for(PAR)  # the members' own values (or the general code): it runs
+            self._lib.advance(t0, dt, n_steps, X, Y, PAR, *rest)
+
+    def _outputs_any(self, t, X, Y, PAR):
+        if not self._library(PAR).all_outputs(t, X, Y, PAR):
+            self._lib = self._library_for(PAR)
+            self._lib.all_outputs(t, X, Y, PAR)
+
+
+class CBackend(_Specialised):
     name = "c"
 
-    def _build(self):
+    def _make(self, switches):
         from ..codegen.c_library import batch_library
-        lib = batch_library(self.layout)
-        return lib.advance, lib.all_outputs
+        return batch_library(self.layout, switches)
 
 
-class SimdBackend(_Compiled):
+class SimdBackend(_Specialised):
     name = "simd"
 
-    def _build(self):
+    def _make(self, switches):
         from ..codegen.simd_batch import simd_batch
-        lib = simd_batch(self.layout)
-        return lib.advance, lib.all_outputs
+        return simd_batch(self.layout, switches=switches)
 
 
 _KINDS = {"numpy": NumpyBackend, "numba": NumbaBackend, "c": CBackend, "simd": SimdBackend}

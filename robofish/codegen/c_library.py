@@ -20,8 +20,8 @@ class BatchLibrary:
     def __init__(self, path: Path, layout):
         self.path = path
         self.lib = ctypes.CDLL(str(path))
-        self.lib.rf_batch_advance.restype = None
-        self.lib.rf_batch_outputs.restype = None
+        self.lib.rf_batch_advance.restype = ctypes.c_int  # 1: the members' switches are not this code's
+        self.lib.rf_batch_outputs.restype = ctypes.c_int
         self.nx, self.ny, self.npar = layout.x_size, layout.y_size, layout.par_size
 
     @staticmethod
@@ -33,46 +33,51 @@ class BatchLibrary:
             if a.dtype != np.float64 or not a.flags.c_contiguous or (a.ndim != 2 or a.shape[1] != n and n):
                 raise ValueError("batch arrays must be C-contiguous float64 (N, size)")
 
-    def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every, rec_base):
+    def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
+                rec_base) -> bool:
+        """The contract of robofish.integrators.advance; False (nothing done) if a member's switches
+        are not the values this library was specialised for."""
         self._check(X, Y, PAR)
         probe = np.ascontiguousarray(probe, dtype=np.int64)
         if rec_every > 0:
             if rec.dtype != np.float64 or not rec.flags.c_contiguous:
                 raise ValueError("the record array must be C-contiguous float64")
-        self.lib.rf_batch_advance(_D(t0), _D(dt), _I64(int(n_steps)), _I64(X.shape[0]), self._ptr(X), self._ptr(Y),
+        return not self.lib.rf_batch_advance(_D(t0), _D(dt), _I64(int(n_steps)), _I64(X.shape[0]), self._ptr(X), self._ptr(Y),
                                   self._ptr(PAR), self._ptr(failed.view(np.uint8), ctypes.c_uint8),
                                   self._ptr(fail_time), self._ptr(rec), self._ptr(probe, _I64), _I64(len(probe)),
                                   _I64(int(step0)), _I64(int(rec_every)), _I64(int(rec_base)))
 
-    def all_outputs(self, t, X, Y, PAR):
+    def all_outputs(self, t, X, Y, PAR) -> bool:
         self._check(X, Y, PAR)
-        self.lib.rf_batch_outputs(_D(t), _I64(X.shape[0]), self._ptr(X), self._ptr(Y), self._ptr(PAR))
+        return not self.lib.rf_batch_outputs(_D(t), _I64(X.shape[0]), self._ptr(X), self._ptr(Y), self._ptr(PAR))
 
 
 _LIBS: dict = {}
 
 
-def batch_library(layout) -> BatchLibrary:
+def batch_library(layout, switches: dict | None = None) -> BatchLibrary:
     """The layout compiled as a batch library (cached on disk by source hash, and per layout): one
     member at a time; where the CPU has AVX2 + FMA its isomorphic parts run in 4-lane vectors
-    (robofish.codegen.slp) and its remaining independent libm calls four at a time."""
+    (robofish.codegen.slp) and its remaining independent libm calls four at a time.  ``switches``
+    (robofish.codegen.trace.switch_values): code for those values only, which refuses others."""
     from .source_key import remember, remembered, source_key
     from .trace import trace_layout
 
-    lib = _LIBS.get(id(layout))
+    sw = tuple(sorted((switches or {}).items()))
+    lib = _LIBS.get((id(layout), sw))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
         flags, libs = vec if vec else (CFLAGS, ["-lm"])  # compile_shared's defaults
-        key = source_key(layout, "batch", flags, libs)
+        key = source_key(layout, "batch", flags, libs, sw)
         path = remembered("batch", key)  # a warm start: no tracing, packing or writing the C again
         if path is None:
             # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
             python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
-            trace = trace_layout(layout, updates=False) if python_updates else None
-            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None)
+            trace = trace_layout(layout, updates=not python_updates, switches=dict(sw))
+            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, switches=dict(sw))
             path = compile_shared(files, flags=flags, libs=libs, tag="batch")
             remember("batch", key, path)
-        lib = _LIBS[id(layout)] = (layout, BatchLibrary(path, layout))
+        lib = _LIBS[(id(layout), sw)] = (layout, BatchLibrary(path, layout))
     return lib[1]
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import ad
 from .c_emit import PRELUDE, c_const, emit_statements
-from .trace import DiagramTrace, Expr, evaluate, extending, leaf, node, trace_layout
+from .trace import DiagramTrace, Expr, evaluate, extending, leaf, node, switch_values, trace_layout
 
 
 @dataclass
@@ -107,18 +107,11 @@ def derivative_graph(layout, trace: DiagramTrace | None = None) -> DerivativeGra
         by_leaf = {(a.op, a.args[0] if a.args else 0): v for a, v in adj.values()}
         g.adjoint = [node("mul", by_leaf.get((v.kind, v.index), 0.0), v.scale) for v in knowns]
         # the sparsity with the switches at the layout's values (a branch they turn off is no dependency)
-        switches = _switch_values(layout)
+        switches = switch_values(layout)
         fixed = ad.substitute(roots, lambda a: switches.get(a.args[0]) if a.op == "par" else None)
         reach = ad.reached_leaves(ad.forward(fixed, tangent_of), "dir")
     g.sparsity = [reach[i] for i in range(len(g.f))]
     return g
-
-
-def _switch_values(layout) -> dict:
-    """Parameter index -> value of every switch (a parameter with ``choices``, fixed during a run)."""
-    par = layout.default_params()
-    return {off + i: float(par[off + i]) for (bname, pname), off in layout.par_offset.items()
-            for decl in [layout.blocks[bname].param(pname)] if decl.choices for i in range(decl.size)}
 
 
 # ----------------------------------------------------------------------------------- C

@@ -121,11 +121,14 @@ class SimdBatch:
     generated as atan2; tests/test_simd.py checks it).  A diagram calling a function not known to
     agree (c_simd.WIDTH_SAFE_OPS) runs all its members in 8-lane chunks."""
 
-    def __init__(self, layout, width: int | None = None):
+    def __init__(self, layout, width: int | None = None, switches: dict | None = None):
         from .trace import trace_layout
 
         self.layout = layout
-        trace = trace_layout(layout, updates=False)  # sample hits run in the simulator
+        self.switches = dict(switches or {})  # parameter index -> the value the code is specialised for
+        self._switch_index = np.array(sorted(self.switches), dtype=np.int64)
+        self._switch_value = np.array([self.switches[i] for i in sorted(self.switches)])
+        trace = trace_layout(layout, updates=False, switches=self.switches)  # sample hits run in the simulator
         from .c_simd import WIDTH_SAFE_OPS, graph_ops
 
         W = vector_isa(width)[0]
@@ -146,9 +149,16 @@ class SimdBatch:
         head = N - tail if tail <= narrow.W else N
         return [(lib, a, b) for lib, a, b in ((wide, 0, head), (narrow, head, N)) if b > a]
 
+    def other_switches(self, PAR) -> bool:
+        """Whether a member's switches are not the values this code was specialised for."""
+        return bool(len(self._switch_index)) and bool((PAR[:, self._switch_index] != self._switch_value).any())
+
     def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
-                rec_base):
-        """robofish.integrators.advance on the vector C (``unit_norm`` is compiled in)."""
+                rec_base) -> bool:
+        """robofish.integrators.advance on the vector C (``unit_norm`` is compiled in); False (nothing
+        done) if a member's switches are not this code's (:meth:`other_switches`)."""
+        if self.other_switches(PAR):
+            return False
         N = X.shape[0]
         probe = np.zeros(0, dtype=np.int64) if probe is None else np.ascontiguousarray(probe, dtype=np.int64)
         recording = rec is not None and rec_every > 0 and len(probe) > 0
@@ -173,13 +183,17 @@ class SimdBatch:
             failed[a:b] |= newly
         if recording and buf is not rec:
             rec[...] = buf
+        return True
 
-    def all_outputs(self, t, X, Y, PAR):
-        """Every signal of every member at time ``t`` (Y updated in place)."""
+    def all_outputs(self, t, X, Y, PAR) -> bool:
+        """Every signal of every member at time ``t`` (Y updated in place); False as :meth:`advance`."""
+        if self.other_switches(PAR):
+            return False
         for lib, a, b in self.segments(X.shape[0]):
             x, y, par = lib.pack(X[a:b]), lib.pack(Y[a:b]), lib.pack(PAR[a:b])
             lib.outputs(float(t), x.shape[0], _ptr(x), _ptr(y), _ptr(par))
             Y[a:b] = lib.unpack(y, b - a)
+        return True
 
 
 def _ptr(a: np.ndarray):
@@ -189,10 +203,11 @@ def _ptr(a: np.ndarray):
 _BATCHES: dict = {}
 
 
-def simd_batch(layout, width: int | None = None) -> SimdBatch:
-    """The layout's vector batch (traced and loaded once per layout and width in this process)."""
-    key = (id(layout), width)
+def simd_batch(layout, width: int | None = None, switches: dict | None = None) -> SimdBatch:
+    """The layout's vector batch (traced and loaded once per layout, width and switch values in this
+    process; ``switches``: see :class:`SimdBatch`)."""
+    key = (id(layout), width, tuple(sorted((switches or {}).items())))
     hit = _BATCHES.get(key)
     if hit is None or hit[0] is not layout:
-        hit = _BATCHES[key] = (layout, SimdBatch(layout, width))
+        hit = _BATCHES[key] = (layout, SimdBatch(layout, width, switches))
     return hit[1]

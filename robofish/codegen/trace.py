@@ -362,28 +362,45 @@ def _call(bname, block, kind, fn, *args):
                            f"{at}{why}") from None
 
 
-def _views(layout, bname, yget):
-    """The kernel arguments (x, u, p) of one block as symbolic vectors (the layout's one builder)."""
-    get = {"x": lambda i: leaf("x", i), "y": yget, "par": lambda i: leaf("par", i)}
+def switch_indices(layout) -> list:
+    """The parameter indices of every switch (a parameter with ``choices``: fixed during a run)."""
+    return [off + i for (bname, pname), off in layout.par_offset.items()
+            for decl in [layout.blocks[bname].param(pname)] if decl.choices for i in range(decl.size)]
+
+
+def switch_values(layout, par=None) -> dict:
+    """Parameter index -> value of every switch in the parameter row ``par`` (default: the layout's)."""
+    par = layout.default_params() if par is None else par
+    return {i: float(par[i]) for i in switch_indices(layout)}
+
+
+def _views(layout, bname, yget, switches=None):
+    """The kernel arguments (x, u, p) of one block as symbolic vectors (the layout's one builder);
+    ``switches`` (parameter index -> value): those parameters are constants, their branches folded."""
+    switches = switches or {}
+    get = {"x": lambda i: leaf("x", i), "y": yget,
+           "par": lambda i: switches[i] if i in switches else leaf("par", i)}
 
     def view(arr, off, size, scalar, name):
         return get[arr](off) if scalar else ExprVec([get[arr](off + i) for i in range(size)], name)
     return layout.kernel_args(bname, view, ("x", "u", "p"))
 
 
-def trace_layout(layout, updates: bool = True) -> DiagramTrace:
+def trace_layout(layout, updates: bool = True, switches: dict | None = None) -> DiagramTrace:
     """Trace every kernel of ``layout`` (see the module docstring); ``updates=False`` leaves the
-    sampled blocks' updates out (a batch path whose sample hits run elsewhere needs only the rest)."""
+    sampled blocks' updates out (a batch path whose sample hits run elsewhere needs only the rest);
+    ``switches`` (from :func:`switch_values`) traces those parameters as constants: a select on one
+    takes its branch and the other is never computed (code specialised for those values)."""
     global _TABLE
     table: dict = {}
     outer, _TABLE = _TABLE, table
     try:
-        return _trace(layout, table, updates)
+        return _trace(layout, table, updates, switches)
     finally:
         _TABLE = outer
 
 
-def _trace(layout, table, updates=True) -> DiagramTrace:
+def _trace(layout, table, updates=True, switches=None) -> DiagramTrace:
     tr = DiagramTrace()
     t = leaf("t")
     for bname, b in layout.blocks.items():
@@ -400,7 +417,7 @@ def _trace(layout, table, updates=True) -> DiagramTrace:
         output = layout.kernel(bname, "output") if b.outputs else None
         if output is None:
             continue
-        x, u, p = _views(layout, bname, yget)
+        x, u, p = _views(layout, bname, yget, switches)
         Y = b.tuple_types()[3]
         ports = [ExprVec([None] * q.size, q.name) for q in b.outputs]
         _call(bname, b, "output", output, t, x, u, p, Y(*ports))
@@ -413,7 +430,7 @@ def _trace(layout, table, updates=True) -> DiagramTrace:
         vals = None
         derivative = layout.kernel(bname, "derivative") if b.states else None
         if derivative is not None:
-            x, u, p = _views(layout, bname, yget)
+            x, u, p = _views(layout, bname, yget, switches)
             DX = b.tuple_types()[4]
             ports = [ExprVec([0.0] * s.size, s.name) for s in b.states]
             _call(bname, b, "derivative", derivative, t, x, u, p, DX(*ports))
@@ -430,7 +447,7 @@ def _trace(layout, table, updates=True) -> DiagramTrace:
         period, offset = b.sample
         up = UpdateTrace(bname, float(period), float(offset))
         if type(b).update is not Block.update:
-            x, u, p = _views(layout, bname, lambda i: leaf("y", i))
+            x, u, p = _views(layout, bname, lambda i: leaf("y", i), switches)
             names = [s.name for s in b.discrete_states]
             xn_fields = {s.name: ExprVec([leaf("x", layout.state_offset[(bname, s.name)] + i) for i in range(s.size)],
                                          s.name) for s in b.discrete_states}
