@@ -141,8 +141,9 @@ def bench_c_simulator(assembly, duration: float = 10.0, comm_step: float = 0.01,
 
 def bench_c_host(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inputs=None,
                  portable: bool = False) -> dict:
-    """The native FMU (FMI 2) driven by a minimal C host (bench_host.c, compiled here); ``portable``:
-    its portable model forced (ROBOFISH_FMU_PORTABLE=1) instead of the one it picks on this CPU."""
+    """The native FMU (FMI 2) driven by a minimal C host (bench_host.c, compiled here; three processes,
+    the median one); ``portable``: its portable model forced (ROBOFISH_FMU_PORTABLE=1) instead of the
+    one it picks on this CPU."""
     from fmpy import read_model_description
 
     from .native.builder import HERE, fmi_headers
@@ -168,11 +169,16 @@ def bench_c_host(fmu_path, duration: float = 10.0, comm_step: float = 0.01, inpu
             lib.write_bytes(z.read(f"binaries/linux64/{md.coSimulation.modelIdentifier}.so"))
         n = int(round(duration / comm_step))
         env = {**os.environ, "ROBOFISH_FMU_PORTABLE": "1" if portable else "0"}
-        proc = subprocess.run([str(host), str(lib), md.guid, str(n // CHUNKS), repr(comm_step), str(CHUNKS),
-                               *cmds, "--", *outputs], capture_output=True, text=True, timeout=600, env=env)
-        if proc.returncode:
-            raise RobofishError(f"bench_host failed ({proc.returncode}): {proc.stderr.strip()[:300]}")
-    r = json.loads(proc.stdout)
+        # three processes, the median of their medians: on this VM one host process in five or so ran
+        # its every chunk ~35 % slower (7.7-9.3 µs per doStep against 5.6-5.9 in the others)
+        runs = []
+        for _ in range(3):
+            proc = subprocess.run([str(host), str(lib), md.guid, str(n // CHUNKS), repr(comm_step), str(CHUNKS),
+                                   *cmds, "--", *outputs], capture_output=True, text=True, timeout=600, env=env)
+            if proc.returncode:
+                raise RobofishError(f"bench_host failed ({proc.returncode}): {proc.stderr.strip()[:300]}")
+            runs.append(json.loads(proc.stdout))
+    r = sorted(runs, key=lambda run: statistics.median(run["per_step_us"]))[1]
     per = statistics.median(r["per_step_us"])
     return {"duration_s": duration, "comm_step_s": comm_step, "steps": n, "per_step_us": per,
             "instantiate_ms": r["instantiate_us"] / 1e3, "first_step_ms": r["first_step_us"] / 1e3,
