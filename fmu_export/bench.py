@@ -229,7 +229,8 @@ def bench_kinds(workdir, duration: float = 10.0, comm_step: float = 0.01, assemb
 def format_rows(report: dict) -> list[str]:
     """The bench's lines for both FMU kinds (robofish bench prints them)."""
     lines = [f"(d) FMUs, one fish {report['duration_s']:g} s, communication step {report['comm_step_s'] * 1e3:g} ms "
-             f"({int(round(report['comm_step_s'] / 1e-3))} RK4 steps), doStep + every output read; medians of {CHUNKS} chunks (the C host: the median of 3 processes):"]
+             f"({int(round(report['comm_step_s'] / 1e-3))} RK4 steps), doStep + every output read; medians of {CHUNKS} chunks "
+             "(the C host: the median of 3 processes):"]
     for name, r in report["rows"].items():
         if "skipped" in r:
             lines.append(f"    {name:<20} skipped: {r['skipped']}")
