@@ -103,3 +103,15 @@ def test_specialised_code_refuses_other_values_and_leaves_the_members_alone(fish
     general = batch_library(fish)
     assert general.advance(0.0, 1e-3, 10, X, Y, PAR, None, failed, fail_time, *none, 0, 0, 0)
     assert not np.array_equal(X, sim.X)
+
+
+def test_simulators_of_one_layout_on_two_threads_each_run_their_own_switches(fish):
+    """The backend is shared by a layout's simulators; each call runs the code it checked."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    plans = {value: [{STRIKE: value}] * 300 for value in (0.0, 1.0, 2.0)}   # many short calls: many swaps
+    alone = {value: _run(fish, "c", plan, duration=0.003)[0] for value, plan in plans.items()}
+    with ThreadPoolExecutor(3) as pool:
+        together = dict(zip(plans, pool.map(lambda plan: _run(fish, "c", plan, duration=0.003)[0], plans.values())))
+    for value in plans:
+        assert np.array_equal(together[value], alone[value]), value

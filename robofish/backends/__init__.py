@@ -125,19 +125,21 @@ class _Specialised(_Compiled):
     def _library(self, PAR):
         """The current code, or the specialised one when it is the general code and the members agree
         (the backend is shared by the layout's simulators: a mixed batch must not leave it general)."""
-        if self._lib is self._libs.get(()) and self._index:
-            self._lib = self._library_for(PAR)
-        return self._lib
+        lib = self._lib
+        if lib is self._libs.get(()) and self._index:
+            lib = self._lib = self._library_for(PAR)
+        return lib
 
+    # the code that runs is held in a local: simulators on other threads may change self._lib meanwhile
     def _advance_any(self, t0, dt, n_steps, X, Y, PAR, *rest):
         if not self._library(PAR).advance(t0, dt, n_steps, X, Y, PAR, *rest):
-            self._lib = self._library_for(PAR)  # the members' own values (or the general code): it runs
-            self._lib.advance(t0, dt, n_steps, X, Y, PAR, *rest)
+            lib = self._lib = self._library_for(PAR)  # the members' own values (or the general code): it runs
+            lib.advance(t0, dt, n_steps, X, Y, PAR, *rest)
 
     def _outputs_any(self, t, X, Y, PAR):
         if not self._library(PAR).all_outputs(t, X, Y, PAR):
-            self._lib = self._library_for(PAR)
-            self._lib.all_outputs(t, X, Y, PAR)
+            lib = self._lib = self._library_for(PAR)
+            lib.all_outputs(t, X, Y, PAR)
 
 
 class CBackend(_Specialised):
