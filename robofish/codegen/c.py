@@ -89,14 +89,15 @@ def _functions(layout, trace, vector: bool = False, channels: bool = False) -> s
     seeds = slp.seed_groups(layout, trace) if vector else ()
     sizes = {"x": layout.x_size, "y": layout.y_size, "par": layout.par_size}
     inv = slp.Invariants(vector)
-    outs = {f"y[{i}]": v for i, v in sorted(trace.outputs.items())
-            if not (isinstance(v, Expr) and v.op == "y" and v.args[0] == i)}
+    computed = {i: v for i, v in sorted(trace.outputs.items())
+                if not (isinstance(v, Expr) and v.op == "y" and v.args[0] == i)}
+    outs = {f"y[{i}]": v for i, v in computed.items()}
     outputs = ("static void rf_outputs(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
                "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
                + emit_statements(outs, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
     if channels:  # what a record reads: the channels' cone is a few dozen operations of the outputs' hundreds
         rows = {i for i, _ in layout.channels.values()}
-        chans = {k: v for k, v in outs.items() if int(k[2:-1]) in rows}
+        chans = {f"y[{i}]": v for i, v in computed.items() if i in rows}
         outputs += ("static void rf_channels(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
                     "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
                     + emit_statements(chans, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
