@@ -114,32 +114,33 @@ class _Specialised(_Compiled):
         self._lib = self._library_for(self.layout.default_params()[None, :])
         return self._advance_any, self._outputs_any
 
+    def _advance_any(self, t0, dt, n_steps, X, Y, PAR, *rest):
+        self._call("advance", PAR, (t0, dt, n_steps, X, Y, PAR, *rest))
+
+    def _outputs_any(self, t, X, Y, PAR):
+        self._call("all_outputs", PAR, (t, X, Y, PAR))
+
     def _library_for(self, PAR):
+        """The code for the members' switches: specialised if they all agree, else the general code."""
+        from ..codegen.trace import switch_values
         rows = PAR[:, self._index]
         same = bool(len(rows)) and bool((rows == rows[0]).all())
-        key = tuple(zip(self._index, map(float, rows[0]))) if same else ()
+        key = tuple(switch_values(self.layout, PAR[0]).items()) if same else ()
         if key not in self._libs:
             self._libs[key] = self._make(dict(key))
         return self._libs[key]
 
-    def _library(self, PAR):
-        """The current code, or the specialised one when it is the general code and the members agree
-        (the backend is shared by the layout's simulators: a mixed batch must not leave it general)."""
+    def _call(self, method: str, PAR, args):
+        """``method(*args)`` on the current code; on a refusal, on the code for these members (which
+        runs).  The general code is left as soon as the members agree: the backend is shared by the
+        layout's simulators, and a mixed batch must not leave it general.  The code that runs is held
+        in a local: simulators on other threads may change self._lib meanwhile."""
         lib = self._lib
         if lib is self._libs.get(()) and self._index:
             lib = self._lib = self._library_for(PAR)
-        return lib
-
-    # the code that runs is held in a local: simulators on other threads may change self._lib meanwhile
-    def _advance_any(self, t0, dt, n_steps, X, Y, PAR, *rest):
-        if not self._library(PAR).advance(t0, dt, n_steps, X, Y, PAR, *rest):
-            lib = self._lib = self._library_for(PAR)  # the members' own values (or the general code): it runs
-            lib.advance(t0, dt, n_steps, X, Y, PAR, *rest)
-
-    def _outputs_any(self, t, X, Y, PAR):
-        if not self._library(PAR).all_outputs(t, X, Y, PAR):
+        if not getattr(lib, method)(*args):
             lib = self._lib = self._library_for(PAR)
-            lib.all_outputs(t, X, Y, PAR)
+            getattr(lib, method)(*args)
 
 
 class CBackend(_Specialised):

@@ -27,7 +27,7 @@ from . import CodegenError, slp
 from .c_emit import (PRELUDE, VECTOR_CALLS, c_const, emit_statements,  # noqa: F401
                                      ordered_nodes)
 from .toolchain import CFLAGS, compile_shared, vector_flags  # noqa: F401  (re-exported)
-from .trace import Expr, trace_layout
+from .trace import Expr, channel_outputs, trace_layout
 
 
 def _dim(n: int) -> int:  # C arrays of the model struct have at least one element
@@ -91,16 +91,15 @@ def _functions(layout, trace, vector: bool = False, channels: bool = False) -> s
     inv = slp.Invariants(vector)
     computed = {i: v for i, v in sorted(trace.outputs.items())
                 if not (isinstance(v, Expr) and v.op == "y" and v.args[0] == i)}
-    outs = {f"y[{i}]": v for i, v in computed.items()}
-    outputs = ("static void rf_outputs(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
-               "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
-               + emit_statements(outs, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
+
+    def writer(name, roots):  # static void name(t, x, y, par, inv): y[i] = roots[i]
+        return (f"static void {name}(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
+                "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
+                + emit_statements({f"y[{i}]": v for i, v in roots.items()}, load, vector_calls=vector, seeds=seeds,
+                                  invariants=inv, sizes=sizes) + "\n}\n")
+    outputs = writer("rf_outputs", computed)
     if channels:  # what a record reads: the channels' cone is a few dozen operations of the outputs' hundreds
-        rows = {i for i, _ in layout.channels.values()}
-        chans = {f"y[{i}]": v for i, v in computed.items() if i in rows}
-        outputs += ("static void rf_channels(double t, const double *x, double *y, const double *par, const rf_inv *inv)\n"
-                    "{\n    (void)t; (void)x; (void)par; (void)inv;\n"
-                    + emit_statements(chans, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes) + "\n}\n")
+        outputs += writer("rf_channels", channel_outputs(layout, computed))
     step = _step_function(layout, trace, load, vector, seeds, inv, sizes)
     diagnosis = _diagnosis_function(layout, trace, load, inv)
     parts += [inv.source(), outputs, step, diagnosis]  # the invariants of all of them, known once they are written

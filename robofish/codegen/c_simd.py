@@ -51,27 +51,19 @@ static inline double rf_acos(double a) {{ return atan2(sqrt((1.0 - a) * (1.0 + a
 {prelude}
 """
 
+_OUTPUTS_KERNEL = """
+/* {what} of the W members of a chunk at time t */
+__attribute__((noinline))
+static void {name}(const double t, const double *restrict x, double *restrict y, const double *restrict par)
+{{
+#pragma omp simd simdlen(W)
+    for (int l = 0; l < W; l++) {{
+{body}
+    }}
+}}
+"""
+
 _KERNELS = """
-/* every block output of the W members of a chunk at time t */
-__attribute__((noinline))
-static void outputs_chunk(const double t, const double *restrict x, double *restrict y, const double *restrict par)
-{{
-#pragma omp simd simdlen(W)
-    for (int l = 0; l < W; l++) {{
-{outputs}
-    }}
-}}
-
-/* the output channels alone (what a record reads: a small cone of the outputs) at time t */
-__attribute__((noinline))
-static void channels_chunk(const double t, const double *restrict x, double *restrict y, const double *restrict par)
-{{
-#pragma omp simd simdlen(W)
-    for (int l = 0; l < W; l++) {{
-{channels}
-    }}
-}}
-
 /* one RK4 step of h from t as one graph (robofish.codegen.step): the four stages, the combination
    and the unit-norm renormalisation, with no stage state stored between them */
 __attribute__((noinline))
@@ -216,11 +208,15 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     another width, whose members must get the same bits (asin then goes through atan2)."""
     from .c_emit import PRELUDE, emit_statements
     from .step import rk4_step
+    from .trace import channel_outputs
 
     outs = {i: node for i, node in sorted(trace.outputs.items()) if not _is_leaf(node, "y", i)}
-    outputs = emit_statements({f"y[{i} * W + l]": node for i, node in outs.items()}, _lane)
-    rows = {i for i, _ in layout.channels.values()}
-    channels = emit_statements({f"y[{i} * W + l]": node for i, node in outs.items() if i in rows}, _lane)
+
+    def kernel(name, what, roots):
+        body = emit_statements({f"y[{i} * W + l]": node for i, node in roots.items()}, _lane)
+        return _OUTPUTS_KERNEL.format(name=name, what=what, body=_indent(body or "(void)x;"))
+    outputs = (kernel("outputs_chunk", "every block output", outs)
+               + kernel("channels_chunk", "the output channels alone (what a record reads)", channel_outputs(layout, outs)))
     new_state = rk4_step(layout, trace).new_state
     step = emit_statements({f"xt[{i} * W + l]": v for i, v in enumerate(new_state)},
                            lambda kind, i: "h" if kind == "h" else _lane(kind, i), cluster_calls=True)
@@ -228,5 +224,5 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
                   NY=max(1, layout.y_size), NP=max(1, layout.par_size),
                   width_safe=_SAME_BITS_AT_EVERY_WIDTH if mixed_widths else "")
     return (_HEADER.format(**fields)
-            + _KERNELS.format(outputs=_indent(outputs or "(void)x;"), channels=_indent(channels or "(void)x;"), step=_indent(step or "(void)xt;"))
+            + outputs + _KERNELS.format(step=_indent(step or "(void)xt;"))
             + _DRIVER.format())

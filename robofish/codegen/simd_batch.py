@@ -125,10 +125,10 @@ class SimdBatch:
         from .trace import trace_layout
 
         self.layout = layout
-        self.switches = dict(switches or {})  # parameter index -> the value the code is specialised for
-        self._switch_index = np.array(sorted(self.switches), dtype=np.int64)
-        self._switch_value = np.array([self.switches[i] for i in sorted(self.switches)])
-        trace = trace_layout(layout, updates=False, switches=self.switches)  # sample hits run in the simulator
+        switches = dict(sorted((switches or {}).items()))  # parameter index -> the value the code is for
+        self._switch_index = np.array(list(switches), dtype=np.int64)
+        self._switch_value = np.array(list(switches.values()), dtype=float)
+        trace = trace_layout(layout, updates=False, switches=switches)  # sample hits run in the simulator
         from .c_simd import WIDTH_SAFE_OPS, graph_ops
 
         W = vector_isa(width)[0]

@@ -71,13 +71,11 @@ def op_counts(layout) -> dict:
     diagram's expression graph specialised for its switches, and for ``outputs`` what a record
     evaluates (the channels' cone)."""
     from .c_emit import ordered_nodes
-    from .trace import switch_values, trace_layout
+    from .trace import channel_outputs, switch_values, trace_layout
 
     tr = trace_layout(layout, switches=switch_values(layout))
-    rows = {i for i, _ in layout.channels.values()}
-    channels = {i: v for i, v in tr.outputs.items() if i in rows}
     out = {}
-    for name, roots in (("derivs", tr.derivs), ("outputs", channels)):
+    for name, roots in (("derivs", tr.derivs), ("outputs", channel_outputs(layout, tr.outputs))):
         c = Counter()
         for n in ordered_nodes(list(roots.values())):
             c.update(_COST.get(n.op, {"simple": 1}))

@@ -374,6 +374,12 @@ def switch_values(layout, par=None) -> dict:
     return {i: float(par[i]) for i in switch_indices(layout)}
 
 
+def channel_outputs(layout, outputs: dict) -> dict:
+    """The entries of ``outputs`` (signal index -> node) that are output channels: what a record reads."""
+    rows = {i for i, _ in layout.channels.values()}
+    return {i: v for i, v in outputs.items() if i in rows}
+
+
 def _views(layout, bname, yget, switches=None):
     """The kernel arguments (x, u, p) of one block as symbolic vectors (the layout's one builder);
     ``switches`` (parameter index -> value): those parameters are constants, their branches folded."""
