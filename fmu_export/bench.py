@@ -114,7 +114,7 @@ def bench_c_simulator(assembly, duration: float = 10.0, comm_step: float = 0.01,
 
     from ..assembly import load_layout
     from ..codegen.c_library import batch_library
-    from ..codegen.trace import switch_values
+    from ..codegen.trace import fixed_values
     from ..simulator import Simulator
 
     layout = load_layout(assembly)
@@ -122,7 +122,7 @@ def bench_c_simulator(assembly, duration: float = 10.0, comm_step: float = 0.01,
     cmds = {k: v for k, v in (DEFAULT_INPUTS if inputs is None else inputs).items() if k in layout.diagram.inputs}
     sim.set_inputs(**cmds)
     X, Y, PAR = sim.X.copy(), sim.Y.copy(), sim.PAR.copy()
-    lib = batch_library(layout, switch_values(layout, PAR[0]))  # the code the simulator runs for this member
+    lib = batch_library(layout, fixed_values(layout, PAR))  # the code the simulator runs for this member
     failed, fail_time = np.zeros(1, dtype=bool), np.zeros(1)
     rec, probe = np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64)
     n = int(round(duration / dt))

@@ -106,6 +106,9 @@ class Layout:
             for p in b.params:
                 self.par_offset[(bname, p.name)] = self.par_size
                 self.par_size += p.size
+        #: the parameter indices of every switch (a parameter with ``choices``: fixed during a run)
+        self.switch_index = np.array([self.par_offset[(bname, p.name)] + i for bname, b in d.blocks.items()
+                                      for p in b.params if p.choices for i in range(p.size)], dtype=np.int64)
         #: 'block.param' -> the parameters bound to it [('block.param', start, stop)], resolved once
         self.followers: dict[str, list] = {}
         for (bname, pname), (ref, _) in d.bindings.items():

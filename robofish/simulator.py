@@ -433,6 +433,7 @@ class Simulator:
 
     def _run(self, t_end: float, recorder, events_at_end: bool = True):
         eps = 1e-9 * self.dt
+        self._backend.choose(self.PAR)  # the code specialised for these members' parameters
         if self._samplers:
             self._sample()
             self._end_stopped()

@@ -40,10 +40,10 @@ def isolated_kernel(layout, steps: int = 2000) -> dict:
     fish runs) in cache, no recording, from a swimming state (the first steps from rest also pay the
     one-time symbol binding)."""
     from ..codegen.simd_batch import simd_batch
-    from ..codegen.trace import switch_values
+    from ..codegen.trace import fixed_values
     from ..simulator import Simulator
 
-    sb = simd_batch(layout, switches=switch_values(layout))  # the code a batch of default members runs
+    sb = simd_batch(layout, fixed=fixed_values(layout))  # the code a batch of default members runs
     out = {}
     for lib in sb.libs:
         sim = Simulator(layout, batch=lib.W, backend="numpy")
@@ -64,11 +64,11 @@ def isolated_kernel(layout, steps: int = 2000) -> dict:
 def hardware_ceiling(layout) -> dict:
     from ..codegen.simd_ceiling import ceiling, op_counts, throughputs
     from ..codegen.simd_batch import simd_batch
-    from ..codegen.trace import switch_values
+    from ..codegen.trace import fixed_values
 
     counts = op_counts(layout)
     out = {"ops": {k: dict(v) for k, v in counts.items()}}
-    for lib in simd_batch(layout, switches=switch_values(layout)).libs:
+    for lib in simd_batch(layout, fixed=fixed_values(layout)).libs:
         ns = throughputs(lib.W)
         c = ceiling(counts, ns, layout.x_size)
         out[lib.W] = {"throughput_ns": ns, **c, "one_fish_realtime": 1e9 / (1000 * lib.W * c["ns_per_fish_step"])}

@@ -41,6 +41,9 @@ class Backend(Protocol):
 
     def all_outputs(self, t, X, Y, PAR) -> None: ...
 
+    def choose(self, PAR) -> None:
+        """Called at the start of each run with the members' parameters (code specialised for them)."""
+
 
 # ------------------------------------------------------------------------------ the backends
 class NumpyBackend:
@@ -64,6 +67,9 @@ class NumpyBackend:
     def all_outputs(self, t, X, Y, PAR):
         with np.errstate(all="ignore"):
             self.outputs(t, X.T, Y.T, PAR.T)
+
+    def choose(self, PAR):
+        pass
 
 
 class _Compiled:
@@ -90,6 +96,9 @@ class _Compiled:
     def all_outputs(self, t, X, Y, PAR):
         self._all_outputs(t, X, Y, PAR)
 
+    def choose(self, PAR):
+        pass
+
 
 class NumbaBackend(_Compiled):
     name = "numba"
@@ -101,18 +110,28 @@ class NumbaBackend(_Compiled):
 
 
 class _Specialised(_Compiled):
-    """A C backend whose code is compiled for the members' switches (parameters with ``choices``,
-    fixed during a run), so that the branches they turn off are not computed at all.  The code
-    refuses members with other values (doing nothing); the backend then takes the code for theirs:
-    specialised when every member has the same values, else the general code (switches read at run
-    time).  Each is compiled once, on first need, and cached like any other."""
+    """A C backend whose code is compiled for the members' parameter values that take work out of
+    the step (robofish.codegen.trace.fixed_values: the switches they share, the parameters that are
+    zero in all of them), so that the branches and terms those turn off are not computed at all.
+    The code refuses members with other values (doing nothing); the backend then takes the code
+    for theirs.  Each is compiled once, on first need, and cached like any other."""
 
     def _build(self):
-        from ..codegen.trace import switch_indices
-        self._index = switch_indices(self.layout)
         self._libs: dict = {}
         self._lib = self._library_for(self.layout.default_params()[None, :])
+        self._chosen = None  # (PAR, its bytes, the code chosen for it)
         return self._advance_any, self._outputs_any
+
+    def choose(self, PAR):
+        """Take the code for these members (the simulator asks at the start of each run, so that a
+        run after one whose members allowed less does not keep the less specialised code).  Asked
+        again with the same unchanged parameters (an FMU's every step), it costs one comparison (of
+        bytes: -0 is not the +0 that code may have folded)."""
+        chosen, now = self._chosen, PAR.tobytes()
+        if chosen is not None and chosen[0] is PAR and chosen[2] is self._lib and chosen[1] == now:
+            return
+        self._lib = lib = self._library_for(PAR)
+        self._chosen = (PAR, now, lib)
 
     def _advance_any(self, t0, dt, n_steps, X, Y, PAR, *rest):
         self._call("advance", PAR, (t0, dt, n_steps, X, Y, PAR, *rest))
@@ -121,23 +140,17 @@ class _Specialised(_Compiled):
         self._call("all_outputs", PAR, (t, X, Y, PAR))
 
     def _library_for(self, PAR):
-        """The code for the members' switches: specialised if they all agree, else the general code."""
-        from ..codegen.trace import switch_values
-        rows = PAR[:, self._index]
-        same = bool(len(rows)) and bool((rows == rows[0]).all())
-        key = tuple(switch_values(self.layout, PAR[0]).items()) if same else ()
+        from ..codegen.trace import fixed_values
+        key = tuple(fixed_values(self.layout, PAR).items())
         if key not in self._libs:
             self._libs[key] = self._make(dict(key))
         return self._libs[key]
 
     def _call(self, method: str, PAR, args):
         """``method(*args)`` on the current code; on a refusal, on the code for these members (which
-        runs).  The general code is left as soon as the members agree: the backend is shared by the
-        layout's simulators, and a mixed batch must not leave it general.  The code that runs is held
-        in a local: simulators on other threads may change self._lib meanwhile."""
+        runs).  The code that runs is held in a local: the backend is shared by the layout's
+        simulators, and one on another thread may change self._lib meanwhile."""
         lib = self._lib
-        if lib is self._libs.get(()) and self._index:
-            lib = self._lib = self._library_for(PAR)
         if not getattr(lib, method)(*args):
             lib = self._lib = self._library_for(PAR)
             getattr(lib, method)(*args)
@@ -146,17 +159,17 @@ class _Specialised(_Compiled):
 class CBackend(_Specialised):
     name = "c"
 
-    def _make(self, switches):
+    def _make(self, fixed):
         from ..codegen.c_library import batch_library
-        return batch_library(self.layout, switches)
+        return batch_library(self.layout, fixed)
 
 
 class SimdBackend(_Specialised):
     name = "simd"
 
-    def _make(self, switches):
+    def _make(self, fixed):
         from ..codegen.simd_batch import simd_batch
-        return simd_batch(self.layout, switches=switches)
+        return simd_batch(self.layout, fixed=fixed)
 
 
 _KINDS = {"numpy": NumpyBackend, "numba": NumbaBackend, "c": CBackend, "simd": SimdBackend}

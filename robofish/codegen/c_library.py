@@ -20,7 +20,7 @@ class BatchLibrary:
     def __init__(self, path: Path, layout):
         self.path = path
         self.lib = ctypes.CDLL(str(path))
-        self.lib.rf_batch_advance.restype = ctypes.c_int  # 1: the members' switches are not this code's
+        self.lib.rf_batch_advance.restype = ctypes.c_int  # 1: the members' parameters are not this code's
         self.lib.rf_batch_outputs.restype = ctypes.c_int
         self.nx, self.ny, self.npar = layout.x_size, layout.y_size, layout.par_size
 
@@ -35,7 +35,7 @@ class BatchLibrary:
 
     def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
                 rec_base) -> bool:
-        """The contract of robofish.integrators.advance; False (nothing done) if a member's switches
+        """The contract of robofish.integrators.advance; False (nothing done) if a member's parameters
         are not the values this library was specialised for."""
         self._check(X, Y, PAR)
         probe = np.ascontiguousarray(probe, dtype=np.int64)
@@ -55,15 +55,15 @@ class BatchLibrary:
 _LIBS: dict = {}
 
 
-def batch_library(layout, switches: dict | None = None) -> BatchLibrary:
+def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
     """The layout compiled as a batch library (cached on disk by source hash, and per layout): one
     member at a time; where the CPU has AVX2 + FMA its isomorphic parts run in 4-lane vectors
-    (robofish.codegen.slp) and its remaining independent libm calls four at a time.  ``switches``
-    (robofish.codegen.trace.switch_values): code for those values only, which refuses others."""
+    (robofish.codegen.slp) and its remaining independent libm calls four at a time.  ``fixed``
+    (robofish.codegen.trace.fixed_values): code for those parameter values only, which refuses others."""
     from .source_key import remember, remembered, source_key
     from .trace import trace_layout
 
-    sw = tuple(sorted((switches or {}).items()))
+    sw = tuple(sorted((fixed or {}).items()))
     lib = _LIBS.get((id(layout), sw))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
@@ -73,8 +73,8 @@ def batch_library(layout, switches: dict | None = None) -> BatchLibrary:
         if path is None:
             # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
             python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
-            trace = trace_layout(layout, updates=not python_updates, switches=dict(sw))
-            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, switches=dict(sw))
+            trace = trace_layout(layout, updates=not python_updates, fixed=dict(sw))
+            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(sw))
             path = compile_shared(files, flags=flags, libs=libs, tag="batch")
             remember("batch", key, path)
         lib = _LIBS[(id(layout), sw)] = (layout, BatchLibrary(path, layout))

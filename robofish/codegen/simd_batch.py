@@ -121,14 +121,14 @@ class SimdBatch:
     generated as atan2; tests/test_simd.py checks it).  A diagram calling a function not known to
     agree (c_simd.WIDTH_SAFE_OPS) runs all its members in 8-lane chunks."""
 
-    def __init__(self, layout, width: int | None = None, switches: dict | None = None):
+    def __init__(self, layout, width: int | None = None, fixed: dict | None = None):
         from .trace import trace_layout
 
         self.layout = layout
-        switches = dict(sorted((switches or {}).items()))  # parameter index -> the value the code is for
-        self._switch_index = np.array(list(switches), dtype=np.int64)
-        self._switch_value = np.array(list(switches.values()), dtype=float)
-        trace = trace_layout(layout, updates=False, switches=switches)  # sample hits run in the simulator
+        fixed = dict(sorted((fixed or {}).items()))  # parameter index -> the value the code is for
+        self._fixed_index = np.array(list(fixed), dtype=np.int64)
+        self._fixed_value = np.array(list(fixed.values()), dtype=float)
+        trace = trace_layout(layout, updates=False, fixed=fixed)  # sample hits run in the simulator
         from .c_simd import WIDTH_SAFE_OPS, graph_ops
 
         W = vector_isa(width)[0]
@@ -149,15 +149,19 @@ class SimdBatch:
         head = N - tail if tail <= narrow.W else N
         return [(lib, a, b) for lib, a, b in ((wide, 0, head), (narrow, head, N)) if b > a]
 
-    def other_switches(self, PAR) -> bool:
-        """Whether a member's switches are not the values this code was specialised for."""
-        return bool(len(self._switch_index)) and bool((PAR[:, self._switch_index] != self._switch_value).any())
+    def other_values(self, PAR) -> bool:
+        """Whether a member's parameter is not a value this code was specialised for (a zero's sign
+        counts: the code folded +0)."""
+        if not len(self._fixed_index):
+            return False
+        got = PAR[:, self._fixed_index]
+        return bool(((got != self._fixed_value) | (np.signbit(got) != np.signbit(self._fixed_value))).any())
 
     def advance(self, t0, dt, n_steps, X, Y, PAR, unit_norm, failed, fail_time, rec, probe, step0, rec_every,
                 rec_base) -> bool:
         """robofish.integrators.advance on the vector C (``unit_norm`` is compiled in); False (nothing
-        done) if a member's switches are not this code's (:meth:`other_switches`)."""
-        if self.other_switches(PAR):
+        done) if a member's parameters are not this code's (:meth:`other_values`)."""
+        if self.other_values(PAR):
             return False
         N = X.shape[0]
         probe = np.zeros(0, dtype=np.int64) if probe is None else np.ascontiguousarray(probe, dtype=np.int64)
@@ -187,7 +191,7 @@ class SimdBatch:
 
     def all_outputs(self, t, X, Y, PAR) -> bool:
         """Every signal of every member at time ``t`` (Y updated in place); False as :meth:`advance`."""
-        if self.other_switches(PAR):
+        if self.other_values(PAR):
             return False
         for lib, a, b in self.segments(X.shape[0]):
             x, y, par = lib.pack(X[a:b]), lib.pack(Y[a:b]), lib.pack(PAR[a:b])
@@ -203,11 +207,11 @@ def _ptr(a: np.ndarray):
 _BATCHES: dict = {}
 
 
-def simd_batch(layout, width: int | None = None, switches: dict | None = None) -> SimdBatch:
-    """The layout's vector batch (traced and loaded once per layout, width and switch values in this
-    process; ``switches``: see :class:`SimdBatch`)."""
-    key = (id(layout), width, tuple(sorted((switches or {}).items())))
+def simd_batch(layout, width: int | None = None, fixed: dict | None = None) -> SimdBatch:
+    """The layout's vector batch (traced and loaded once per layout, width and fixed parameter values
+    in this process; ``fixed``: see :class:`SimdBatch`)."""
+    key = (id(layout), width, tuple(sorted((fixed or {}).items())))
     hit = _BATCHES.get(key)
     if hit is None or hit[0] is not layout:
-        hit = _BATCHES[key] = (layout, SimdBatch(layout, width, switches))
+        hit = _BATCHES[key] = (layout, SimdBatch(layout, width, fixed))
     return hit[1]

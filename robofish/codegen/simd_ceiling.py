@@ -68,12 +68,12 @@ _OPS_PER_ELEMENT = {"simple": 64}
 
 def op_counts(layout) -> dict:
     """{"derivs": Counter(class -> count), "outputs": Counter(...)} of the code the batch runs: the
-    diagram's expression graph specialised for its switches, and for ``outputs`` what a record
-    evaluates (the channels' cone)."""
+    diagram's expression graph specialised for its default members (trace.fixed_values), and for
+    ``outputs`` what a record evaluates (the channels' cone)."""
     from .c_emit import ordered_nodes
-    from .trace import channel_outputs, switch_values, trace_layout
+    from .trace import channel_outputs, fixed_values, trace_layout
 
-    tr = trace_layout(layout, switches=switch_values(layout))
+    tr = trace_layout(layout, fixed=fixed_values(layout))
     out = {}
     for name, roots in (("derivs", tr.derivs), ("outputs", channel_outputs(layout, tr.outputs))):
         c = Counter()

@@ -364,8 +364,7 @@ def _call(bname, block, kind, fn, *args):
 
 def switch_indices(layout) -> list:
     """The parameter indices of every switch (a parameter with ``choices``: fixed during a run)."""
-    return [off + i for (bname, pname), off in layout.par_offset.items()
-            for decl in [layout.blocks[bname].param(pname)] if decl.choices for i in range(decl.size)]
+    return layout.switch_index.tolist()
 
 
 def switch_values(layout, par=None) -> dict:
@@ -374,39 +373,57 @@ def switch_values(layout, par=None) -> dict:
     return {i: float(par[i]) for i in switch_indices(layout)}
 
 
+def fixed_values(layout, PAR=None) -> dict:
+    """Parameter index -> value that the C backends' simulation code is specialised for, given the
+    members' parameter rows ``PAR`` (N, P; default the layout's own): every switch that all members
+    share, and every parameter that is +0 in every member, a gain, coupling or offset switched off,
+    whose products and sums then drop out of the step (0·x and x + 0 are folded when traced, as
+    for a literal 0).  The code refuses members with other values (robofish.backends)."""
+    PAR = np.atleast_2d(layout.default_params() if PAR is None else PAR)
+    fixed = {}
+    if len(PAR):
+        switches = PAR[:, layout.switch_index]
+        if (switches == switches[0]).all():
+            fixed = dict(zip(layout.switch_index.tolist(), switches[0].tolist()))
+        for i in np.flatnonzero(((PAR == 0.0) & ~np.signbit(PAR)).all(axis=0)).tolist():
+            fixed[i] = 0.0
+    return dict(sorted(fixed.items()))
+
+
 def channel_outputs(layout, outputs: dict) -> dict:
     """The entries of ``outputs`` (signal index -> node) that are output channels: what a record reads."""
     rows = {i for i, _ in layout.channels.values()}
     return {i: v for i, v in outputs.items() if i in rows}
 
 
-def _views(layout, bname, yget, switches=None):
+def _views(layout, bname, yget, fixed=None):
     """The kernel arguments (x, u, p) of one block as symbolic vectors (the layout's one builder);
-    ``switches`` (parameter index -> value): those parameters are constants, their branches folded."""
-    switches = switches or {}
+    ``fixed`` (parameter index -> value): those parameters are constants, folded where they occur."""
+    fixed = fixed or {}
     get = {"x": lambda i: leaf("x", i), "y": yget,
-           "par": lambda i: switches[i] if i in switches else leaf("par", i)}
+           "par": lambda i: fixed[i] if i in fixed else leaf("par", i)}
 
     def view(arr, off, size, scalar, name):
         return get[arr](off) if scalar else ExprVec([get[arr](off + i) for i in range(size)], name)
     return layout.kernel_args(bname, view, ("x", "u", "p"))
 
 
-def trace_layout(layout, updates: bool = True, switches: dict | None = None) -> DiagramTrace:
+def trace_layout(layout, updates: bool = True, fixed: dict | None = None) -> DiagramTrace:
     """Trace every kernel of ``layout`` (see the module docstring); ``updates=False`` leaves the
     sampled blocks' updates out (a batch path whose sample hits run elsewhere needs only the rest);
-    ``switches`` (from :func:`switch_values`) traces those parameters as constants: a select on one
-    takes its branch and the other is never computed (code specialised for those values)."""
+    ``fixed`` (from :func:`fixed_values` or :func:`switch_values`) traces those parameters as
+    constants: a select on a switch takes its branch and the other is never computed, a product with
+    a zero parameter is gone (code specialised for those values)."""
     global _TABLE
     table: dict = {}
     outer, _TABLE = _TABLE, table
     try:
-        return _trace(layout, table, updates, switches)
+        return _trace(layout, table, updates, fixed)
     finally:
         _TABLE = outer
 
 
-def _trace(layout, table, updates=True, switches=None) -> DiagramTrace:
+def _trace(layout, table, updates=True, fixed=None) -> DiagramTrace:
     tr = DiagramTrace()
     t = leaf("t")
     for bname, b in layout.blocks.items():
@@ -423,7 +440,7 @@ def _trace(layout, table, updates=True, switches=None) -> DiagramTrace:
         output = layout.kernel(bname, "output") if b.outputs else None
         if output is None:
             continue
-        x, u, p = _views(layout, bname, yget, switches)
+        x, u, p = _views(layout, bname, yget, fixed)
         Y = b.tuple_types()[3]
         ports = [ExprVec([None] * q.size, q.name) for q in b.outputs]
         _call(bname, b, "output", output, t, x, u, p, Y(*ports))
@@ -436,7 +453,7 @@ def _trace(layout, table, updates=True, switches=None) -> DiagramTrace:
         vals = None
         derivative = layout.kernel(bname, "derivative") if b.states else None
         if derivative is not None:
-            x, u, p = _views(layout, bname, yget, switches)
+            x, u, p = _views(layout, bname, yget, fixed)
             DX = b.tuple_types()[4]
             ports = [ExprVec([0.0] * s.size, s.name) for s in b.states]
             _call(bname, b, "derivative", derivative, t, x, u, p, DX(*ports))
@@ -453,7 +470,7 @@ def _trace(layout, table, updates=True, switches=None) -> DiagramTrace:
         period, offset = b.sample
         up = UpdateTrace(bname, float(period), float(offset))
         if type(b).update is not Block.update:
-            x, u, p = _views(layout, bname, lambda i: leaf("y", i), switches)
+            x, u, p = _views(layout, bname, lambda i: leaf("y", i), fixed)
             names = [s.name for s in b.discrete_states]
             xn_fields = {s.name: ExprVec([leaf("x", layout.state_offset[(bname, s.name)] + i) for i in range(s.size)],
                                          s.name) for s in b.discrete_states}
