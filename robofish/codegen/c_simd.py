@@ -94,33 +94,47 @@ static void advance_chunk(const int64_t c, const double t0, const double dt, con
     double *restrict y = Y + c * NY * W;
     const double *restrict par = PAR + c * NP * W;
     uint8_t *restrict dead = failed + c * W;
-    double xt[NX * W];
     int any_live = 0;
     for (int l = 0; l < W; l++)
         any_live |= !dead[l];
     if (!any_live)
         return;
+    /* the state steps between two buffers (no copy per step); x gets the last one at the end */
+    double buf[2][NX * W];
+    double *cur = buf[0], *nxt = buf[1];
+    for (int i = 0; i < NX * W; i++)
+        cur[i] = x[i];
+    /* steps to the next record, counted down: no integer division per step */
+    int64_t to_rec = rec_every > 0 ? rec_every - step0 % rec_every : -1;
     for (int64_t s = 0; s < n_steps; s++) {{
         const double t = t0 + s * dt;
-        step_chunk(t, dt, x, y, par, xt);
-        /* a member whose new state is not finite keeps its last state and stops */
-        uint8_t keep[W];
-        for (int l = 0; l < W; l++) {{
-            int ok = 1;
-            for (int i = 0; i < NX; i++)
-                ok &= isfinite(xt[i * W + l]) != 0;
-            if (!ok && !dead[l]) {{
-                dead[l] = 1;
-                fail_time[c * W + l] = t;
-            }}
-            keep[l] = dead[l];
-        }}
+        step_chunk(t, dt, cur, y, par, nxt);
+        /* a member whose new state is not finite keeps its last state and stops (v * 0 is NaN
+           exactly when v is inf or NaN: one vector operation per state) */
+        double nonfinite[W] = {{0}};
         for (int i = 0; i < NX; i++)
             for (int l = 0; l < W; l++)
-                x[i * W + l] = keep[l] ? x[i * W + l] : xt[i * W + l];
-        if (rec_every > 0 && (step0 + s + 1) % rec_every == 0) {{
+                nonfinite[l] += nxt[i * W + l] * 0.0;
+        int all_well = 1;
+        for (int l = 0; l < W; l++)
+            all_well &= (nonfinite[l] == 0.0) & !dead[l];
+        if (!all_well)
+            for (int l = 0; l < W; l++) {{
+                if (nonfinite[l] != 0.0 && !dead[l]) {{
+                    dead[l] = 1;
+                    fail_time[c * W + l] = t;
+                }}
+                if (dead[l])
+                    for (int i = 0; i < NX; i++)
+                        nxt[i * W + l] = cur[i * W + l];
+            }}
+        double *swap = cur;
+        cur = nxt;
+        nxt = swap;
+        if (--to_rec == 0) {{
+            to_rec = rec_every;
             const int64_t r = (step0 + s + 1) / rec_every - rec_base;
-            channels_chunk(t + dt, x, y, par);  /* y is whole again at the end */
+            channels_chunk(t + dt, cur, y, par);  /* y is whole again at the end */
             if (r >= 0 && r < n_rec)
                 for (int l = 0; l < W; l++) {{
                     const int64_t b = c * W + l;
@@ -130,6 +144,8 @@ static void advance_chunk(const int64_t c, const double t0, const double dt, con
                 }}
         }}
     }}
+    for (int i = 0; i < NX * W; i++)
+        x[i] = cur[i];
     outputs_chunk(t0 + n_steps * dt, x, y, par);
 }}
 
