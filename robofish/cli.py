@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from .errors import RobofishError
@@ -76,6 +77,9 @@ def build_parser(argv=None) -> Parser:
 
 
 def main(argv=None) -> int:
+    # robofish does no large linear algebra, and OpenBLAS's thread pool spins ~0.1 s of another core
+    # after numpy is imported: one thread unless the user asked for more
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     try:
         rc = _main(sys.argv[1:] if argv is None else list(argv))
         sys.stdout.flush()  # a closed pipe shows here, inside the handler, not at interpreter exit

@@ -16,11 +16,15 @@ import re
 import warnings
 from pathlib import Path
 
-import numpy as np
-import pytest
+# before numpy: OpenBLAS's pool would spin ~0.1 s of the other core in this worker and in every
+# Python process a test starts (they inherit it); nothing here needs threaded BLAS
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from robofish.assembly import load_layout
-from robofish.simulator import Simulator
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from robofish.assembly import load_layout  # noqa: E402
+from robofish.simulator import Simulator  # noqa: E402
 
 warnings.filterwarnings("ignore", category=Warning, module="numba")
 
