@@ -63,21 +63,21 @@ def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
     from .source_key import remember, remembered, source_key
     from .trace import trace_layout
 
-    sw = tuple(sorted((fixed or {}).items()))
-    lib = _LIBS.get((id(layout), sw))
+    fx = tuple(sorted((fixed or {}).items()))
+    lib = _LIBS.get((id(layout), fx))
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
         flags, libs = vec if vec else (CFLAGS, ["-lm"])  # compile_shared's defaults
-        key = source_key(layout, "batch", flags, libs, sw)
+        key = source_key(layout, "batch", flags, libs, fx)
         path = remembered("batch", key)  # a warm start: no tracing, packing or writing the C again
         if path is None:
             # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
             python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
-            trace = trace_layout(layout, updates=not python_updates, fixed=dict(sw))
-            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(sw))
+            trace = trace_layout(layout, updates=not python_updates, fixed=dict(fx))
+            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(fx))
             path = compile_shared(files, flags=flags, libs=libs, tag="batch")
             remember("batch", key, path)
-        lib = _LIBS[(id(layout), sw)] = (layout, BatchLibrary(path, layout))
+        lib = _LIBS[(id(layout), fx)] = (layout, BatchLibrary(path, layout))
     return lib[1]
 
 
