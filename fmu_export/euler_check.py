@@ -48,7 +48,9 @@ def compare(fmu: str, step: float, stop: float = 10.0, start_values: dict | None
         wall = time.perf_counter() - t0
     finally:
         sim.Recorder = recorder
-    assert len(me) == len(cs) and np.allclose(me["time"], cs["time"], atol=1e-9)  # check_step's promise
+    if len(me) != len(cs) or not np.allclose(me["time"], cs["time"], atol=1e-9):  # e.g. one run stopped early
+        raise RuntimeError(f"{fmu}: the Model Exchange run kept {len(me)} rows to t = {me['time'][-1]:g} s, the "
+                           f"co-simulation {len(cs)} to t = {cs['time'][-1]:g} s: no common rows to compare")
     error = np.max([np.abs(me[n] - cs[n]) for n in POSITION], axis=0)
     differ = np.zeros(len(cs), bool)
     for c in cameras:
@@ -77,7 +79,11 @@ def main(argv=None) -> int:
         start = {k: float(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     except ValueError:
         ap.error(f"--set wants NAME=VALUE with a number, got {a.set}")
-    r = compare(a.fmu, a.step, a.stop, start)
+    try:
+        r = compare(a.fmu, a.step, a.stop, start)
+    except RuntimeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     first = f", from t = {r['first_difference_t']:.2f} s" if r["camera_differs"] else ""
     print(f"fmpy Euler h = {a.step:g} s over {a.stop:g} s: max |ME - CS| position = {r['max_position_error']:.2e} m "
           f"({r['wall_s']:.0f} s wall, {round(a.stop / a.step)} steps); camera readings that differ: "
