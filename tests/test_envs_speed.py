@@ -86,6 +86,29 @@ def test_parameters_changed_in_place_are_read_after_reload_parameters(layout):
     assert not np.array_equal(stale.X, ref.X)     # without the reload the old drag coefficients stay
 
 
+@pytest.mark.parametrize("backend", ["simd", "c"])
+def test_a_zero_parameter_set_on_mid_run_takes_the_code_that_computes_its_term(layout, backend):
+    """The period runs the code specialised for its members' parameters (their zeros folded); a
+    zero set on (after reload_parameters, which the vector path needs for any change) takes code
+    that computes the term again, bit for bit with advance_to."""
+    from robofish.envs.one_call import one_call_advance
+
+    ref, fast = (Simulator(layout, batch=2, dt=0.005, backend=backend) for _ in range(2))
+    advance = one_call_advance(fast, 10)
+    for s in (ref, fast):
+        s.set_inputs(f=2.0, P3=20.0, O3=10.0)
+    for k, drag in enumerate(([0.0, 0.0], [0.0, 0.8], [0.0, 0.0]), start=1):
+        for s in (ref, fast):
+            s.set_param("hydro3.c_D1", [[drag[0]], [drag[1]]])
+        if hasattr(advance, "reload_parameters"):
+            advance.reload_parameters()
+        ref.advance_to(k * 0.05, events_at_end=False)
+        advance(k * 0.05)
+        np.testing.assert_array_equal(fast.X, ref.X)
+        np.testing.assert_array_equal(fast.Y, ref.Y)
+    assert not np.array_equal(fast.X[0], fast.X[1])      # the term changed member 1's swim
+
+
 def test_plants_that_need_the_simulator_get_no_one_call_path():
     from robofish.envs.one_call import one_call_advance
 

@@ -4,8 +4,9 @@
 diagnosis) and on the vector C packs the whole batch into the chunk layout and back at each call
 (robofish.codegen.simd_batch).  An environment steps a plant one period at a time, always alike,
 so this keeps the chunk buffers and the C call's arguments from one period to the next: a period is
-one ctypes call and a few array copies.  It runs the simulator's own library over the same steps
-from the same time, so it gives the same bits as ``advance_to``.
+one ctypes call and a few array copies.  It runs the code the simulator's backend runs for these
+parameters (specialised for their switches and zeros: robofish.codegen.trace.fixed_values) over the
+same steps from the same time, so it gives the same bits as ``advance_to``.
 
 It serves plants whose period is pure C: the ``simd`` or ``c`` backend, RK4, no sampled blocks
 (their updates run in the simulator, between C calls) and no blocks with outside state (FMUs).
@@ -45,10 +46,8 @@ class _CPeriod:
     """The one-member-at-a-time C batch: it steps the simulator's (N, size) arrays in place."""
 
     def __init__(self, sim, n_steps: int):
-        from ..codegen.c_library import batch_library
-
         self.sim, self.n = sim, int(n_steps)
-        self.fn = batch_library(sim.layout).lib.rf_batch_advance
+        self.fn = self._code(sim)
         self._none = (np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64))   # no recording
         self._tail = (_ptr(self._none[0]), _ptr(self._none[1], _I64P)) + (ctypes.c_int64(0),) * 4
         self._arrays = None
@@ -63,8 +62,17 @@ class _CPeriod:
             self._args = (ctypes.c_double(sim.dt), ctypes.c_int64(self.n), ctypes.c_int64(sim.N),
                           _ptr(sim.X), _ptr(sim.Y), _ptr(sim.PAR), _ptr(sim.failed.view(np.uint8), _U8P),
                           _ptr(sim.fail_time)) + self._tail
-        self.fn(ctypes.c_double(sim.t), *self._args)
+        if self.fn(ctypes.c_double(sim.t), *self._args):   # 1: these parameters are not the code's (nothing done)
+            self.fn = self._code(sim)
+            self.fn(ctypes.c_double(sim.t), *self._args)
         sim.t = t_end
+
+    @staticmethod
+    def _code(sim):
+        """rf_batch_advance of the code for the members' parameters (it refuses others)."""
+        from ..codegen.c_library import batch_library
+        from ..codegen.trace import fixed_values
+        return batch_library(sim.layout, fixed_values(sim.layout, sim.PAR)).lib.rf_batch_advance
 
 
 class _Chunks:
@@ -129,16 +137,27 @@ class _SimdPeriod:
     and the divergence marks."""
 
     def __init__(self, sim, n_steps: int):
-        from ..codegen.simd_batch import simd_batch, threads
+        from ..codegen.simd_batch import threads
 
         self.sim, self.n = sim, int(n_steps)
         self.inputs = np.asarray(sim.layout.input_offset, dtype=np.int64)
         self._input_slice = _as_slice(self.inputs)
-        self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in simd_batch(sim.layout).segments(sim.N)]
+        self._fixed = None          # the parameter values the parts' code is for
         self.threads = threads()   # the C call's OpenMP threads, read once per plant
         self._par = None
         self._bound = None
         self._marked = False        # a lane of the chunks holds a divergence mark
+
+    def _choose(self, sim):
+        """The parts on the code for the members' parameters (new parts when they need other code;
+        the views onto them are made again)."""
+        from ..codegen.simd_batch import simd_batch
+        from ..codegen.trace import fixed_values
+
+        fixed = fixed_values(sim.layout, sim.PAR)
+        if fixed != self._fixed:
+            self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in simd_batch(sim.layout, fixed=fixed).segments(sim.N)]
+            self._fixed, self._bound = fixed, None
 
     def reload_parameters(self):
         """Read ``sim.PAR`` again at the next period (after ``sim.set_param``)."""
@@ -160,6 +179,8 @@ class _SimdPeriod:
         failed = np.count_nonzero(sim.failed)
         if failed == sim.N:   # the simulator's rule: no member left to step, the clock stays
             return
+        if self._par is not sim.PAR:
+            self._choose(sim)
         if self._bound is None or any(a is not b for a, b in zip((sim.X, sim.Y, sim.failed, sim.fail_time),
                                                                  self._bound)):
             self._bind(sim)
