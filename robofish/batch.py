@@ -106,9 +106,7 @@ def _set_columns(sim: Simulator, members, start: int):
     for k in keys:
         if k in names:  # an input (a school's are dotted: fish2.f)
             col = sim.inputs()[k].copy()
-            for i, m in enumerate(members):
-                if k in m:
-                    col[i] = _number(m[k], k, start + i)
+            _assign(col, members, k, start)
             try:
                 sim.set_input(k, col)
             except CommandError as e:
@@ -121,14 +119,36 @@ def _set_columns(sim: Simulator, members, start: int):
                               f"unknown key '{k}' (inputs: {', '.join(names)}; or block.param)")
         base, index = target
         rows = sim.get_param(base)
-        for i, m in enumerate(members):
-            if k in m:
-                rows[i, index] = _number(m[k], k, start + i)
+        _assign(rows, members, k, start, index)
         try:
             sim.set_param(base, rows)
         except (RobofishError, ValueError) as e:
             bad = _first_failing(sim.layout.param_decl(base)[1].check, rows, ValueError)
             raise MemberError(f"member {start + bad}: {e}") from None
+
+
+def _assign(target: np.ndarray, members, key: str, start: int, index=None):
+    """``target[i]`` (``target[i, index]``) = member i's value of ``key``, for each member that sets it:
+    all in one assignment when the values make one array, else member by member."""
+    who = [i for i, m in enumerate(members) if key in m]
+    try:
+        values = np.asarray([members[i][key] for i in who], dtype=float)
+    except (TypeError, ValueError):  # values of different shapes (or a bad one, named below)
+        values = None
+    rows = np.array(who, dtype=np.int64)
+    if values is not None and index is None and values.ndim == 1:
+        target[rows] = values
+    elif values is not None and isinstance(index, int) and values.ndim == 1:
+        target[rows, index] = values
+    elif values is not None and isinstance(index, slice) and values.ndim in (1, 2):
+        target[rows, index] = values[:, None] if values.ndim == 1 else values
+    else:
+        for i in who:
+            value = _number(members[i][key], key, start + i)
+            if index is None:
+                target[i] = value
+            else:
+                target[i, index] = value
 
 
 def _first_failing(check, values, error) -> int:
@@ -271,7 +291,46 @@ def run_batch(assembly, members: list[dict], duration: float, *, dt=1e-3, record
 
 
 def _check_members(members, layout):
-    """Every member's keys and values, before any work is sent out (one line naming the member)."""
+    """Every member's keys and values, before any work is sent out (one line naming the member).
+    Each key is checked for all its members at once; where that refuses anything, member by member,
+    so that the message names the first member (and key) at fault."""
+    columns: dict = {}
+    for m in members:
+        for k, v in m.items():
+            columns.setdefault(k, []).append(v)
+    if not all(_column_passes(layout, k, values) for k, values in columns.items()):
+        _check_members_one_by_one(members, layout)
+
+
+def _column_passes(layout, key: str, values: list) -> bool:
+    """Whether every value of ``key`` (one per member that sets it) passes its check."""
+    try:
+        x = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    inputs = layout.diagram.inputs
+    try:
+        if key in inputs:
+            if x.ndim != 1:
+                return False
+            inputs[key].check(x)
+            return True
+        if "." not in key:
+            return False
+        element = _element(layout, key, 0)
+        decl = layout.param_decl(element[0] if element else key)[1]
+        if x.ndim == 1:                      # one number per member: the whole vector, or the element
+            decl.check(np.repeat(x[:, None], decl.size, axis=1))
+            return True
+        if element is None and x.ndim == 2:  # a vector per member
+            decl.check(x)
+            return True
+    except (RobofishError, ValueError):
+        pass
+    return False
+
+
+def _check_members_one_by_one(members, layout):
     inputs = layout.diagram.inputs
     decls = {}
     for i, m in enumerate(members):

@@ -105,6 +105,25 @@ def test_bad_members_are_named_in_one_line(member, words):
     assert isinstance(e.value, ValueError)   # callers that catch ValueError for bad parameters still do
 
 
+def test_the_first_bad_member_of_a_large_batch_is_named():
+    """Members are checked key by key over the whole batch; what fails is named by the first member
+    at fault, whichever key it is (member 5's drag before member 9's frequency)."""
+    members = [{"f": 1.0, "hull.C_D": 0.5} for _ in range(1000)]
+    members[9]["f"] = 9.0
+    members[5]["hull.C_D"] = -1.0
+    with pytest.raises(MemberError, match=r"^member 5: hull\.C_D = -1 is below its lower bound"):
+        run_batch("robofish", members, 1.0, progress=False)
+
+
+def test_members_may_give_a_vector_parameter_as_one_number_or_as_its_vector():
+    """A whole vector as one number for one member and as its elements for another: both applied."""
+    swim = {"f": 1.0, "P3": 20.0}
+    res = run_batch("robofish", [{**swim, "hull.A": 0.07}, {**swim, "hull.A": [0.07, 0.07, 0.07]}, swim],
+                    1.0, record_dt=0.1, progress=False)
+    np.testing.assert_array_equal(res.data[:, 0, :], res.data[:, 1, :])
+    assert not np.array_equal(res.data[:, 0, :], res.data[:, 2, :])
+
+
 def test_bench_cli_rejects_a_bad_option_in_one_line(capsys):
     from robofish.cli import main
 
