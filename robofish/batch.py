@@ -131,24 +131,18 @@ def _assign(target: np.ndarray, members, key: str, start: int, index=None):
     """``target[i]`` (``target[i, index]``) = member i's value of ``key``, for each member that sets it:
     all in one assignment when the values make one array, else member by member."""
     who = [i for i, m in enumerate(members) if key in m]
+
+    def at(rows):
+        return rows if index is None else (rows, index)
     try:
         values = np.asarray([members[i][key] for i in who], dtype=float)
-    except (TypeError, ValueError):  # values of different shapes (or a bad one, named below)
-        values = None
-    rows = np.array(who, dtype=np.int64)
-    if values is not None and index is None and values.ndim == 1:
-        target[rows] = values
-    elif values is not None and isinstance(index, int) and values.ndim == 1:
-        target[rows, index] = values
-    elif values is not None and isinstance(index, slice) and values.ndim in (1, 2):
-        target[rows, index] = values[:, None] if values.ndim == 1 else values
-    else:
+    except (TypeError, ValueError):  # values of different shapes (a number here, a vector there)
         for i in who:
-            value = _number(members[i][key], key, start + i)
-            if index is None:
-                target[i] = value
-            else:
-                target[i, index] = value
+            target[at(i)] = _number(members[i][key], key, start + i)
+        return
+    if isinstance(index, slice) and values.ndim == 1:  # one number per member for the whole vector
+        values = values[:, None]
+    target[at(np.array(who, dtype=np.int64))] = values
 
 
 def _first_failing(check, values, error) -> int:

@@ -8,7 +8,7 @@ import pytest
 from robofish.assembly import load_layout
 from robofish.codegen.c_emit import ordered_nodes
 from robofish.codegen.c_library import batch_library
-from robofish.codegen.trace import fixed_values, switch_indices, switch_values, trace_layout
+from robofish.codegen.trace import fixed_values, switch_values, trace_layout
 from robofish.simulator import Simulator
 
 STRIKE = "hull.strike_model"
@@ -28,7 +28,7 @@ def _ops(trace) -> dict:
 
 
 def test_the_switches_are_the_parameters_with_choices(fish):
-    names = {f"{b}.{p}" for (b, p), off in fish.par_offset.items() if off in switch_indices(fish)}
+    names = {f"{b}.{p}" for (b, p), off in fish.par_offset.items() if off in fish.switch_index}
     assert {STRIKE, "fin1.side", "fin2.side", "fin1.z_sign"} <= names
     assert "hull.eps" not in names and "hydro3.c_L1" not in names
     values = switch_values(fish)
@@ -58,7 +58,7 @@ def _simple(ops: dict) -> int:
 def test_the_code_is_fixed_for_the_zero_parameters_every_member_shares(fish):
     par = fish.default_params()
     zeros = {i for i, v in enumerate(par) if v == 0.0}
-    assert zeros and set(fixed_values(fish)) == zeros | set(switch_indices(fish))
+    assert zeros and set(fixed_values(fish)) == zeros | set(fish.switch_index.tolist())
     i = fish.par_offset[("hydro2", "c_D1")]
     rows = np.repeat(par[None], 3, axis=0)
     rows[1, i] = 0.2                                              # one member's term is on

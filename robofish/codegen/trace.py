@@ -362,15 +362,10 @@ def _call(bname, block, kind, fn, *args):
                            f"{at}{why}") from None
 
 
-def switch_indices(layout) -> list:
-    """The parameter indices of every switch (a parameter with ``choices``: fixed during a run)."""
-    return layout.switch_index.tolist()
-
-
 def switch_values(layout, par=None) -> dict:
     """Parameter index -> value of every switch in the parameter row ``par`` (default: the layout's)."""
     par = layout.default_params() if par is None else par
-    return {i: float(par[i]) for i in switch_indices(layout)}
+    return {i: float(par[i]) for i in layout.switch_index.tolist()}
 
 
 def fixed_values(layout, PAR=None) -> dict:
@@ -384,7 +379,7 @@ def fixed_values(layout, PAR=None) -> dict:
     if len(PAR):
         switches = PAR[:, layout.switch_index]
         if (switches == switches[0]).all():
-            fixed = dict(zip(layout.switch_index.tolist(), switches[0].tolist()))
+            fixed = switch_values(layout, PAR[0])
         for i in np.flatnonzero(((PAR == 0.0) & ~np.signbit(PAR)).all(axis=0)).tolist():
             fixed[i] = 0.0
     return dict(sorted(fixed.items()))

@@ -179,12 +179,13 @@ class _SimdPeriod:
         failed = np.count_nonzero(sim.failed)
         if failed == sim.N:   # the simulator's rule: no member left to step, the clock stays
             return
-        if self._par is not sim.PAR:
-            self._choose(sim)
+        new_parameters = self._par is not sim.PAR
+        if new_parameters:
+            self._choose(sim)   # before binding: other code means new parts
         if self._bound is None or any(a is not b for a, b in zip((sim.X, sim.Y, sim.failed, sim.fail_time),
                                                                  self._bound)):
             self._bind(sim)
-        if self._par is not sim.PAR:
+        if new_parameters:
             for p in self.parts:
                 p.load(sim.PAR, p.part, slice(None))
             self._par = sim.PAR
