@@ -52,9 +52,12 @@ def mean_yaw_rate(app, seconds):
 
 
 def reset_and_wait(app):
-    """Restart the swim from rest and wait until the frames show it."""
+    """Restart the swim from rest, paused so that the check sees the reset whatever the machine's speed
+    (a stepping thread at x4 can be past t = 0.5 s before a loaded test thread looks), then play on."""
+    app.set_playing(False)
     app.reset()
-    wait_for(lambda: app.frame.t < 0.5, 30, "the reset to reach the frames")
+    assert app.frame.t == 0.0 and app.sim.t == 0.0, (app.frame.t, app.sim.t)
+    app.set_playing(True)
 
 
 def test_browser_session(tmp_path):
