@@ -34,11 +34,15 @@ def check_kernel_rules(layout) -> None:
     a block that runs plain Python (an FMU block) are left to their backend: the tracer takes whole
     diagrams only."""
     blocks = list(layout.blocks.values())
+    passed = layout.__dict__.get("_rules_passed")
+    if passed is not None and len(passed) == len(blocks) and all(a is b for a, b in zip(passed, blocks)):
+        return  # this layout with these very blocks has passed (every Simulator asks)
     check_helpers(layout)
     if any(getattr(b, "native", True) is False for b in blocks):
         return
     signatures = {_signature(b) for b in blocks}
     if signatures <= _PASSED:
+        layout._rules_passed = blocks
         return
     try:
         from .codegen import CodegenError
@@ -53,6 +57,7 @@ def check_kernel_rules(layout) -> None:
         raise CodegenError(str(e).replace("cannot be translated to C: ",
                                           "breaks the kernel rules (every backend runs this kernel): ")) from None
     _PASSED.update(signatures)
+    layout._rules_passed = blocks
 
 
 def check_helpers(layout) -> None:

@@ -332,21 +332,35 @@ class Layout:
         return self._numpy_glue
 
     # ------------------------------------------------------------------------- defaults
+    def _remembered(self, what: str, values: dict, build) -> np.ndarray:
+        """A copy of ``build()``, rebuilt only when the diagram's ``values`` bind other objects (every
+        Simulator and reset asks; the default vectors cost more than a short run's own setup)."""
+        key = tuple((k, id(v)) for k, v in values.items())
+        memo = self.__dict__.setdefault("_defaults", {})
+        hit = memo.get(what)
+        if hit is None or hit[0] != key:
+            # the values are kept with their ids, so that no new value can take a cached one's id
+            hit = memo[what] = (key, build(), tuple(values.values()))
+        return hit[1].copy()
+
     def default_params(self) -> np.ndarray:
-        par = np.zeros(self.par_size)
-        for (bname, pname), off in self.par_offset.items():
-            decl = self.blocks[bname].param(pname)
-            val = self.diagram.param_values.get((bname, pname), decl.default)
-            par[off:off + decl.size] = val
-        return par
+        def build():
+            par = np.zeros(self.par_size)
+            for (bname, pname), off in self.par_offset.items():
+                decl = self.blocks[bname].param(pname)
+                par[off:off + decl.size] = self.diagram.param_values.get((bname, pname), decl.default)
+            return par
+        return self._remembered("par", self.diagram.param_values, build)
 
     def initial_state(self) -> np.ndarray:
-        x = np.zeros(self.x_size)
-        for (bname, sname), off in self.state_offset.items():
-            b = self.blocks[bname]
-            decl = next(s for s in tuple(b.states) + tuple(b.discrete_states) if s.name == sname)
-            x[off:off + decl.size] = self.diagram.initial_values.get((bname, sname), decl.start_vector())
-        return x
+        def build():
+            x = np.zeros(self.x_size)
+            for (bname, sname), off in self.state_offset.items():
+                b = self.blocks[bname]
+                decl = next(s for s in tuple(b.states) + tuple(b.discrete_states) if s.name == sname)
+                x[off:off + decl.size] = self.diagram.initial_values.get((bname, sname), decl.start_vector())
+            return x
+        return self._remembered("x", self.diagram.initial_values, build)
 
     def default_inputs(self) -> np.ndarray:
         """The declared start of every system input, by column (:attr:`input_names`)."""

@@ -45,6 +45,35 @@ def test_the_compiler_probe_follows_path_and_cc(monkeypatch, tmp_path):
     assert toolchain.c_compiler() is None and toolchain.missing_reason() == "no C compiler found (tried no-such-cc)"
 
 
+@needs_cc
+def test_processes_wanting_one_library_at_once_compile_it_once(monkeypatch, tmp_path):
+    """The build lock: whoever comes second waits for the first compile and takes its library."""
+    import threading
+    import time
+    from robofish.codegen import toolchain
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
+    real, compiles = subprocess.run, []
+
+    def slow_compile(cmd, **kw):  # slow enough that, unlocked, both would start their own
+        if any(str(a).endswith("m.c") for a in cmd):  # not the compiler's probe
+            compiles.append(cmd)
+            time.sleep(0.5)
+        return real(cmd, **kw)
+    monkeypatch.setattr(toolchain.subprocess, "run", slow_compile)
+    files = {"m.c": "double rf_answer(void) { return 42.0; }\n"}
+    start, paths = threading.Barrier(2), []
+
+    def build():
+        start.wait()
+        paths.append(toolchain.compile_shared(files, tag="lock"))
+    threads = [threading.Thread(target=build) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(compiles) == 1 and len(paths) == 2 and paths[0] == paths[1] and paths[0].exists()
+
+
 _SCRIPT = """
 import sys
 from robofish.cli import main

@@ -72,3 +72,34 @@ def test_a_diagram_within_the_rules_loads_and_the_check_is_cached(monkeypatch):
     monkeypatch.setattr(trace, "trace_layout", lambda *a, **k: calls.append(a))
     check_kernel_rules(load_layout("robofish", ["hydro3.c_L1=0.7"]))  # the same blocks: no second trace
     assert calls == []
+
+
+def test_a_layout_that_passed_is_not_checked_again_until_a_block_is_another(monkeypatch):
+    """Every Simulator asks; a layout whose blocks passed answers at once, one with a new block object
+    (a rule-breaking one, say) is checked again."""
+    import robofish.kernel_rules as rules
+
+    layout = load_layout("robofish")
+    rules.check_kernel_rules(layout)
+    looked = []
+    monkeypatch.setattr(rules, "check_helpers", lambda lay: looked.append(lay))
+    rules.check_kernel_rules(layout)
+    assert looked == []
+    layout.blocks["hull"] = type(layout.blocks["hull"])()  # another object in the same place
+    rules.check_kernel_rules(layout)
+    assert looked == [layout]
+
+
+def test_default_vectors_follow_the_diagram_and_each_simulator_gets_its_own():
+    from robofish.simulator import Simulator
+
+    layout = load_layout("robofish")
+    off, _ = layout.param_decl("hull.C_D")
+    a = Simulator(layout)
+    a.PAR[0, off] = 99.0  # one simulator's parameters are its own
+    assert Simulator(layout).PAR[0, off] == 0.672
+    layout.diagram.set_param("hull", "C_D", 1.25)  # a binding made after the layout was built counts
+    assert Simulator(layout).PAR[0, off] == 1.25
+    xoff = layout.state_offset[("body", "position")]
+    layout.diagram.set_initial("body", "position", [0.0, 0.0, 0.3])
+    assert Simulator(layout).X[0, xoff + 2] == 0.3

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -94,6 +95,23 @@ def vector_flags():
 NO_FMA_AVX2 = ["-mavx2", "-mno-fma", "-ffp-contract=off"]
 
 
+@contextmanager
+def _building(out: Path):
+    """Hold ``out``'s build lock: processes that want the same library at once (the workers of a
+    sweep or of the test suite) wait for the first one's compile instead of each compiling it."""
+    try:
+        import fcntl
+    except ImportError:  # no POSIX locks (Windows): each process compiles, os.replace keeps it whole
+        yield
+        return
+    with open(out.with_suffix(".lock"), "a", encoding="utf-8") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -> Path:
     """Compile ``files`` (name -> text; the .c ones are compiled) into a cached shared library, keyed
     by the sources, the flags and the compiler's identity."""
@@ -107,7 +125,9 @@ def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -
     out = cache_dir("c") / f"{tag}_{h.hexdigest()[:20]}.so"
     if out.exists():
         return out
-    with tempfile.TemporaryDirectory() as tmp:
+    with _building(out), tempfile.TemporaryDirectory() as tmp:
+        if out.exists():  # another process built it while this one waited
+            return out
         for name, text in files.items():
             Path(tmp, name).write_text(text, encoding="utf-8")
         srcs = [str(Path(tmp, n)) for n in files if n.endswith(".c")]
