@@ -108,6 +108,7 @@ def one_fish(layout, duration: float, repeats: int, backend: str = "auto") -> di
     warm.set_inputs(**COMMAND)
     warm.advance_to(0.01)
     prepare = time.perf_counter() - t0
+    warm.simulate(duration, record_dt=0.01)  # untimed: a process's first run was 2-3 % slower than the next
 
     def run():
         sim = Simulator(layout, batch=1, backend=backend)
