@@ -261,3 +261,16 @@ def test_auto_keeps_c_for_a_diagram_whose_sampled_update_is_python(capsys, monke
     assert backends.prepare(layout, "auto", 1).name == "c" and backends.prepare(layout, "auto", 3).name == "simd"
     assert capsys.readouterr().err == ""
     assert channel_difference(runs[("auto", 1)], runs[("numpy", 1)]) <= 1e-9
+
+
+@needs_cc
+def test_a_cache_on_a_file_system_without_locks_still_compiles(monkeypatch, tmp_path):
+    import fcntl
+    from robofish.codegen import toolchain
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
+
+    def no_locks(*a):
+        raise OSError(37, "No locks available")
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    path = toolchain.compile_shared({"m.c": "double rf_answer(void) { return 41.0; }\n"}, tag="nolock")
+    assert path.exists()

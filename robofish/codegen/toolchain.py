@@ -105,7 +105,11 @@ def _building(out: Path):
         yield
         return
     with open(out.with_suffix(".lock"), "a", encoding="utf-8") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        except OSError:  # a file system without locks (some network mounts): compile unlocked
+            yield
+            return
         try:
             yield
         finally:
