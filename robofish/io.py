@@ -12,15 +12,22 @@ import numpy as np
 from .errors import OutputError
 
 
+#: cache folders this process has written in already (each is probed once)
+_WRITABLE: set = set()
+
+
 def cache_dir(sub: str) -> Path:
     """``$ROBOFISH_CACHE/sub`` (default ``~/.cache/robofish/sub``), created; a per-user temporary
     folder when that cannot be written (an unwritable HOME must not stop a run)."""
     root = Path(os.environ.get("ROBOFISH_CACHE", Path.home() / ".cache" / "robofish")) / sub
     try:
         root.mkdir(parents=True, exist_ok=True)
-        probe = root / f".probe.{os.getpid()}"
-        probe.write_text("", encoding="utf-8")
-        probe.unlink()
+        if root not in _WRITABLE:
+            # a probe file of its own: threads of one process probing at once must not unlink each other's
+            fd, probe = tempfile.mkstemp(prefix=".probe.", dir=root)
+            os.close(fd)
+            os.unlink(probe)
+            _WRITABLE.add(root)
         return root
     except OSError:
         user = os.getuid() if hasattr(os, "getuid") else "user"
