@@ -274,3 +274,22 @@ def test_a_cache_on_a_file_system_without_locks_still_compiles(monkeypatch, tmp_
     monkeypatch.setattr(fcntl, "flock", no_locks)
     path = toolchain.compile_shared({"m.c": "double rf_answer(void) { return 41.0; }\n"}, tag="nolock")
     assert path.exists()
+
+
+def test_threads_asking_for_a_new_cache_folder_at_once_all_get_it(monkeypatch, tmp_path):
+    """cache_dir's write probe is each caller's own file: two threads of one process probing at once
+    sent one of them to the temporary fallback (it unlinked the other's probe)."""
+    import threading
+    from robofish.io import cache_dir
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
+    got, start = [], threading.Barrier(8)
+
+    def ask():
+        start.wait()
+        got.extend(cache_dir(f"sub{k}") for k in range(30))
+    threads = [threading.Thread(target=ask) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 240 and all(p.parent == tmp_path for p in got), {p.parent for p in got}
