@@ -118,7 +118,7 @@ class _Specialised(_Compiled):
 
     def _build(self):
         self._libs: dict = {}
-        self._lib = self._library_for(self.layout.default_params()[None, :])
+        self._lib = self.code_for(self.layout.default_params()[None, :])
         self._chosen = None  # (PAR, its bytes, the code chosen for it)
         return self._advance_any, self._outputs_any
 
@@ -130,7 +130,7 @@ class _Specialised(_Compiled):
         chosen, now = self._chosen, PAR.tobytes()
         if chosen is not None and chosen[0] is PAR and chosen[2] is self._lib and chosen[1] == now:
             return
-        self._lib = lib = self._library_for(PAR)
+        self._lib = lib = self.code_for(PAR)
         self._chosen = (PAR, now, lib)
 
     def _advance_any(self, t0, dt, n_steps, X, Y, PAR, *rest):
@@ -139,7 +139,9 @@ class _Specialised(_Compiled):
     def _outputs_any(self, t, X, Y, PAR):
         self._call("all_outputs", PAR, (t, X, Y, PAR))
 
-    def _library_for(self, PAR):
+    def code_for(self, PAR):
+        """The compiled code for members with parameter rows ``PAR`` (specialised for the values they
+        share: robofish.codegen.trace.fixed_values); built on first need, then kept."""
         from ..codegen.trace import fixed_values
         key = tuple(fixed_values(self.layout, PAR).items())
         if key not in self._libs:
@@ -152,7 +154,7 @@ class _Specialised(_Compiled):
         simulators, and one on another thread may change self._lib meanwhile."""
         lib = self._lib
         if not getattr(lib, method)(*args):
-            lib = self._lib = self._library_for(PAR)
+            lib = self._lib = self.code_for(PAR)
             getattr(lib, method)(*args)
 
 

@@ -69,10 +69,8 @@ class _CPeriod:
 
     @staticmethod
     def _code(sim):
-        """rf_batch_advance of the code for the members' parameters (it refuses others)."""
-        from ..codegen.c_library import batch_library
-        from ..codegen.trace import fixed_values
-        return batch_library(sim.layout, fixed_values(sim.layout, sim.PAR)).lib.rf_batch_advance
+        """rf_batch_advance of the code the backend runs for the members' parameters (it refuses others)."""
+        return sim._backend.code_for(sim.PAR).lib.rf_batch_advance
 
 
 class _Chunks:
@@ -142,22 +140,19 @@ class _SimdPeriod:
         self.sim, self.n = sim, int(n_steps)
         self.inputs = np.asarray(sim.layout.input_offset, dtype=np.int64)
         self._input_slice = _as_slice(self.inputs)
-        self._fixed = None          # the parameter values the parts' code is for
+        self._code = None           # the vector batch the parts run (the backend's code for sim.PAR)
         self.threads = threads()   # the C call's OpenMP threads, read once per plant
         self._par = None
         self._bound = None
         self._marked = False        # a lane of the chunks holds a divergence mark
 
     def _choose(self, sim):
-        """The parts on the code for the members' parameters (new parts when they need other code;
-        the views onto them are made again)."""
-        from ..codegen.simd_batch import simd_batch
-        from ..codegen.trace import fixed_values
-
-        fixed = fixed_values(sim.layout, sim.PAR)
-        if fixed != self._fixed:
-            self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in simd_batch(sim.layout, fixed=fixed).segments(sim.N)]
-            self._fixed, self._bound = fixed, None
+        """The parts on the code the backend runs for the members' parameters (new parts when that is
+        other code; the views onto them are made again)."""
+        code = sim._backend.code_for(sim.PAR)
+        if code is not self._code:
+            self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in code.segments(sim.N)]
+            self._code, self._bound = code, None
 
     def reload_parameters(self):
         """Read ``sim.PAR`` again at the next period (after ``sim.set_param``)."""
