@@ -42,11 +42,12 @@ class Backend(Protocol):
     def all_outputs(self, t, X, Y, PAR) -> None: ...
 
     def choose(self, PAR) -> None:
-        """Called at the start of each run with the members' parameters (code specialised for them)."""
+        """Called at the start of each run with the members' parameters: a backend whose code is
+        specialised for them takes the code for these; the others have nothing to choose."""
 
 
 # ------------------------------------------------------------------------------ the backends
-class NumpyBackend:
+class NumpyBackend(Backend):
     """The glue as Python on transposed arrays (size, N): the whole batch per array operation."""
 
     name = "numpy"
@@ -68,11 +69,8 @@ class NumpyBackend:
         with np.errstate(all="ignore"):
             self.outputs(t, X.T, Y.T, PAR.T)
 
-    def choose(self, PAR):
-        pass
 
-
-class _Compiled:
+class _Compiled(Backend):
     """A backend whose build gives (advance, all_outputs) on (N, size) arrays."""
 
     name = ""
@@ -95,9 +93,6 @@ class _Compiled:
 
     def all_outputs(self, t, X, Y, PAR):
         self._all_outputs(t, X, Y, PAR)
-
-    def choose(self, PAR):
-        pass
 
 
 class NumbaBackend(_Compiled):
