@@ -87,14 +87,14 @@ def rigid_body(layout) -> str | None:
 
 def pose_of_state(layout, x: np.ndarray) -> dict:
     """The pose keys (deg, deg/s) of the rigid body in state vector ``x``; {} without one body."""
-    from scipy.spatial.transform import Rotation
+    from ..blocks.quaternion import euler_from_q  # the model's own eqs. (20)-(22), not scipy's (0.3 s to import)
 
     b = rigid_body(layout)
     if b is None:
         return {}
     part = {s: x[layout.state_offset[(b, s)]:][:n] for s, n in (("position", 3), ("q", 4), ("V", 3), ("omega", 3))}
-    q = part["q"]
-    yaw, pitch, roll = Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_euler("ZYX", degrees=True)
+    q = np.asarray(part["q"], dtype=float)
+    roll, pitch, yaw = np.degrees(euler_from_q(q / np.linalg.norm(q)))
     vals = list(part["position"]) + [roll, pitch, yaw] + list(part["V"]) + list(np.degrees(part["omega"]))
     return {k: float(v) for k, v in zip(POSE_KEYS, vals)}
 

@@ -161,3 +161,20 @@ def test_wrench_sum_and_batch_axis():
     np.testing.assert_allclose(out["M"][:, 3], vals["M_a"] + vals["M_b"] + vals["M_c"])
     with pytest.raises(ValueError):
         WrenchSum(terms=["a", "a"])
+
+
+def test_fmu_pose_starts_are_the_models_own_euler_angles():
+    """The FMUs' pose start values (fmu_export.interface.pose_of_state) are eqs. (20)-(22) of the
+    rigid body's own output, and agree with scipy's Z-Y-X angles away from gimbal lock."""
+    from robofish.assembly import load_layout
+    from robofish.fmu_export.interface import pose_of_state
+    layout = load_layout("robofish")
+    rot = Rotation.from_euler("ZYX", [-35, 12, 25], degrees=True)  # yaw, pitch, roll
+    x_, y_, z_, w_ = rot.as_quat()
+    x = layout.initial_state().copy()
+    q_at = layout.state_offset[("body", "q")]
+    x[q_at:q_at + 4] = [w_, x_, y_, z_]
+    pose = pose_of_state(layout, x)
+    assert (pose["roll"], pose["pitch"], pose["yaw"]) == pytest.approx((25, 12, -35), abs=1e-12)
+    out = call(RigidBody(), x=dict(q=[w_, x_, y_, z_]), u=dict(F=[0, 0, 0], M=[0, 0, 0]))
+    np.testing.assert_allclose([pose["roll"], pose["pitch"], pose["yaw"]], np.degrees(out["euler"]), rtol=0, atol=1e-13)

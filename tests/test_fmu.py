@@ -541,11 +541,11 @@ def test_the_python_backed_fmu_leaves_no_use_after_free_at_host_exit(builds, tmp
     their unload hook; the status shim's exit handler empties the handle first (status_shim.h).  Before
     it, fmpy's clean runs ended now and then in 'corrupted double-linked list' (SIGABRT): valgrind sees
     the invalid access every time, the abort was chance.  FMI 2 only: both shims load their binary
-    through the same code (status_shim.h), and a run under valgrind costs ~25 s of CPU."""
+    through the same code (status_shim.h), and a run under valgrind costs ~20 s of CPU."""
     fmu = builds.python_fmu("robofish")
     log = tmp_path / "valgrind.log"
     code = "import sys, fmpy; r = fmpy.simulate_fmu(sys.argv[1], stop_time=0.02, output=['X']); print(r['X'][-1])"
-    proc = subprocess.run(["valgrind", "--undef-value-errors=no", f"--log-file={log}", sys.executable, "-c", code, str(fmu)],
+    proc = subprocess.run(["valgrind", "--undef-value-errors=no", "--leak-check=no", f"--log-file={log}", sys.executable, "-c", code, str(fmu)],
                           capture_output=True, text=True, timeout=600, env={**os.environ, "PYTHONMALLOC": "malloc"})
     assert proc.returncode == 0, proc.stderr[-2000:]
     text = re.sub(r"(?m)^==\d+== ?", "", log.read_text(encoding="utf-8", errors="replace"))  # one report per paragraph
