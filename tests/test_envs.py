@@ -2,6 +2,7 @@
 bit, actions and their mapping, errors, and the tasks' physics (signs, rewards)."""
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -257,9 +258,13 @@ def test_human_render_mode_drives_a_viser_scene(monkeypatch):
     monkeypatch.setenv("ROBOFISH_VIEWER_PORT", str(port))
     env = make(task="Cruise", render_mode="human")
     try:
-        env.reset(seed=0)
-        for _ in range(3):
-            env.step(np.array([0.2, 0.3, 0.0]))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            env.reset(seed=0)
+            for _ in range(3):
+                env.step(np.array([0.2, 0.3, 0.0]))
+        old_api = [str(w.message) for w in caught if "deprecated" in str(w.message)]
+        assert old_api == [], old_api  # the scene is drawn with viser's current names (points, thickness)
         p = env.core.readings.position[0]
         assert np.allclose(env._renderer.fish.position, [p[0], p[1], -p[2]])   # Z down -> viser's z up
         assert len(env._renderer.points) == 4

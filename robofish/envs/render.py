@@ -117,7 +117,8 @@ class ViserView(_Trail):
         self.fish.wxyz = (q[0], q[1], -q[2], -q[3])  # Z down -> z up: reflect about the X axis
         if len(self.points) > 1:
             pts = np.array(self.points) * [1, 1, -1]
-            self.server.scene.add_spline_catmull_rom("/trail", positions=pts, color=(30, 110, 200), line_width=2)
+            self.server.scene.add_spline_catmull_rom("/trail", points=pts, color=(30, 110, 200), thickness=2.0,
+                                                     thickness_units="screen")
         g = _goal_points(self.core)
         if len(g):
             self.server.scene.add_point_cloud("/goal", points=g * [1, 1, -1], colors=(220, 40, 40), point_size=0.05)
