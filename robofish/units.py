@@ -37,11 +37,11 @@ def interchangeable(a: str, b: str) -> bool:
         return True
     try:
         import pint
-
-        qa, qb = _registry().Quantity(1.0, a), _registry().Quantity(1.0, b)
-        return qa.dimensionless and qb.dimensionless and math.isclose(qa.to(qb.units).magnitude, 1.0, rel_tol=1e-12)
     except ImportError:  # pragma: no cover - pint is a dependency
         return False
+    try:
+        qa, qb = _registry().Quantity(1.0, a), _registry().Quantity(1.0, b)
+        return qa.dimensionless and qb.dimensionless and math.isclose(qa.to(qb.units).magnitude, 1.0, rel_tol=1e-12)
     except (pint.errors.PintError, AttributeError, TypeError, ValueError, AssertionError):
         return False
 
