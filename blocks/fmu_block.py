@@ -181,11 +181,10 @@ class FMU(Block):
     feedthrough = {}  # held outputs: no continuous-time feedthrough
 
     def __init__(self, path, step, offset=0.0, folder="."):
-        try:
-            from fmpy import read_model_description, supported_platforms
-            import fmpy
-        except ImportError as e:  # pragma: no cover - fmpy is in the 'fmu' extra
-            raise ValueError(f"the FMU block needs fmpy (pip install 'robofish[fmu]'): {e}") from None
+        from ..extras import require
+
+        fmpy = require("fmpy", "the FMU block", error=ValueError)  # the 'fmu' extra, at robofish's lower bound
+        from fmpy import read_model_description, supported_platforms
         step, offset = float(step), float(offset)
         if not step > 0:
             raise ValueError(f"step must be a positive communication step [s], got {step}")

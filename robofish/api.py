@@ -279,10 +279,9 @@ class Run:
     def to_pandas(self):
         """One run: a DataFrame indexed by time ``t`` [s], one column per channel.  A batch: the same
         with a (member, t) MultiIndex.  Units are in ``df.attrs["units"]``."""
-        try:
-            import pandas as pd
-        except ImportError:
-            raise RobofishError("Run.to_pandas needs pandas (pip install 'robofish[api]')") from None
+        from .extras import require
+
+        pd = require("pandas", "Run.to_pandas")
         n = len(self)
         data = self.result.data  # (T, N, C)
         if self.members is None:
@@ -300,10 +299,9 @@ class Run:
         ``attrs["units"]``; every command or parameter any member sets is a coordinate along ``member``
         (e.g. ``P3``), in the model's units, with the model's value where a member does not set it.
         ``ds.to_array("channel")`` gives the member x time x channel array."""
-        try:
-            import xarray as xr
-        except ImportError:
-            raise RobofishError("Run.to_xarray needs xarray (pip install 'robofish[api]')") from None
+        from .extras import require
+
+        xr = require("xarray", "Run.to_xarray")
         values = self._values if self.members is not None else [{}]
         coords = {"member": np.arange(len(values)), "time": ("time", self.t, {"units": "s"})}
         for k in dict.fromkeys(k for m in values for k in m):

@@ -213,3 +213,13 @@ def test_the_c_backend_compiles_the_fish_around_an_fmu_block_and_gives_the_numpy
     assert abs(ref["yaw"][-1, 0]) > 0.01  # (the fish moved)
     for name in ("yaw", "O3", "X", "zeta3"):
         np.testing.assert_allclose(res[name], ref[name], rtol=0, atol=1e-9, err_msg=name)
+
+
+def test_an_fmpy_older_than_robofishs_bound_is_a_one_line_error_naming_the_block(tail, tmp_path, capsys, monkeypatch):
+    from robofish import extras
+    low, _ = extras.lower_bounds()["fmpy"]
+    monkeypatch.setattr(extras.metadata, "version", lambda dist: "0.3.22" if dist == "fmpy" else "99")
+    _one_line_error(capsys, ["simulate", str(tail / "tail.yaml"), "--out", str(tmp_path / "x.csv")],
+                    "tail.yaml:7: block 'ctrl' (FMU)", f"the FMU block needs fmpy >= {low}, found 0.3.22",
+                    "pip install -U 'robofish[fmu]'")
+    assert not (tmp_path / "x.csv").exists()

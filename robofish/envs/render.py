@@ -97,11 +97,10 @@ class ViserView(_Trail):
         super().__init__(core)
         import os
 
-        try:
-            import viser
-        except ImportError:
-            from .spaces import EnvError
-            raise EnvError("render_mode='human' needs viser (pip install 'robofish[viewer]')") from None
+        from ..extras import require
+        from .spaces import EnvError
+
+        viser = require("viser", "render_mode='human'", error=EnvError)
         self.server = viser.ViserServer(host="127.0.0.1", port=int(os.environ.get("ROBOFISH_VIEWER_PORT", "8080")))
         lo, hi = TANK_MIN * [1, 1, -1], TANK_MAX * [1, 1, -1]   # viser: z up
         self.server.scene.add_box("/tank", dimensions=tuple(np.abs(hi - lo)), position=tuple((lo + hi) / 2),
