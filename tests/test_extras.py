@@ -40,3 +40,18 @@ def test_a_missing_module_names_the_extra(monkeypatch):
 def test_a_recent_enough_module_is_returned():
     import numpy
     assert extras.require("numpy", "the core") is numpy
+
+
+def test_an_old_gymnasium_is_named_when_the_envs_are_imported():
+    """The envs need gymnasium.vector.AutoresetMode (Gymnasium 1.1): an older one is named on import,
+    instead of failing on that name."""
+    import subprocess
+    pytest.importorskip("gymnasium")
+    low, extra = extras.lower_bounds()["gymnasium"]
+    code = ("import importlib.metadata as m; real = m.version\n"
+            "m.version = lambda d: '1.0.0' if d == 'gymnasium' else real(d)\n"
+            "import robofish.envs.vector")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines()[-1] == (f"ImportError: robofish's vector env needs gymnasium >= {low}, "
+                                                    f"found 1.0.0 (pip install -U 'robofish[{extra}]')"), proc.stderr

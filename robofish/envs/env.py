@@ -6,12 +6,14 @@ autoresets, so the two give the same transitions bit for bit.
 """
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 
-from .episodes import CONTROL_PERIOD, DT, Episodes
-from .one_member import OneEpisode
-from .spaces import RATE_LIMIT, EnvError, check_action, check_seed
+from ..extras import require
+
+gym = require("gymnasium", "robofish's Gymnasium env", error=ImportError)  # the 'rl' extra, at robofish's lower bound
+from .episodes import CONTROL_PERIOD, DT, Episodes  # noqa: E402
+from .one_member import OneEpisode  # noqa: E402
+from .spaces import RATE_LIMIT, EnvError, check_action, check_seed  # noqa: E402
 
 RENDER_MODES = ("rgb_array", "human")
 

@@ -6,15 +6,18 @@ equals ``FishEnv`` reset with seed s + i, transition for transition, bit for bit
 """
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode
-from gymnasium.vector.utils import batch_space
 
-from .env import spaces_of
-from .episodes import CONTROL_PERIOD, DT, Episodes
-from .spaces import RATE_LIMIT, EnvError, check_actions, check_seed
+from ..extras import require
+
+gym = require("gymnasium", "robofish's vector env", error=ImportError)  # the 'rl' extra, at robofish's lower bound
+from gymnasium.utils import seeding  # noqa: E402
+from gymnasium.vector import AutoresetMode  # noqa: E402
+from gymnasium.vector.utils import batch_space  # noqa: E402
+
+from .env import spaces_of  # noqa: E402
+from .episodes import CONTROL_PERIOD, DT, Episodes  # noqa: E402
+from .spaces import RATE_LIMIT, EnvError, check_actions, check_seed  # noqa: E402
 
 
 class FishVectorEnv(gym.vector.VectorEnv):
