@@ -154,17 +154,10 @@ FMU_IMPORTS = {"numpy": "numpy", "scipy": "scipy", "networkx": "networkx", "yaml
 
 def host_requirements() -> dict[str, str]:
     """Import name -> requirement with robofish's own lower bound (from its package metadata)."""
-    from importlib import metadata
+    from ..extras import lower_bounds
 
-    try:
-        reqs = metadata.requires("robofish") or []
-    except metadata.PackageNotFoundError:
-        reqs = []
-    pins = {}  # the core's pins first; an optional dependency (numba, an extra) keeps its extra's pin
-    for r in sorted(reqs, key=lambda r: ";" in r):
-        req = r.split(";", 1)[0].strip()
-        pins.setdefault(re.split(r"[<>=!~ \[]", req, 1)[0].lower(), req)
-    return {mod: pins.get(dist, dist) for mod, dist in FMU_IMPORTS.items()}
+    bounds = lower_bounds()
+    return {mod: f"{dist}>={bounds[dist][0]}" if dist in bounds else dist for mod, dist in FMU_IMPORTS.items()}
 
 
 def requirements_txt(requires: dict[str, str]) -> str:

@@ -22,7 +22,7 @@ def lower_bounds() -> dict:
     except metadata.PackageNotFoundError:  # a copy without metadata (an FMU's private package)
         return {}
     out = {}
-    for r in reqs:
+    for r in sorted(reqs, key=lambda r: _EXTRA.search(r) is not None):  # a core pin wins over an extra's
         m, extra = _REQUIREMENT.match(r), _EXTRA.search(r)
         if m and m.group(1).lower() != "robofish":
             out.setdefault(m.group(1).lower(), (m.group(2), extra.group(1) if extra else None))
