@@ -293,3 +293,46 @@ def test_threads_asking_for_a_new_cache_folder_at_once_all_get_it(monkeypatch, t
     for t in threads:
         t.join()
     assert len(got) == 240 and all(p.parent == tmp_path for p in got), {p.parent for p in got}
+
+
+@needs_cc
+def test_units_compile_side_by_side_and_a_broken_one_is_named_in_one_line(monkeypatch, tmp_path):
+    import ctypes
+    from robofish.codegen import toolchain
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
+    real, units, waited = subprocess.Popen, [], []
+
+    class Watched(real):
+        def __init__(self, cmd, **kw):
+            if "-c" in cmd:
+                units.append(len(waited))  # how many units were waited for when this one started
+            super().__init__(cmd, **kw)
+
+        def communicate(self, *a, **kw):
+            waited.append(self.args)
+            return super().communicate(*a, **kw)
+    monkeypatch.setattr(toolchain.subprocess, "Popen", Watched)
+    files = {"a.c": "double rf_half(void);\ndouble rf_answer(void) { return 2.0 * rf_half(); }\n",
+             "b.c": "double rf_half(void) { return 20.5; }\n"}
+    lib = ctypes.CDLL(str(toolchain.compile_shared(files, tag="units")))
+    lib.rf_answer.restype = ctypes.c_double
+    assert lib.rf_answer() == 41.0 and len(units) == 2 and units[0] == units[1]  # both started before either was waited for
+    with pytest.raises(toolchain.ToolchainError) as err:
+        toolchain.compile_shared({**files, "b.c": "double rf_half(void) { return 20.5 }\n"}, tag="units")
+    assert "does not compile" in str(err.value) and "b.c" in str(err.value) and "\n" not in str(err.value)
+
+
+@needs_cc
+def test_the_model_split_in_two_units_steps_to_the_same_bits():
+    """The batch library compiles rf_rk4_step as a unit of its own beside the rest: the same code."""
+    from robofish.codegen.c_library import ModelLibrary
+    layout = load_layout(ASSEMBLY_DIR / "robofish-depth-hold.yaml")
+    runs = []
+    for split in (False, True):
+        m = ModelLibrary(layout, split=split)
+        s = m.new(dt=0.002)
+        m.set_input(s, "f", 1.5)
+        assert m.advance_to(s, 1.3) == 0
+        runs.append((np.array(s.x), np.array(s.y)))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert np.ptp(runs[0][0]) > 0

@@ -79,10 +79,11 @@ def _noise_source(trace) -> str:
     return noise.C_SOURCE
 
 
-def _functions(layout, trace, vector: bool = False, channels: bool = False) -> str:
-    """The diagram's static C functions: outputs, derivatives, one update per sampled block
-    (``vector``: libm calls grouped into 4-lane libmvec calls, see :func:`emit_statements`;
-    ``channels``: also ``rf_channels``, the output channels alone, for the batch's record)."""
+def _functions(layout, trace, vector: bool = False, channels: bool = False, step_linkage: str = "static"):
+    """The diagram's C functions as (what every unit needs, ``rf_rk4_step``, the others): outputs,
+    derivatives, one update per sampled block (``vector``: libm calls grouped into 4-lane libmvec
+    calls, see :func:`emit_statements`; ``channels``: also ``rf_channels``, the output channels alone,
+    for the batch's record; ``step_linkage``: how rf_rk4_step is declared)."""
     parts = [PRELUDE, slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector else "",
              _noise_source(trace)]
     load = _scalar_load({"x": "x", "par": "par", "y": "y"})
@@ -100,22 +101,28 @@ def _functions(layout, trace, vector: bool = False, channels: bool = False) -> s
     outputs = writer("rf_outputs", computed)
     if channels:  # what a record reads: the channels' cone is a few dozen operations of the outputs' hundreds
         outputs += writer("rf_channels", channel_outputs(layout, computed))
-    step = _step_function(layout, trace, load, vector, seeds, inv, sizes)
+    step = _step_function(layout, trace, load, vector, seeds, inv, sizes, step_linkage)
     diagnosis = _diagnosis_function(layout, trace, load, inv)
-    parts += [inv.source(), outputs, step, diagnosis]  # the invariants of all of them, known once they are written
+    parts.append(inv.source())  # the invariants of all of them, known once they are written
+    others = [outputs, diagnosis]
     for k, up in enumerate(trace.updates):
         news = {f"x[{i}]": v for i, v in sorted(up.states.items())
                 if not (isinstance(v, Expr) and v.op == "x" and v.args[0] == i)}
-        parts.append(f"/* {up.block}: every {up.period!r} s from {up.offset!r} s */\n"
+        others.append(f"/* {up.block}: every {up.period!r} s from {up.offset!r} s */\n"
                      f"static void rf_update_{k}(double t, double *x, const double *y, const double *par, "
                      "uint64_t seed, uint64_t sample)\n{\n"
                      f"    const uint64_t key = {_block_key(up.block)}u;\n"
                      "    (void)t; (void)y; (void)par; (void)seed; (void)sample; (void)key;\n"
                      + emit_statements(news, load) + "\n}\n")
-    return "\n".join(parts)
+    return "\n".join(parts), step, others
 
 
-def _step_function(layout, trace, load, vector, seeds, inv, sizes) -> str:
+_STEP_SIGNATURE = "int rf_rk4_step(double t, double h, double *x, const double *y, const double *par, const rf_inv *inv)"
+#: how rf_rk4_step is declared when it is a unit of its own: visible to the library's units only
+_INTERNAL = '#if defined(__GNUC__)\n#define RF_INTERNAL __attribute__((visibility("hidden")))\n#else\n#define RF_INTERNAL\n#endif'
+
+
+def _step_function(layout, trace, load, vector, seeds, inv, sizes, linkage: str = "static") -> str:
     """``rf_rk4_step``: one RK4 step of h from t as straight-line code (:mod:`robofish.codegen.step`);
     0 ok, 1 non-finite (x is then left as it was)."""
     from .step import rk4_step
@@ -128,8 +135,7 @@ def _step_function(layout, trace, load, vector, seeds, inv, sizes) -> str:
     body = emit_statements(roots, lambda kind, i: "h" if kind == "h" else load(kind, i), vector_calls=vector,
                            seeds=seeds, invariants=inv, sizes=sizes)
     return ("/* One fixed-step RK4 step of h from t (as robofish.integrators.advance); 0 ok, 1 non-finite */\n"
-            "static int rf_rk4_step(double t, double h, double *x, const double *y, const double *par, "
-            "const rf_inv *inv)\n{\n    (void)t; (void)h; (void)y; (void)par; (void)inv;\n    double xt[RF_NX];\n"
+            f"{linkage} {_STEP_SIGNATURE}\n{{\n    (void)t; (void)h; (void)y; (void)par; (void)inv;\n    double xt[RF_NX];\n"
             + body + "\n    for (int i = 0; i < RF_NX; ++i) if (!isfinite(xt[i])) return 1;\n"
             "    for (int i = 0; i < RF_NX; ++i) x[i] = xt[i];\n    return 0;\n}\n")
 
@@ -413,23 +419,32 @@ def header(layout, events_at_end: bool = True) -> str:
 
 
 def model_sources(layout, trace=None, batch: bool = False, vector: bool = False, events_at_end: bool = True,
-                  fixed: dict | None = None) -> dict:
+                  fixed: dict | None = None, split: bool = False) -> dict:
     """``{"rf_model.h": ..., "rf_model.c": ...}`` for ``layout`` (``batch``: add the batch entry points;
     ``vector``: group libm calls into libmvec calls, for a build with :func:`vector_flags`;
     ``events_at_end=False``: sample hits due exactly at ``t_end`` wait for the next ``rf_advance_to``,
     as ``Simulator.advance_to(t, events_at_end=False)``; ``fixed``: the parameter values ``trace`` was
     specialised for (:func:`robofish.codegen.trace.fixed_values`), which the batch entry points
-    check: given other values they return 1 and do nothing)."""
+    check: given other values they return 1 and do nothing; ``split``: ``rf_rk4_step`` in a unit of
+    its own, ``rf_step.c``, about half the compile, which a parallel build compiles beside the rest)."""
     trace = trace_layout(layout, fixed=fixed) if trace is None else trace
-    body = ["/* generated by robofish.codegen.c: the evaluation order, kernels, RK4 loop and sample hits of "
+    head = ["/* generated by robofish.codegen.c: the evaluation order, kernels, RK4 loop and sample hits of "
             f"diagram {layout.diagram.name!r}; do not edit */",
             "#include <math.h>", "#include <stdio.h>", "#include <string.h>", "#include <stdint.h>", '#include "rf_model.h"',
-            "#ifndef RF_EXPORT\n#define RF_EXPORT\n#endif",
-            _tables(layout, trace), _functions(layout, trace, vector, channels=batch), _dispatch(trace), _RUNTIME]
+            "#ifndef RF_EXPORT\n#define RF_EXPORT\n#endif"]
+    common, step, others = _functions(layout, trace, vector, channels=batch,
+                                      step_linkage="RF_INTERNAL" if split else "static")
+    if split:
+        files = {"rf_step.c": "\n".join(head + [_INTERNAL, common, step])}
+        functions = [_INTERNAL, common, f"RF_INTERNAL {_STEP_SIGNATURE};", *others]
+    else:
+        files = {}
+        functions = [common, others[0], step, *others[1:]]
+    body = head + [_tables(layout, trace), "\n".join(functions), _dispatch(trace), _RUNTIME]
     if batch:
         fx = sorted((fixed or {}).items())
         body.append(f"#define RF_NFIXED {len(fx)}\n"
                     f"static const int64_t RF_FIXED_INDEX[{max(1, len(fx))}] = {{{', '.join(str(i) for i, _ in fx) or '0'}}};\n"
                     f"static const double RF_FIXED_VALUE[{max(1, len(fx))}] = {{{', '.join(c_const(v) for _, v in fx) or '0.0'}}};")
         body.append(_BATCH)
-    return {"rf_model.h": header(layout, events_at_end), "rf_model.c": "\n".join(body)}
+    return {"rf_model.h": header(layout, events_at_end), "rf_model.c": "\n".join(body), **files}

@@ -74,7 +74,7 @@ def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
             # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
             python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
             trace = trace_layout(layout, updates=not python_updates, fixed=dict(fx))
-            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(fx))
+            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(fx), split=True)
             path = compile_shared(files, flags=flags, libs=libs, tag="batch")
             remember("batch", key, path)
         lib = _LIBS[(id(layout), fx)] = (layout, BatchLibrary(path, layout))
@@ -83,9 +83,10 @@ def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
 
 class ModelLibrary:
     """The one-member model (:func:`model_sources`) compiled and driven through ctypes: what a native
-    FMU runs, for tests and tools.  ``m = ModelLibrary(layout); s = m.new(); m.advance_to(s, 1.0)``."""
+    FMU runs, for tests and tools.  ``m = ModelLibrary(layout); s = m.new(); m.advance_to(s, 1.0)``
+    (``split``: built from two units, as the batch library is)."""
 
-    def __init__(self, layout):
+    def __init__(self, layout, split: bool = False):
         self.layout = L = layout
         types = {"double": _D, "int64_t": _I64, "uint64_t": ctypes.c_uint64, "int": ctypes.c_int}
 
@@ -93,7 +94,7 @@ class ModelLibrary:
             _fields_ = [(name, types[ctype] * n if n else types[ctype]) for name, ctype, n, _ in model_fields(L)]
 
         self.State = State
-        self.path = compile_shared(model_sources(layout), tag="model")
+        self.path = compile_shared(model_sources(layout, split=split), tag="model")
         self.lib = ctypes.CDLL(str(self.path))
         for fn in ("rf_init", "rf_refresh", "rf_failure_cause"):
             getattr(self.lib, fn).restype = None

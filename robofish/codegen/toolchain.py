@@ -116,9 +116,25 @@ def _building(out: Path):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+def _check(res) -> None:
+    if res.returncode:
+        first = next((l for l in res.stderr.splitlines() if "error" in l), res.stderr.strip()[:300])
+        raise ToolchainError(f"the generated C does not compile: {first}")
+
+
+def _compile_units(cc: str, flags: list, srcs: list) -> None:
+    """``cc -c`` of every source at once, each into its .o beside it; the first error raised."""
+    procs = [subprocess.Popen([cc, *flags, "-c", "-o", src[:-2] + ".o", src], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True) for src in srcs]
+    errors = [p.communicate()[1] for p in procs]  # each reads its own pipe to the end: none blocks on a full one
+    for p, err in zip(procs, errors):
+        _check(subprocess.CompletedProcess(p.args, p.returncode, "", err))
+
+
 def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -> Path:
     """Compile ``files`` (name -> text; the .c ones are compiled) into a cached shared library, keyed
-    by the sources, the flags and the compiler's identity."""
+    by the sources, the flags and the compiler's identity.  Several .c files compile side by side
+    (a compiler process each), so a model split in two units builds in about half the wall time."""
     cc = c_compiler()
     if cc is None:
         raise ToolchainError(f"{missing_reason()}: the C backends need gcc or cc")
@@ -136,10 +152,10 @@ def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -
             Path(tmp, name).write_text(text, encoding="utf-8")
         srcs = [str(Path(tmp, n)) for n in files if n.endswith(".c")]
         lib = Path(tmp, "lib.so")
-        res = subprocess.run([cc.path, *flags, "-shared", "-o", str(lib), *srcs, *libs], capture_output=True, text=True)
-        if res.returncode:
-            first = next((l for l in res.stderr.splitlines() if "error" in l), res.stderr.strip()[:300])
-            raise ToolchainError(f"the generated C does not compile: {first}")
+        if len(srcs) > 1:  # one compiler per unit, all at once (the cores are otherwise idle), then the link
+            _compile_units(cc.path, flags, srcs)
+            srcs = [s[:-2] + ".o" for s in srcs]
+        _check(subprocess.run([cc.path, *flags, "-shared", "-o", str(lib), *srcs, *libs], capture_output=True, text=True))
         tmp_out = out.with_suffix(f".{os.getpid()}.tmp")
         tmp_out.write_bytes(lib.read_bytes())  # the temporary folder may be on another file system
         os.replace(tmp_out, out)
