@@ -4,7 +4,8 @@
 * ``robofish simulate robofish --duration 1 --out o.csv`` on a warm cache (the compiled library and
   the compiler probe found on disk);
 * the same on an empty cache (a new ``$ROBOFISH_CACHE`` each run): the first run of an assembly,
-  tracing, generating and compiling the C included.
+  tracing, generating and compiling the C included;
+* that first run for the largest shipped assembly (the most blocks: the most C to compile).
 
 Each is run ``repeats`` times after one warm-up; wall and CPU (the process and what it waited for:
 gcc) are medians.  On a loaded machine the wall clock waits for other processes: the CPU figure is
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-TARGETS = {"help": 0.2, "warm": 0.5, "cold": 2.0}  # issue 21, wall seconds
+TARGETS = {"help": 0.2, "warm": 0.5, "cold": 2.0, "cold_largest": 2.0}  # issue 21, wall seconds
 
 
 def _command() -> list:
@@ -72,16 +73,28 @@ def stale_bytecode() -> list:
     return stale
 
 
+def largest_shipped() -> tuple:
+    """(name, blocks) of the shipped assembly with the most blocks."""
+    from ..assemblies import ASSEMBLY_DIR
+    from ..assembly import load_layout
+    sizes = {p.stem: len(load_layout(p).blocks) for p in sorted(ASSEMBLY_DIR.glob("*.yaml"))}
+    name = max(sizes, key=lambda n: (sizes[n], n))
+    return name, sizes[name]
+
+
 def run_startup(say, repeats: int = 5) -> dict:
-    """Time the three commands (see the module docstring) and print one line each."""
+    """Time the four commands (see the module docstring) and print one line each."""
     cmd = _command()
     env = dict(os.environ)
     simulate = cmd + ["simulate", "robofish", "--duration", "1", "--out", "{out}"]
+    largest, blocks = largest_shipped()
     out = {"help": _time(cmd + ["--help"], env, repeats, False),
            "warm": _time(simulate, env, repeats, False),
-           "cold": _time(simulate, env, repeats, True)}
+           "cold": _time(simulate, env, repeats, True),
+           "cold_largest": _time(cmd + ["simulate", largest, "--duration", "1", "--out", "{out}"], env, repeats, True)}
     what = {"help": "robofish --help", "warm": "robofish simulate robofish --duration 1 --out o.csv, warm cache",
-            "cold": "the same, first run (empty cache: generating and compiling the C included)"}
+            "cold": "the same, first run (empty cache: generating and compiling the C included)",
+            "cold_largest": f"first run of the largest shipped assembly, {largest} ({blocks} blocks)"}
     say(f"start-up (whole processes, medians of {repeats}"
         + ("; PYTHONDONTWRITEBYTECODE is set: a module changed since its .pyc is compiled at every import" if env.get("PYTHONDONTWRITEBYTECODE")
            else "") + "):")
