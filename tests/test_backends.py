@@ -321,6 +321,15 @@ def test_units_compile_side_by_side_and_a_broken_one_is_named_in_one_line(monkey
         toolchain.compile_shared({**files, "b.c": "double rf_half(void) { return 20.5 }\n"}, tag="units")
     assert "does not compile" in str(err.value) and "b.c" in str(err.value) and "\n" not in str(err.value)
 
+    class Gone(real):  # the compiler removed after the probe: the second unit's compiler fails to start
+        def __init__(self, cmd, **kw):
+            if "-c" in cmd and cmd[-1].endswith("b.c"):
+                raise FileNotFoundError(2, "No such file or directory")
+            super().__init__(cmd, **kw)
+    monkeypatch.setattr(toolchain.subprocess, "Popen", Gone)
+    with pytest.raises(toolchain.ToolchainError, match="could not be started: No such file or directory"):
+        toolchain.compile_shared({**files, "a.c": files["a.c"] + "/* another build */\n"}, tag="units")
+
 
 @needs_cc
 def test_the_model_split_in_two_units_steps_to_the_same_bits():

@@ -124,8 +124,16 @@ def _check(res) -> None:
 
 def _compile_units(cc: str, flags: list, srcs: list) -> None:
     """``cc -c`` of every source at once, each into its .o beside it; the first error raised."""
-    procs = [subprocess.Popen([cc, *flags, "-c", "-o", src[:-2] + ".o", src], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True) for src in srcs]
+    procs = []
+    try:
+        for src in srcs:
+            procs.append(subprocess.Popen([cc, *flags, "-c", "-o", src[:-2] + ".o", src], stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.PIPE, text=True))
+    except OSError as e:  # the compiler went away since the probe
+        for p in procs:
+            p.kill()
+            p.communicate()
+        raise ToolchainError(f"the C compiler {cc} could not be started: {e.strerror or e}") from None
     errors = [p.communicate()[1] for p in procs]  # each reads its own pipe to the end: none blocks on a full one
     for p, err in zip(procs, errors):
         _check(subprocess.CompletedProcess(p.args, p.returncode, "", err))
