@@ -345,3 +345,26 @@ def test_the_model_split_in_two_units_steps_to_the_same_bits():
         runs.append((np.array(s.x), np.array(s.y)))
     assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
     assert np.ptp(runs[0][0]) > 0
+
+
+@needs_cc
+def test_a_large_diagram_steps_by_stage_calls_to_the_same_bits_as_the_fused_step(monkeypatch):
+    """Above FUSED_STEP_MAX_NODES derivative nodes, rf_rk4_step calls one stage function four times
+    (a quarter of the C for gcc): the same operations in the same order as the fused graph."""
+    from robofish.codegen import c
+    from robofish.codegen.c_library import ModelLibrary
+    from robofish.codegen.trace import trace_layout
+    assert c.fused_step(trace_layout(load_layout("robofish"))) and not c.fused_step(trace_layout(load_layout("school")))
+    layout = load_layout(ASSEMBLY_DIR / "robofish-depth-hold.yaml")
+    runs = []
+    for limit in (c.FUSED_STEP_MAX_NODES, 0):
+        monkeypatch.setattr(c, "FUSED_STEP_MAX_NODES", limit)
+        assert ("rf_stage(" in c.model_sources(layout)["rf_model.c"]) == (limit == 0)
+        m = ModelLibrary(layout, split=True)
+        s = m.new(dt=0.002)
+        m.set_input(s, "f", 1.5)
+        m.set_input(s, "O3", 20.0)
+        assert m.advance_to(s, 1.7) == 0
+        runs.append((np.array(s.x), np.array(s.y)))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert np.ptp(runs[0][0]) > 0

@@ -83,7 +83,8 @@ def _functions(layout, trace, vector: bool = False, channels: bool = False, step
     """The diagram's C functions as (what every unit needs, ``rf_rk4_step``, the others): outputs,
     derivatives, one update per sampled block (``vector``: libm calls grouped into 4-lane libmvec
     calls, see :func:`emit_statements`; ``channels``: also ``rf_channels``, the output channels alone,
-    for the batch's record; ``step_linkage``: how rf_rk4_step is declared)."""
+    for the batch's record; ``step_linkage``: how rf_rk4_step is declared; other than static, the
+    step's unit of its own, which then also holds the failure diagnosis, ``rf_diagnose``)."""
     parts = [PRELUDE, slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector else "",
              _noise_source(trace)]
     load = _scalar_load({"x": "x", "par": "par", "y": "y"})
@@ -102,9 +103,13 @@ def _functions(layout, trace, vector: bool = False, channels: bool = False, step
     if channels:  # what a record reads: the channels' cone is a few dozen operations of the outputs' hundreds
         outputs += writer("rf_channels", channel_outputs(layout, computed))
     step = _step_function(layout, trace, load, vector, seeds, inv, sizes, step_linkage)
-    diagnosis = _diagnosis_function(layout, trace, load, inv)
+    checks, diagnosis = _diagnosis_function(layout, trace, load, inv, step_linkage)
     parts.append(inv.source())  # the invariants of all of them, known once they are written
-    others = [outputs, diagnosis]
+    if step_linkage == "static":
+        others = [outputs, checks + diagnosis]
+    else:  # the step's unit takes the diagnosis too: the two units then take gcc about as long
+        step += "\n" + diagnosis
+        others = [outputs, checks + f"{step_linkage} {_DIAGNOSE_SIGNATURE};\n"]
     for k, up in enumerate(trace.updates):
         news = {f"x[{i}]": v for i, v in sorted(up.states.items())
                 if not (isinstance(v, Expr) and v.op == "x" and v.args[0] == i)}
@@ -117,15 +122,60 @@ def _functions(layout, trace, vector: bool = False, channels: bool = False, step
     return "\n".join(parts), step, others
 
 
+_DIAGNOSE_SIGNATURE = "int rf_diagnose(double t, double h, const double *x, const double *y, const double *par, const rf_inv *inv)"
 _STEP_SIGNATURE = "int rf_rk4_step(double t, double h, double *x, const double *y, const double *par, const rf_inv *inv)"
 #: how rf_rk4_step is declared when it is a unit of its own: visible to the library's units only
 _INTERNAL = '#if defined(__GNUC__)\n#define RF_INTERNAL __attribute__((visibility("hidden")))\n#else\n#define RF_INTERNAL\n#endif'
+
+
+#: a derivative graph of more nodes than this (one fish has about 630, two 1260) is stepped by four
+#: calls of one stage function, not as one fused RK4 graph: gcc's time grows with the function it
+#: allocates registers for, and for such diagrams the build is most of a first run (the school's fused
+#: step: about 1.5 s of gcc; its stage: a quarter of it), for about a tenth of the step's speed
+FUSED_STEP_MAX_NODES = 1000
+
+
+def fused_step(trace) -> bool:
+    """Whether ``rf_rk4_step`` is the whole step as one graph (else four calls of ``rf_stage``)."""
+    return len(ordered_nodes([v for v in trace.derivs.values() if isinstance(v, Expr)])) <= FUSED_STEP_MAX_NODES
+
+
+def _staged_step(layout, trace, load, vector, seeds, inv, sizes, linkage: str) -> str:
+    """``rf_rk4_step`` as :func:`robofish.integrators.advance` writes it: the derivatives
+    (``rf_stage``, straight-line) at the four stage states, the combination and the renormalisation
+    in its operations and order, so the same bits as the fused graph and numba."""
+    nx = layout.x_size
+    roots = {f"k[{i}]": trace.derivs[i] for i in range(nx)}
+    body = emit_statements(roots, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes)
+    renorm = "".join(f"    {{\n        double nrm = 0.0;\n        for (int i = {off}; i < {off + size}; ++i) nrm += xt[i] * xt[i];\n"
+                     f"        nrm = sqrt(nrm);\n        for (int i = {off}; i < {off + size}; ++i) xt[i] /= nrm;\n    }}\n"
+                     for off, size in layout.unit_norm)
+    return ("/* The derivatives k = f(t, x) of every state */\n"
+            "static void rf_stage(double t, const double *x, const double *y, const double *par, const rf_inv *inv, "
+            "double *k)\n{\n    (void)t; (void)x; (void)y; (void)par; (void)inv;\n" + body + "\n}\n\n"
+            "/* One fixed-step RK4 step of h from t (as robofish.integrators.advance); 0 ok, 1 non-finite */\n"
+            f"{linkage} {_STEP_SIGNATURE}\n{{\n"
+            "    double k1[RF_NX + 1], k2[RF_NX + 1], k3[RF_NX + 1], k4[RF_NX + 1], xs[RF_NX + 1], xt[RF_NX + 1];\n"
+            "    rf_stage(t, x, y, par, inv, k1);\n"
+            "    for (int i = 0; i < RF_NX; ++i) xs[i] = x[i] + 0.5 * h * k1[i];\n"
+            "    rf_stage(t + 0.5 * h, xs, y, par, inv, k2);\n"
+            "    for (int i = 0; i < RF_NX; ++i) xs[i] = x[i] + 0.5 * h * k2[i];\n"
+            "    rf_stage(t + 0.5 * h, xs, y, par, inv, k3);\n"
+            "    for (int i = 0; i < RF_NX; ++i) xs[i] = x[i] + h * k3[i];\n"
+            "    rf_stage(t + h, xs, y, par, inv, k4);\n"
+            "    for (int i = 0; i < RF_NX; ++i) xt[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);\n"
+            + renorm +
+            "    for (int i = 0; i < RF_NX; ++i) if (!isfinite(xt[i])) return 1;\n"
+            "    for (int i = 0; i < RF_NX; ++i) x[i] = xt[i];\n    return 0;\n}\n")
 
 
 def _step_function(layout, trace, load, vector, seeds, inv, sizes, linkage: str = "static") -> str:
     """``rf_rk4_step``: one RK4 step of h from t as straight-line code (:mod:`robofish.codegen.step`);
     0 ok, 1 non-finite (x is then left as it was)."""
     from .step import rk4_step
+
+    if not fused_step(trace):
+        return _staged_step(layout, trace, load, vector, seeds, inv, sizes, linkage)
 
     g = rk4_step(layout, trace)
     if vector:  # the diagram's groups at every stage, and the stage updates of vector states
@@ -140,7 +190,7 @@ def _step_function(layout, trace, load, vector, seeds, inv, sizes, linkage: str 
             "    for (int i = 0; i < RF_NX; ++i) x[i] = xt[i];\n    return 0;\n}\n")
 
 
-def _diagnosis_function(layout, trace, load, inv) -> str:
+def _diagnosis_function(layout, trace, load, inv, linkage: str = "static") -> tuple:
     """``rf_diagnose``: which block's outputs or derivatives turn non-finite first in the RK4 step of
     h from t, checked as :meth:`robofish.simulator.Simulator._diagnose` does (each stage: every
     block's output ports in evaluation order, then every block's derivatives; then the new state),
@@ -179,16 +229,16 @@ def _diagnosis_function(layout, trace, load, inv) -> str:
     descriptions = [d for d, _ in checks] + [d for d, _, _ in states]
     state_checks = "".join(f"    for (int i = {off}; i < {off + size}; ++i) if (!isfinite(xn[i])) return {n + j};\n"
                            for j, (_, off, size) in enumerate(states))
-    return (f"static const char *const RF_CHECKS[{_dim(len(descriptions))}] = {{"
-            + ", ".join(map(json.dumps, descriptions)) + "};\n"
-            f"static const char *const RF_STATE_NAMES[{_dim(len(names))}] = {{" + ", ".join(map(json.dumps, names)) + "};\n"
-            "__attribute__((cold, optimize(\"O1\")))\n"
+    tables = (f"static const char *const RF_CHECKS[{_dim(len(descriptions))}] = {{"
+              + ", ".join(map(json.dumps, descriptions)) + "};\n"
+              f"static const char *const RF_STATE_NAMES[{_dim(len(names))}] = {{" + ", ".join(map(json.dumps, names)) + "};\n")
+    return tables, ("__attribute__((cold, optimize(\"O1\")))\n"
             "static int rf_diagnose_stage(double t, const double *x, const double *y, const double *par, const rf_inv *inv,"
             " double *k)\n{\n    (void)t; (void)x; (void)y; (void)par; (void)inv;\n"
             f"    int bad[{_dim(n)}] = {{0}};\n" + body
             + f"\n    for (int i = 0; i < {n}; ++i) if (bad[i]) return i;\n    return -1;\n}}\n\n"
             "/* which of RF_CHECKS fails first in the RK4 step of h from t, stage by stage (as Simulator._diagnose); -1 if none */\n"
-            "static int rf_diagnose(double t, double h, const double *x, const double *y, const double *par, const rf_inv *inv)\n"
+            f"{linkage} {_DIAGNOSE_SIGNATURE}\n"
             "{\n    double k[4][RF_NX + 1], xs[RF_NX + 1], xn[RF_NX + 1];\n"
             "    static const double c[4] = {0.0, 0.5, 0.5, 1.0};\n"
             "    for (int s = 0; s < 4; ++s) {\n"
