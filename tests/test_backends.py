@@ -351,14 +351,14 @@ def test_the_model_split_in_two_units_steps_to_the_same_bits():
 def test_a_large_diagram_steps_by_stage_calls_to_the_same_bits_as_the_fused_step(monkeypatch):
     """Above FUSED_STEP_MAX_NODES derivative nodes, rf_rk4_step calls one stage function four times
     (a quarter of the C for gcc): the same operations in the same order as the fused graph."""
-    from robofish.codegen import c
+    from robofish.codegen import c, step
     from robofish.codegen.c_library import ModelLibrary
     from robofish.codegen.trace import trace_layout
-    assert c.fused_step(trace_layout(load_layout("robofish"))) and not c.fused_step(trace_layout(load_layout("school")))
+    assert step.fused_step(trace_layout(load_layout("robofish"))) and not step.fused_step(trace_layout(load_layout("school")))
     layout = load_layout(ASSEMBLY_DIR / "robofish-depth-hold.yaml")
-    runs = []
-    for limit in (c.FUSED_STEP_MAX_NODES, 0):
-        monkeypatch.setattr(c, "FUSED_STEP_MAX_NODES", limit)
+    runs, limits = [], (step.FUSED_STEP_MAX_NODES, 0)
+    for limit in limits:
+        monkeypatch.setattr(step, "FUSED_STEP_MAX_NODES", limit)
         assert ("rf_stage(" in c.model_sources(layout)["rf_model.c"]) == (limit == 0)
         m = ModelLibrary(layout, split=True)
         s = m.new(dt=0.002)
@@ -368,3 +368,12 @@ def test_a_large_diagram_steps_by_stage_calls_to_the_same_bits_as_the_fused_step
         runs.append((np.array(s.x), np.array(s.y)))
     assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
     assert np.ptp(runs[0][0]) > 0
+    batches = []  # the vector batch's step_chunk as four stage_chunk calls: the same bits as its fused step
+    for limit in limits:
+        monkeypatch.setattr(step, "FUSED_STEP_MAX_NODES", limit)
+        sim = Simulator(load_layout(ASSEMBLY_DIR / "robofish-depth-hold.yaml"), batch=5, backend="simd")
+        sim.set_input("f", np.linspace(0.5, 2.0, 5))
+        sim.set_input("O3", np.linspace(-20.0, 20.0, 5))
+        sim.advance_to(1.7)
+        batches.append(sim.X.copy())
+    assert np.array_equal(batches[0], batches[1]) and np.ptp(batches[0][:, 9:12]) > 0

@@ -128,18 +128,6 @@ _STEP_SIGNATURE = "int rf_rk4_step(double t, double h, double *x, const double *
 _INTERNAL = '#if defined(__GNUC__)\n#define RF_INTERNAL __attribute__((visibility("hidden")))\n#else\n#define RF_INTERNAL\n#endif'
 
 
-#: a derivative graph of more nodes than this (one fish has about 630, two 1260) is stepped by four
-#: calls of one stage function, not as one fused RK4 graph: gcc's time grows with the function it
-#: allocates registers for, and for such diagrams the build is most of a first run (the school's fused
-#: step: about 1.5 s of gcc; its stage: a quarter of it), for about a tenth of the step's speed
-FUSED_STEP_MAX_NODES = 1000
-
-
-def fused_step(trace) -> bool:
-    """Whether ``rf_rk4_step`` is the whole step as one graph (else four calls of ``rf_stage``)."""
-    return len(ordered_nodes([v for v in trace.derivs.values() if isinstance(v, Expr)])) <= FUSED_STEP_MAX_NODES
-
-
 def _staged_step(layout, trace, load, vector, seeds, inv, sizes, linkage: str) -> str:
     """``rf_rk4_step`` as :func:`robofish.integrators.advance` writes it: the derivatives
     (``rf_stage``, straight-line) at the four stage states, the combination and the renormalisation
@@ -172,7 +160,7 @@ def _staged_step(layout, trace, load, vector, seeds, inv, sizes, linkage: str) -
 def _step_function(layout, trace, load, vector, seeds, inv, sizes, linkage: str = "static") -> str:
     """``rf_rk4_step``: one RK4 step of h from t as straight-line code (:mod:`robofish.codegen.step`);
     0 ok, 1 non-finite (x is then left as it was)."""
-    from .step import rk4_step
+    from .step import fused_step, rk4_step
 
     if not fused_step(trace):
         return _staged_step(layout, trace, load, vector, seeds, inv, sizes, linkage)

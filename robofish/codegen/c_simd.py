@@ -77,6 +77,36 @@ static void step_chunk(const double t, const double h, const double *restrict x,
 }}
 """
 
+_STAGED_KERNELS = """
+/* the derivatives k = f(t, x) of every state of the W members */
+__attribute__((noinline))
+static void stage_chunk(const double t, const double *restrict x, const double *restrict y,
+                        const double *restrict par, double *restrict k)
+{{
+#pragma omp simd simdlen(W)
+    for (int l = 0; l < W; l++) {{
+{stage}
+    }}
+}}
+
+/* one RK4 step of h from t as robofish.integrators.advance writes it (a diagram too large for the
+   step as one graph, robofish.codegen.step.fused_step): the same operations in the same order */
+__attribute__((noinline))
+static void step_chunk(const double t, const double h, const double *restrict x, const double *restrict y,
+                       const double *restrict par, double *restrict xt)
+{{
+    double k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], xs[NX * W];
+    stage_chunk(t, x, y, par, k1);
+    for (int j = 0; j < NX * W; j++) xs[j] = x[j] + 0.5 * h * k1[j];
+    stage_chunk(t + 0.5 * h, xs, y, par, k2);
+    for (int j = 0; j < NX * W; j++) xs[j] = x[j] + 0.5 * h * k2[j];
+    stage_chunk(t + 0.5 * h, xs, y, par, k3);
+    for (int j = 0; j < NX * W; j++) xs[j] = x[j] + h * k3[j];
+    stage_chunk(t + h, xs, y, par, k4);
+    for (int j = 0; j < NX * W; j++) xt[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+{renorm}}}
+"""
+
 _DRIVER = """
 /* robofish.integrators.advance's contract on SoA chunks: X, Y, PAR are (chunks, size, W); failed and
    fail_time (chunks, W); N members (the rest of the last chunk is padding, never recorded) recorded
@@ -223,7 +253,7 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     ``robofish.codegen.trace.trace_layout(layout)``.  ``mixed_widths``: the batch also runs chunks of
     another width, whose members must get the same bits (asin then goes through atan2)."""
     from .c_emit import PRELUDE, emit_statements
-    from .step import rk4_step
+    from .step import fused_step, rk4_step
     from .trace import channel_outputs
 
     outs = {i: node for i, node in sorted(trace.outputs.items()) if not _is_leaf(node, "y", i)}
@@ -233,12 +263,21 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
         return _OUTPUTS_KERNEL.format(name=name, what=what, body=_indent(body or "(void)x;"))
     outputs = (kernel("outputs_chunk", "every block output", outs)
                + kernel("channels_chunk", "the output channels alone (what a record reads)", channel_outputs(layout, outs)))
-    new_state = rk4_step(layout, trace).new_state
-    step = emit_statements({f"xt[{i} * W + l]": v for i, v in enumerate(new_state)},
-                           lambda kind, i: "h" if kind == "h" else _lane(kind, i), cluster_calls=True)
+    if fused_step(trace):
+        new_state = rk4_step(layout, trace).new_state
+        step = emit_statements({f"xt[{i} * W + l]": v for i, v in enumerate(new_state)},
+                               lambda kind, i: "h" if kind == "h" else _lane(kind, i), cluster_calls=True)
+        kernels = _KERNELS.format(step=_indent(step or "(void)xt;"))
+    else:
+        stage = emit_statements({f"k[{i} * W + l]": trace.derivs[i] for i in range(layout.x_size)}, _lane,
+                                cluster_calls=True)
+        renorm = "".join(f"    for (int l = 0; l < W; l++) {{\n        double nrm = 0.0;\n"
+                         f"        for (int i = {off}; i < {off + size}; i++) nrm += xt[i * W + l] * xt[i * W + l];\n"
+                         f"        nrm = sqrt(nrm);\n        for (int i = {off}; i < {off + size}; i++) xt[i * W + l] /= nrm;\n    }}\n"
+                         for off, size in layout.unit_norm)
+        kernels = _STAGED_KERNELS.format(stage=_indent(stage or "(void)x;"), renorm=renorm)
     fields = dict(prelude=PRELUDE, declare_simd=_declare_simd(), name=layout.diagram.name, W=int(width), NX=max(1, layout.x_size),
                   NY=max(1, layout.y_size), NP=max(1, layout.par_size),
                   width_safe=_SAME_BITS_AT_EVERY_WIDTH if mixed_widths else "")
     return (_HEADER.format(**fields)
-            + outputs + _KERNELS.format(step=_indent(step or "(void)xt;"))
-            + _DRIVER.format())
+            + outputs + kernels + _DRIVER.format())

@@ -14,6 +14,19 @@ from .c_emit import ordered_nodes
 from .trace import LEAVES, Expr, extending, leaf, node
 
 
+#: a derivative graph of more nodes than this (one fish has about 630, two 1260) is stepped by four
+#: calls of one stage function, not as one fused RK4 graph: gcc's time grows with the function it
+#: allocates registers for, and for such diagrams the build is most of a first run (the school's fused
+#: step: about 1.5 s of gcc; its stage: a quarter of it); the stage calls cost little of the speed
+FUSED_STEP_MAX_NODES = 1000
+
+
+def fused_step(trace) -> bool:
+    """Whether the generators write the whole step as one graph (:func:`rk4_step`), else as four
+    calls of the derivatives' function, combined as :func:`robofish.integrators.advance` does."""
+    return len(ordered_nodes([v for v in trace.derivs.values() if isinstance(v, Expr)])) <= FUSED_STEP_MAX_NODES
+
+
 @dataclass
 class StepGraph:
     new_state: list                                   # x index -> node, after renormalisation
