@@ -12,7 +12,8 @@ Two products from one trace (:func:`robofish.codegen.trace.trace_layout`):
   :mod:`robofish.codegen.c_emit`).
 
 Both step with ``rf_rk4_step``, the whole RK4 step traced as one graph (:mod:`robofish.codegen.step`)
-and written as straight-line code; values of the parameters alone are computed once per advance
+and written as straight-line code (a diagram too large for that: four calls of ``rf_stage``, the
+derivatives; ``split``: the step and the failure diagnosis in a unit of their own); values of the parameters alone are computed once per advance
 (``rf_invariants``).  The batch library's build (AVX2) packs the isomorphic parts of one member into
 4-lane vectors (:mod:`robofish.codegen.slp`).
 

@@ -5,7 +5,8 @@ states, the RK4 combination and the unit-norm renormalisation, exactly as
 Written as one straight-line function, a step keeps its stage states in registers instead of
 storing and reloading them between four calls, the processor can start a stage's early parts (the
 oscillators, which do not wait for the body) while the previous stage finishes, and the packer
-(:mod:`robofish.codegen.slp`) can pack the stage updates of vector states too."""
+(:mod:`robofish.codegen.slp`) can pack the stage updates of vector states too.  A diagram above
+:data:`FUSED_STEP_MAX_NODES` is stepped by stage calls instead (:func:`fused_step`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
