@@ -377,3 +377,22 @@ def test_a_large_diagram_steps_by_stage_calls_to_the_same_bits_as_the_fused_step
         sim.advance_to(1.7)
         batches.append(sim.X.copy())
     assert np.array_equal(batches[0], batches[1]) and np.ptp(batches[0][:, 9:12]) > 0
+
+
+@needs_cc
+def test_the_c_batch_has_no_c_diagnosis_and_the_simulator_still_names_the_failing_block():
+    """The batch library leaves a failure's diagnosis to the Simulator (a third of its compile):
+    the same block and time as the numpy path's."""
+    from robofish.codegen.c import model_sources
+    layout = load_layout("robofish")
+    src = model_sources(layout, batch=True, split=True, diagnosis=False)
+    assert "rf_diagnose_stage" not in "".join(src.values()) and "#define RF_NO_DIAGNOSIS" in src["rf_model.c"]
+    fails = {}
+    for backend in ("c", "numpy"):
+        sim = Simulator(layout, batch=1, backend=backend)
+        sim.set_inputs(f=3.0, P3=80.0)
+        sim.set_param("hydro3.c_L1", 1e12)
+        with np.errstate(all="ignore"):
+            fails[backend] = sim.simulate(2.0, record_dt=0.1).failures[0]
+    assert fails["c"].time == fails["numpy"].time
+    assert fails["c"].block.split(";")[0] == fails["numpy"].block.split(";")[0] != ""

@@ -74,7 +74,10 @@ def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
             # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
             python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
             trace = trace_layout(layout, updates=not python_updates, fixed=dict(fx))
-            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(fx), split=True)
+            # a failing member's block is named by the Simulator (Simulator._diagnose): no C diagnosis,
+            # which was a third of the compile
+            files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(fx), split=True,
+                                  diagnosis=False)
             path = compile_shared(files, flags=flags, libs=libs, tag="batch")
             remember("batch", key, path)
         lib = _LIBS[(id(layout), fx)] = (layout, BatchLibrary(path, layout))
