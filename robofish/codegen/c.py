@@ -81,13 +81,13 @@ def _noise_source(trace) -> str:
     return noise.C_SOURCE
 
 
-def _functions(layout, trace, vector: bool = False, channels: bool = False, step_linkage: str = "static",
+def _functions(layout, trace, vector: bool = False, channels: bool = False, split: bool = False,
                diagnosis: bool = True):
     """The diagram's C functions as (what every unit needs, ``rf_rk4_step``, the others): outputs,
     derivatives, one update per sampled block (``vector``: libm calls grouped into 4-lane libmvec
     calls, see :func:`emit_statements`; ``channels``: also ``rf_channels``, the output channels alone,
-    for the batch's record; ``step_linkage``: how rf_rk4_step is declared; other than static, the
-    step's unit of its own, which then also holds the failure diagnosis, ``rf_diagnose``;
+    for the batch's record; ``split``: the step for a unit of its own, which then also holds the
+    failure diagnosis, ``rf_diagnose``, both ``RF_INTERNAL`` instead of static;
     ``diagnosis=False``: none, and no ``rf_failure_cause``)."""
     parts = [PRELUDE, slp.PRELUDE + slp.call_prelude(VECTOR_CALLS) if vector else "",
              _noise_source(trace)]
@@ -106,16 +106,17 @@ def _functions(layout, trace, vector: bool = False, channels: bool = False, step
     outputs = writer("rf_outputs", computed)
     if channels:  # what a record reads: the channels' cone is a few dozen operations of the outputs' hundreds
         outputs += writer("rf_channels", channel_outputs(layout, computed))
-    step = _step_function(layout, trace, load, vector, seeds, inv, sizes, step_linkage)
-    checks, diagnosis = _diagnosis_function(layout, trace, load, inv, step_linkage) if diagnosis else ("", "")
+    linkage = "RF_INTERNAL" if split else "static"
+    step = _step_function(layout, trace, load, vector, seeds, inv, sizes, linkage)
+    checks, diagnosis = _diagnosis_function(layout, trace, load, inv, linkage) if diagnosis else ("", "")
     parts.append(inv.source())  # the invariants of all of them, known once they are written
     if not diagnosis:
         others = [outputs, "#define RF_NO_DIAGNOSIS"]
-    elif step_linkage == "static":
+    elif not split:
         others = [outputs, checks + diagnosis]
     else:  # the step's unit takes the diagnosis too: the two units then take gcc about as long
         step += "\n" + diagnosis
-        others = [outputs, checks + f"{step_linkage} {_DIAGNOSE_SIGNATURE};\n"]
+        others = [outputs, checks + f"{linkage} {_DIAGNOSE_SIGNATURE};\n"]
     for k, up in enumerate(trace.updates):
         news = {f"x[{i}]": v for i, v in sorted(up.states.items())
                 if not (isinstance(v, Expr) and v.op == "x" and v.args[0] == i)}
@@ -138,27 +139,17 @@ def _staged_step(layout, trace, load, vector, seeds, inv, sizes, linkage: str) -
     """``rf_rk4_step`` as :func:`robofish.integrators.advance` writes it: the derivatives
     (``rf_stage``, straight-line) at the four stage states, the combination and the renormalisation
     in its operations and order, so the same bits as the fused graph and numba."""
-    nx = layout.x_size
-    roots = {f"k[{i}]": trace.derivs[i] for i in range(nx)}
+    from .step import staged_step_c
+
+    roots = {f"k[{i}]": trace.derivs[i] for i in range(layout.x_size)}
     body = emit_statements(roots, load, vector_calls=vector, seeds=seeds, invariants=inv, sizes=sizes)
-    renorm = "".join(f"    {{\n        double nrm = 0.0;\n        for (int i = {off}; i < {off + size}; ++i) nrm += xt[i] * xt[i];\n"
-                     f"        nrm = sqrt(nrm);\n        for (int i = {off}; i < {off + size}; ++i) xt[i] /= nrm;\n    }}\n"
-                     for off, size in layout.unit_norm)
     return ("/* The derivatives k = f(t, x) of every state */\n"
             "static void rf_stage(double t, const double *x, const double *y, const double *par, const rf_inv *inv, "
             "double *k)\n{\n    (void)t; (void)x; (void)y; (void)par; (void)inv;\n" + body + "\n}\n\n"
             "/* One fixed-step RK4 step of h from t (as robofish.integrators.advance); 0 ok, 1 non-finite */\n"
             f"{linkage} {_STEP_SIGNATURE}\n{{\n"
             "    double k1[RF_NX + 1], k2[RF_NX + 1], k3[RF_NX + 1], k4[RF_NX + 1], xs[RF_NX + 1], xt[RF_NX + 1];\n"
-            "    rf_stage(t, x, y, par, inv, k1);\n"
-            "    for (int i = 0; i < RF_NX; ++i) xs[i] = x[i] + 0.5 * h * k1[i];\n"
-            "    rf_stage(t + 0.5 * h, xs, y, par, inv, k2);\n"
-            "    for (int i = 0; i < RF_NX; ++i) xs[i] = x[i] + 0.5 * h * k2[i];\n"
-            "    rf_stage(t + 0.5 * h, xs, y, par, inv, k3);\n"
-            "    for (int i = 0; i < RF_NX; ++i) xs[i] = x[i] + h * k3[i];\n"
-            "    rf_stage(t + h, xs, y, par, inv, k4);\n"
-            "    for (int i = 0; i < RF_NX; ++i) xt[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);\n"
-            + renorm +
+            + staged_step_c("rf_stage({t}, {x}, y, par, inv, {k})", "RF_NX", "xt[{i}]", layout.unit_norm) +
             "    for (int i = 0; i < RF_NX; ++i) if (!isfinite(xt[i])) return 1;\n"
             "    for (int i = 0; i < RF_NX; ++i) x[i] = xt[i];\n    return 0;\n}\n")
 
@@ -480,8 +471,7 @@ def model_sources(layout, trace=None, batch: bool = False, vector: bool = False,
             f"diagram {layout.diagram.name!r}; do not edit */",
             "#include <math.h>", "#include <stdio.h>", "#include <string.h>", "#include <stdint.h>", '#include "rf_model.h"',
             "#ifndef RF_EXPORT\n#define RF_EXPORT\n#endif"]
-    common, step, others = _functions(layout, trace, vector, channels=batch,
-                                      step_linkage="RF_INTERNAL" if split else "static", diagnosis=diagnosis)
+    common, step, others = _functions(layout, trace, vector, channels=batch, split=split, diagnosis=diagnosis)
     if split:
         files = {"rf_step.c": "\n".join(head + [_INTERNAL, common, step])}
         functions = [_INTERNAL, common, f"RF_INTERNAL {_STEP_SIGNATURE};", *others]

@@ -96,15 +96,7 @@ static void step_chunk(const double t, const double h, const double *restrict x,
                        const double *restrict par, double *restrict xt)
 {{
     double k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], xs[NX * W];
-    stage_chunk(t, x, y, par, k1);
-    for (int j = 0; j < NX * W; j++) xs[j] = x[j] + 0.5 * h * k1[j];
-    stage_chunk(t + 0.5 * h, xs, y, par, k2);
-    for (int j = 0; j < NX * W; j++) xs[j] = x[j] + 0.5 * h * k2[j];
-    stage_chunk(t + 0.5 * h, xs, y, par, k3);
-    for (int j = 0; j < NX * W; j++) xs[j] = x[j] + h * k3[j];
-    stage_chunk(t + h, xs, y, par, k4);
-    for (int j = 0; j < NX * W; j++) xt[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
-{renorm}}}
+{step}}}
 """
 
 _DRIVER = """
@@ -253,7 +245,7 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     ``robofish.codegen.trace.trace_layout(layout)``.  ``mixed_widths``: the batch also runs chunks of
     another width, whose members must get the same bits (asin then goes through atan2)."""
     from .c_emit import PRELUDE, emit_statements
-    from .step import fused_step, rk4_step
+    from .step import fused_step, rk4_step, staged_step_c
     from .trace import channel_outputs
 
     outs = {i: node for i, node in sorted(trace.outputs.items()) if not _is_leaf(node, "y", i)}
@@ -271,11 +263,9 @@ def simd_source(layout, trace, width: int, mixed_widths: bool = True) -> str:
     else:
         stage = emit_statements({f"k[{i} * W + l]": trace.derivs[i] for i in range(layout.x_size)}, _lane,
                                 cluster_calls=True)
-        renorm = "".join(f"    for (int l = 0; l < W; l++) {{\n        double nrm = 0.0;\n"
-                         f"        for (int i = {off}; i < {off + size}; i++) nrm += xt[i * W + l] * xt[i * W + l];\n"
-                         f"        nrm = sqrt(nrm);\n        for (int i = {off}; i < {off + size}; i++) xt[i * W + l] /= nrm;\n    }}\n"
-                         for off, size in layout.unit_norm)
-        kernels = _STAGED_KERNELS.format(stage=_indent(stage or "(void)x;"), renorm=renorm)
+        step = staged_step_c("stage_chunk({t}, {x}, y, par, {k})", "NX * W", "xt[{i} * W + l]", layout.unit_norm,
+                             lane_loop="for (int l = 0; l < W; l++) ")
+        kernels = _STAGED_KERNELS.format(stage=_indent(stage or "(void)x;"), step=step)
     fields = dict(prelude=PRELUDE, declare_simd=_declare_simd(), name=layout.diagram.name, W=int(width), NX=max(1, layout.x_size),
                   NY=max(1, layout.y_size), NP=max(1, layout.par_size),
                   width_safe=_SAME_BITS_AT_EVERY_WIDTH if mixed_widths else "")

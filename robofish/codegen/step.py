@@ -28,6 +28,26 @@ def fused_step(trace) -> bool:
     return len(ordered_nodes([v for v in trace.derivs.values() if isinstance(v, Expr)])) <= FUSED_STEP_MAX_NODES
 
 
+def staged_step_c(call: str, size: str, element: str, unit_norm, lane_loop: str = "") -> str:
+    """C statements of one RK4 step of h from t by four stage calls, in the operations and order of
+    :func:`robofish.integrators.advance` (and of :func:`rk4_step`'s graph): ``call`` is a stage call
+    formatted with ``t``, ``x`` and ``k``; arrays k1..k4, xs, xt of ``size`` doubles and x, t, h are
+    in scope; the new state is left in xt, renormalised where ``unit_norm`` says, its element i
+    written as ``element`` (formatted with ``i``, inside ``lane_loop``, a C loop header, if given)."""
+    lines = [f"    {call.format(t='t', x='x', k='k1')};"]
+    for prev, k, t, scale in (("k1", "k2", "t + 0.5 * h", "0.5 * h"), ("k2", "k3", "t + 0.5 * h", "0.5 * h"),
+                              ("k3", "k4", "t + h", "h")):
+        lines += [f"    for (int j = 0; j < {size}; ++j) xs[j] = x[j] + {scale} * {prev}[j];",
+                  f"    {call.format(t=t, x='xs', k=k)};"]
+    lines.append(f"    for (int j = 0; j < {size}; ++j) xt[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);")
+    e = element.format(i="i")
+    for off, n in unit_norm:
+        lines += [f"    {lane_loop}{{", "        double nrm = 0.0;",
+                  f"        for (int i = {off}; i < {off + n}; ++i) nrm += {e} * {e};", "        nrm = sqrt(nrm);",
+                  f"        for (int i = {off}; i < {off + n}; ++i) {e} /= nrm;", "    }"]
+    return "\n".join(lines) + "\n"
+
+
 @dataclass
 class StepGraph:
     new_state: list                                   # x index -> node, after renormalisation
