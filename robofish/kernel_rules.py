@@ -9,11 +9,16 @@ loading runs it once: the good message comes first, for every backend.
 One rule is read from the source instead: every plain Python function a kernel (``output``,
 ``derivative``, ``update``) refers to, directly or through another helper, is a ``@kernel_helper``
 (numba compiles only those; the numpy path and the tracer would run any function and hide it).
+Reading the sources is most of a warm start's own work, so a class that passed leaves a record on
+disk naming the content of every source file the check read; a later process with the same files
+trusts it.
 """
 from __future__ import annotations
 
 import ast
+import hashlib
 import inspect
+import os
 import types
 
 #: blocks (class, sizes) whose kernels have passed: a layout made only of these needs no new trace
@@ -67,13 +72,18 @@ def check_helpers(layout) -> None:
         cls = type(b)
         if cls in _HELPERS_CHECKED or getattr(b, "native", True) is False:
             continue
+        record = _record_path(cls)
+        if record is not None and _record_holds(record):
+            _HELPERS_CHECKED.add(cls)
+            continue
         from .framework import Block
 
+        files: set = set()
         for kind in ("output", "derivative", "update"):
             fn = getattr(cls, kind)
             if fn is getattr(Block, kind):
                 continue
-            bad = _undecorated(fn, cls if kind == "update" else None, set())
+            bad = _undecorated(fn, cls if kind == "update" else None, set(), files=files)
             if bad:
                 from .codegen import CodegenError
 
@@ -82,11 +92,79 @@ def check_helpers(layout) -> None:
                                    f"@kernel_helper{via} (every function a kernel calls must be decorated "
                                    "@kernel_helper: docs/blocks.md)")
         _HELPERS_CHECKED.add(cls)
+        if record is not None:
+            _write_record(record, files)
 
 
-def _undecorated(fn, cls, seen: set, via: str = ""):
+def _digest(path: str) -> str | None:
+    try:
+        with open(path, "rb") as f:
+            return hashlib.blake2b(f.read(), digest_size=16).hexdigest()
+    except OSError:
+        return None
+
+
+def _record_path(cls):
+    """Where the record of ``cls``'s passed check lives: named by the class, where its kernels are
+    defined, the content of the file defining it and of this module (the rules themselves); None for
+    a class without a source file."""
+    try:
+        source = inspect.getsourcefile(cls)
+    except (OSError, TypeError):
+        return None
+    own, rules = source and _digest(source), _digest(__file__)
+    if not own or not rules:
+        return None
+    from .io import cache_dir
+
+    kernels = [(c.co_filename, c.co_firstlineno) for c in
+               (getattr(getattr(cls, kind, None), "__code__", None) for kind in ("output", "derivative", "update"))
+               if c is not None]  # a kernel put on the class from elsewhere is another check
+    name = hashlib.blake2b(f"{cls.__module__}.{cls.__qualname__}|{own}|{rules}|{kernels}".encode(),
+                           digest_size=16).hexdigest()
+    try:
+        return cache_dir("rules") / name
+    except OSError:
+        return None
+
+
+def _record_holds(record) -> bool:
+    """Every source file the recorded check read still has the content it had."""
+    try:
+        lines = record.read_text(encoding="utf-8").splitlines()
+    except OSError:
+        return False
+    if not lines or lines[0] != "passed":
+        return False
+    for line in lines[1:]:
+        digest, _, path = line.partition(" ")
+        if _digest(path) != digest:
+            return False
+    return True
+
+
+def _write_record(record, files: set) -> None:
+    body = ["passed"]
+    for path in sorted(files):
+        digest = _digest(path)
+        if digest is None:
+            return  # a source that cannot be read again cannot vouch for the next process
+        body.append(f"{digest} {path}")
+    tmp = record.with_name(f".{record.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text("\n".join(body) + "\n", encoding="utf-8")
+        os.replace(tmp, record)
+    except OSError:  # a read-only cache: check again next time
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+
+
+def _undecorated(fn, cls, seen: set, via: str = "", files: set | None = None):
     """(name, "file:line", " (called from ...)") of the first undecorated function ``fn`` refers to
-    (``cls``: the block class, for an update method that calls ``self.<method>``), else None."""
+    (``cls``: the block class, for an update method that calls ``self.<method>``), else None; the
+    source files read are added to ``files``."""
     if fn in seen:
         return None
     seen.add(fn)
@@ -96,6 +174,8 @@ def _undecorated(fn, cls, seen: set, via: str = ""):
     if found is None:
         return None
     tree, filename = found
+    if files is not None:
+        files.add(os.path.abspath(filename))
     fdef = tree.body[0]
     params = [a.arg for a in fdef.args.args]
     local = set(params) | {n.id for n in ast.walk(fdef) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
@@ -119,7 +199,7 @@ def _undecorated(fn, cls, seen: set, via: str = ""):
         at = f"{filename}:{node.lineno}"
         if not (method or getattr(value, "kernel_helper", False)):
             return name, at, via
-        found = _undecorated(value, cls if method else None, seen, via or f" (called from {name} at {at})")
+        found = _undecorated(value, cls if method else None, seen, via or f" (called from {name} at {at})", files)
         if found:
             return found
     return None

@@ -103,3 +103,55 @@ def test_default_vectors_follow_the_diagram_and_each_simulator_gets_its_own():
     xoff = layout.state_offset[("body", "position")]
     layout.diagram.set_initial("body", "position", [0.0, 0.0, 0.3])
     assert Simulator(layout).X[0, xoff + 2] == 0.3
+
+
+HELPER = "from robofish import kernel_helper\n\n\n@kernel_helper\ndef half(v):\n    return 0.5 * v\n"
+HALVING = textwrap.dedent('''\
+    from robofish import Block, Port, register
+
+    from halving_helper import half
+
+
+    @register
+    class Halving(Block):
+        inputs = (Port("u", 1, "1"),)
+        outputs = (Port("y", 1, "1"),)
+
+        @staticmethod
+        def output(t, x, u, p, y):
+            y.y = half(u.u)
+    ''')
+
+
+def test_a_passed_helper_check_is_recorded_and_read_again_only_when_a_source_changes(tmp_path, monkeypatch):
+    """A warm start does not parse the kernels again: the record of a passed check names the content
+    of every source file it read (here the block's and its helper's), and another process trusts it
+    while those files are the same."""
+    import robofish.framework as framework
+    import robofish.kernel_rules as rules
+
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "halving_helper.py").write_text(HELPER, encoding="utf-8")
+    (tmp_path / "halving_blocks.py").write_text(HALVING, encoding="utf-8")
+    (tmp_path / "halving.yaml").write_text(f"extends: {BASE}\nname: halving\nimports: [halving_blocks]\n"
+                                           "blocks:\n  half: {type: Halving}\n"
+                                           "connections:\n  half.u: \"body.q[0]\"\n", encoding="utf-8")
+    layout = load_layout(tmp_path / "halving.yaml")
+    read = []
+    real = framework.function_tree
+    monkeypatch.setattr(framework, "function_tree", lambda fn: read.append(fn.__name__) or real(fn))
+
+    def a_new_process():
+        monkeypatch.setattr(rules, "_HELPERS_CHECKED", set())
+        read.clear()
+        rules.check_helpers(layout)
+        return sorted(set(read))
+
+    assert {"half", "output"} <= set(a_new_process())  # an empty cache: every block's sources read
+    records = list((tmp_path / "cache" / "rules").iterdir())
+    halving = [r for r in records if "halving_helper.py" in r.read_text(encoding="utf-8")]
+    assert len(halving) == 1 and "halving_blocks.py" in halving[0].read_text(encoding="utf-8")
+    assert a_new_process() == []  # the record holds: no source read
+    (tmp_path / "halving_helper.py").write_text(HELPER.replace("0.5 * v", "v / 2.0"), encoding="utf-8")
+    assert a_new_process() == ["half", "output"]  # the helper's file changed: read again
+    assert a_new_process() == []
