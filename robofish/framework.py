@@ -432,11 +432,77 @@ def function_tree(fn):
 
 
 def _lower(fn, copies, owner):
+    record = _lowering_record(fn, copies)
+    found = _read_lowering(record) if record is not None else None
+    if found is None:
+        found = _lowered_code(fn, copies)
+        if record is not None:
+            _write_lowering(record, found)
+    code, stored, name = found
+    if code is None:
+        return fn, {}
+    namespace: dict = {}
+    exec(code, fn.__globals__, namespace)
+    lowered = namespace[name]
+    # its own name: numba's cache tells functions apart by file, name and line
+    lowered.__qualname__ = f"{owner or fn.__qualname__}.output" + "".join(f"_{q}" for q, _ in copies)
+    lowered.scalar_stores = stored
+    return lowered, stored
+
+
+def _lowering_record(fn, copies):
+    """Where the lowered code of ``fn`` is kept between processes (Python keeps a module's bytecode
+    the same way): named by the content of its file, its line and this module; None without a file."""
+    import hashlib
+    import sys
+
+    from .io import cache_dir, file_digest
+
+    code = fn.__code__
+    source, own = file_digest(code.co_filename), file_digest(__file__)
+    if source is None or own is None:
+        return None
+    key = f"{sys.implementation.cache_tag}|{own}|{code.co_filename}|{source}|{code.co_firstlineno}|" \
+          f"{code.co_name}|{copies}"
+    try:
+        return cache_dir("lowered") / hashlib.blake2b(key.encode(), digest_size=16).hexdigest()
+    except OSError:
+        return None
+
+
+def _read_lowering(record):
+    import marshal
+
+    try:
+        code, stored, name = marshal.loads(record.read_bytes())
+    except (OSError, ValueError, EOFError, TypeError):
+        return None
+    return code, stored, name
+
+
+def _write_lowering(record, found) -> None:
+    import marshal
+    import os
+
+    tmp = record.with_name(f".{record.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_bytes(marshal.dumps(found))
+        os.replace(tmp, record)
+    except OSError:  # a read-only cache: lower again next time
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+
+
+def _lowered_code(fn, copies):
+    """(the lowered module's code or None when there is nothing to lower, {name: "file:line"} of the
+    scalar stores, the function's name in that module)."""
     import ast
 
     found = function_tree(fn)
     if found is None:
-        return fn, {}
+        return None, {}, ""
     tree, filename = found
     fdef = tree.body[0]
     first = fdef.lineno
@@ -453,7 +519,7 @@ def _lower(fn, copies, owner):
 
     ScalarStores().visit(fdef)
     if not stored and not copies:
-        return fn, {}
+        return None, {}, ""
     if fn.__code__.co_freevars:
         raise KernelError(f"{filename}:{first}: an output kernel that uses variables of an enclosing function "
                           "cannot be lowered (define it at class or module level)")
@@ -466,13 +532,7 @@ def _lower(fn, copies, owner):
     fdef.body = prologue + fdef.body
     fdef.decorator_list = []
     ast.fix_missing_locations(tree)
-    namespace: dict = {}
-    exec(compile(tree, filename, "exec", dont_inherit=True), fn.__globals__, namespace)
-    lowered = namespace[fdef.name]
-    # its own name: numba's cache tells functions apart by file, name and line
-    lowered.__qualname__ = f"{owner or fn.__qualname__}.output" + "".join(f"_{q}" for q, _ in copies)
-    lowered.scalar_stores = stored
-    return lowered, stored
+    return compile(tree, filename, "exec", dont_inherit=True), stored, fdef.name
 
 
 _NT_CACHE: dict[tuple, type] = {}

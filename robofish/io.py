@@ -36,6 +36,18 @@ def cache_dir(sub: str) -> Path:
         return fallback
 
 
+def file_digest(path: str | Path) -> str | None:
+    """A short digest of a file's content (None if it cannot be read): what the records that spare a
+    warm start its source reading are keyed by."""
+    import hashlib
+
+    try:
+        with open(path, "rb") as f:
+            return hashlib.blake2b(f.read(), digest_size=16).hexdigest()
+    except OSError:
+        return None
+
+
 def _target_dir(path: Path) -> Path:
     """The directory ``path`` will be written in, or an OutputError naming what is wrong."""
     parent = path.parent if str(path.parent) else Path(".")

@@ -96,12 +96,10 @@ def check_helpers(layout) -> None:
             _write_record(record, files)
 
 
-def _digest(path: str) -> str | None:
-    try:
-        with open(path, "rb") as f:
-            return hashlib.blake2b(f.read(), digest_size=16).hexdigest()
-    except OSError:
-        return None
+def _digest(path):
+    from .io import file_digest  # not at import: robofish --help imports this module, io imports numpy
+
+    return file_digest(path)
 
 
 def _record_path(cls):

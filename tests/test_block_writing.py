@@ -210,3 +210,49 @@ def test_switches_are_whole_numbers_with_named_choices():
     assert fins.PectoralFin().param("side").choices == (fins.LEFT, fins.RIGHT) == (-1, 1)
     assert body.BodyHydrodynamics().param("strike_model").choices == (
         body.STRIKE_OFF, body.STRIKE_REGULARISED, body.STRIKE_LITERAL) == (0, 1, 2)
+
+
+LOWERED = '''\
+    def output(t, x, u, p, y):
+        y.a = 2.0 * u.u[0]
+        y.b[0] = 1.0
+    '''
+
+
+def test_a_lowered_kernel_is_kept_between_processes_and_lowered_again_when_its_file_changes(tmp_path, monkeypatch):
+    """A warm start runs the lowered output kernels from the cache (as Python runs a module from its
+    bytecode) instead of parsing their sources again; an edited file is lowered afresh."""
+    import importlib.util
+    import linecache
+    import sys
+    from types import SimpleNamespace as NS
+
+    import robofish.framework as framework
+
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path / "cache"))
+    path = tmp_path / "lowered_kernels.py"
+
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)  # no stale bytecode for a same-size edit
+
+    def a_new_process(source):
+        path.write_text(textwrap.dedent(source), encoding="utf-8")
+        linecache.clearcache()
+        spec = importlib.util.spec_from_file_location("lowered_kernels", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        read.clear()
+        fn, stored = framework._lower(module.output, (), "Written")
+        y = NS(a=np.zeros(1), b=np.zeros(1))
+        fn(0.0, None, NS(u=np.array([3.0])), None, y)
+        return read[:], stored, (y.a[0], y.b[0]), fn.__qualname__
+
+    read = []
+    real = framework.function_tree
+    monkeypatch.setattr(framework, "function_tree", lambda fn: read.append(fn.__name__) or real(fn))
+    cold = a_new_process(LOWERED)
+    assert cold == (["output"], {"a": f"{path}:2"}, (6.0, 1.0), "Written.output")
+    warm = a_new_process(LOWERED)
+    assert warm == ([], *cold[1:])  # from the record: the same function, no source read
+    edited = a_new_process(LOWERED.replace("2.0 *", "3.0 *"))
+    assert edited == (["output"], {"a": f"{path}:2"}, (9.0, 1.0), "Written.output")
+    assert a_new_process(LOWERED.replace("2.0 *", "3.0 *"))[0] == []
