@@ -12,6 +12,7 @@ import pytest
 
 from robofish import schema
 from robofish.assembly import load_layout
+from robofish.codegen import c
 from robofish.codegen import source_key as sk
 from robofish.layout import _block_order
 
@@ -80,6 +81,42 @@ def test_the_source_key_is_stable_across_processes_and_changes_with_what_the_c_e
     assert sk.source_key(load_layout("robofish"), "batch", ["-O3"]) != here
     assert sk.source_key(load_layout("robofish", ["hull.C_D=0.5"]), "batch") != here
     assert sk.source_key(load_layout("robofish-dorsal"), "batch") != here
+
+
+def test_diagrams_that_differ_only_in_values_and_name_share_one_batch_library(monkeypatch, tmp_path):
+    """The batch library takes its members' states, parameters and inputs at run time: a --set, a
+    variant that only sets values, or another name is no new build; another structure, or a switch
+    or zero the code is specialised for, is."""
+    pytest.importorskip("ctypes")
+    if not (shutil.which("cc") or shutil.which("gcc")):
+        pytest.skip("needs a C compiler")
+    import numpy as np
+
+    from robofish.codegen import c_library, toolchain
+    from robofish.simulator import Simulator
+
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
+    built = []
+    real = toolchain.compile_shared
+    monkeypatch.setattr(c_library, "compile_shared", lambda files, **kw: built.append(kw["tag"]) or real(files, **kw))
+
+    def run(layout, backend):
+        sim = Simulator(layout, backend=backend)
+        sim.set_inputs(f=1.0, P3=15.0)
+        return sim.simulate(0.3, record_dt=0.1)["Vx"]
+
+    base = load_layout("robofish")
+    run(base, "c")
+    assert built == ["batch"]
+    src = c.model_sources(base, batch=True)["rf_model.c"]
+    assert "RF_PAR0" not in src and "RF_X0" not in src and "rf_init" not in src and "'robofish'" not in src
+    other = load_layout("robofish", ["hull.C_D=1.3", "body.mass=1.1"])
+    other.diagram.name = "renamed"
+    assert np.allclose(run(other, "c"), run(other, "numpy"), rtol=1e-9, atol=1e-15)
+    assert not np.allclose(run(other, "c"), run(base, "c"))  # its own values
+    assert built == ["batch"]  # no second build
+    run(load_layout("robofish-dorsal"), "c")
+    assert built == ["batch", "batch"]
 
 
 def test_a_warm_c_backend_finds_its_library_without_generating_the_c_again(monkeypatch, tmp_path):

@@ -68,12 +68,12 @@ def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
     if lib is None or lib[0] is not layout:
         vec = vector_flags()
         flags, libs = vec if vec else (CFLAGS, ["-lm"])  # compile_shared's defaults
-        key = source_key(layout, "batch", flags, libs, fx)
+        # the members' values come at run time: one library for every diagram of this structure
+        key = source_key(layout, "batch", flags, libs, fx, values=False)
         path = remembered("batch", key)  # a warm start: no tracing, packing or writing the C again
         if path is None:
-            # the batch runs sample hits in the simulator: a block whose update is Python (an FMU) needs none in C
-            python_updates = any(getattr(b, "native", True) is False for b in layout.blocks.values())
-            trace = trace_layout(layout, updates=not python_updates, fixed=dict(fx))
+            # the batch runs sample hits in the simulator: no updates in C
+            trace = trace_layout(layout, updates=False, fixed=dict(fx))
             # a failing member's block is named by the Simulator (Simulator._diagnose): no C diagnosis,
             # which was a third of the compile
             files = model_sources(layout, trace=trace, batch=True, vector=vec is not None, fixed=dict(fx), split=True,

@@ -36,14 +36,17 @@ def compiler_identity() -> str:
     return cc.identity if cc is not None else "no compiler"
 
 
-def source_key(layout, *options) -> str:
-    """The key of the code generated from ``layout`` with ``options`` (flags, widths, kinds...)."""
+def source_key(layout, *options, values: bool = True) -> str:
+    """The key of the code generated from ``layout`` with ``options`` (flags, widths, kinds...);
+    ``values=False``: for code that takes the start state, parameters and inputs at run time (a batch
+    library), which is then the same for every diagram of this structure whatever its values and name."""
     h = hashlib.sha256(repr(options).encode())
     h.update(compiler_identity().encode())
-    h.update(layout.source.encode())
+    # the glue's first line is a comment naming the diagram
+    h.update((layout.source if values else layout.source.partition("\n")[2]).encode())
     d = layout.diagram
-    arrays = [layout.initial_state(), layout.default_params(),
-              [d.inputs[n].start for n in d.inputs], [layout.input_scale[n] for n in d.inputs]]
+    arrays = [layout.initial_state(), layout.default_params(), [d.inputs[n].start for n in d.inputs]] if values else []
+    arrays.append([layout.input_scale[n] for n in d.inputs])
     for a in arrays:
         h.update(np.asarray(a, dtype=float).tobytes() + b"|")
     h.update(repr((list(d.inputs), [layout.input_index[n] for n in d.inputs], layout.unit_norm,
