@@ -453,21 +453,16 @@ def _lower(fn, copies, owner):
 def _lowering_record(fn, copies):
     """Where the lowered code of ``fn`` is kept between processes (Python keeps a module's bytecode
     the same way): named by the content of its file, its line and this module; None without a file."""
-    import hashlib
     import sys
 
-    from .io import cache_dir, file_digest
+    from .cache import file_digest, record_path
 
     code = fn.__code__
     source, own = file_digest(code.co_filename), file_digest(__file__)
     if source is None or own is None:
         return None
-    key = f"{sys.implementation.cache_tag}|{own}|{code.co_filename}|{source}|{code.co_firstlineno}|" \
-          f"{code.co_name}|{copies}"
-    try:
-        return cache_dir("lowered") / hashlib.blake2b(key.encode(), digest_size=16).hexdigest()
-    except OSError:
-        return None
+    return record_path("lowered", f"{sys.implementation.cache_tag}|{own}|{code.co_filename}|{source}|"
+                                  f"{code.co_firstlineno}|{code.co_name}|{copies}")
 
 
 def _read_lowering(record):
@@ -482,17 +477,10 @@ def _read_lowering(record):
 
 def _write_lowering(record, found) -> None:
     import marshal
-    import os
 
-    tmp = record.with_name(f".{record.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_bytes(marshal.dumps(found))
-        os.replace(tmp, record)
-    except OSError:  # a read-only cache: lower again next time
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+    from .cache import write_record
+
+    write_record(record, marshal.dumps(found))
 
 
 def _lowered_code(fn, copies):

@@ -12,42 +12,6 @@ import numpy as np
 from .errors import OutputError
 
 
-#: cache folders this process has written in already (each is probed once)
-_WRITABLE: set = set()
-
-
-def cache_dir(sub: str) -> Path:
-    """``$ROBOFISH_CACHE/sub`` (default ``~/.cache/robofish/sub``), created; a per-user temporary
-    folder when that cannot be written (an unwritable HOME must not stop a run)."""
-    root = Path(os.environ.get("ROBOFISH_CACHE", Path.home() / ".cache" / "robofish")) / sub
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-        if root not in _WRITABLE:
-            # a probe file of its own: threads of one process probing at once must not unlink each other's
-            fd, probe = tempfile.mkstemp(prefix=".probe.", dir=root)
-            os.close(fd)
-            os.unlink(probe)
-            _WRITABLE.add(root)
-        return root
-    except OSError:
-        user = os.getuid() if hasattr(os, "getuid") else "user"
-        fallback = Path(tempfile.gettempdir()) / f"robofish-cache-{user}" / sub
-        fallback.mkdir(parents=True, exist_ok=True)
-        return fallback
-
-
-def file_digest(path: str | Path) -> str | None:
-    """A short digest of a file's content (None if it cannot be read): what the records that spare a
-    warm start its source reading are keyed by."""
-    import hashlib
-
-    try:
-        with open(path, "rb") as f:
-            return hashlib.blake2b(f.read(), digest_size=16).hexdigest()
-    except OSError:
-        return None
-
-
 def _target_dir(path: Path) -> Path:
     """The directory ``path`` will be written in, or an OutputError naming what is wrong."""
     parent = path.parent if str(path.parent) else Path(".")

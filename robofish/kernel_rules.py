@@ -16,10 +16,11 @@ trusts it.
 from __future__ import annotations
 
 import ast
-import hashlib
 import inspect
 import os
 import types
+
+from .cache import file_digest, record_path, write_record
 
 #: blocks (class, sizes) whose kernels have passed: a layout made only of these needs no new trace
 _PASSED: set = set()
@@ -96,12 +97,6 @@ def check_helpers(layout) -> None:
             _write_record(record, files)
 
 
-def _digest(path):
-    from .io import file_digest  # not at import: robofish --help imports this module, io imports numpy
-
-    return file_digest(path)
-
-
 def _record_path(cls):
     """Where the record of ``cls``'s passed check lives: named by the class, where its kernels are
     defined, the content of the file defining it and of this module (the rules themselves); None for
@@ -110,20 +105,13 @@ def _record_path(cls):
         source = inspect.getsourcefile(cls)
     except (OSError, TypeError):
         return None
-    own, rules = source and _digest(source), _digest(__file__)
+    own, rules = source and file_digest(source), file_digest(__file__)
     if not own or not rules:
         return None
-    from .io import cache_dir
-
     kernels = [(c.co_filename, c.co_firstlineno) for c in
                (getattr(getattr(cls, kind, None), "__code__", None) for kind in ("output", "derivative", "update"))
                if c is not None]  # a kernel put on the class from elsewhere is another check
-    name = hashlib.blake2b(f"{cls.__module__}.{cls.__qualname__}|{own}|{rules}|{kernels}".encode(),
-                           digest_size=16).hexdigest()
-    try:
-        return cache_dir("rules") / name
-    except OSError:
-        return None
+    return record_path("rules", f"{cls.__module__}.{cls.__qualname__}|{own}|{rules}|{kernels}")
 
 
 def _record_holds(record) -> bool:
@@ -136,7 +124,7 @@ def _record_holds(record) -> bool:
         return False
     for line in lines[1:]:
         digest, _, path = line.partition(" ")
-        if _digest(path) != digest:
+        if file_digest(path) != digest:
             return False
     return True
 
@@ -144,19 +132,11 @@ def _record_holds(record) -> bool:
 def _write_record(record, files: set) -> None:
     body = ["passed"]
     for path in sorted(files):
-        digest = _digest(path)
+        digest = file_digest(path)
         if digest is None:
             return  # a source that cannot be read again cannot vouch for the next process
         body.append(f"{digest} {path}")
-    tmp = record.with_name(f".{record.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text("\n".join(body) + "\n", encoding="utf-8")
-        os.replace(tmp, record)
-    except OSError:  # a read-only cache: check again next time
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+    write_record(record, ("\n".join(body) + "\n").encode("utf-8"))
 
 
 def _undecorated(fn, cls, seen: set, via: str = "", files: set | None = None):

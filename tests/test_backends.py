@@ -280,7 +280,7 @@ def test_threads_asking_for_a_new_cache_folder_at_once_all_get_it(monkeypatch, t
     """cache_dir's write probe is each caller's own file: two threads of one process probing at once
     sent one of them to the temporary fallback (it unlinked the other's probe)."""
     import threading
-    from robofish.io import cache_dir
+    from robofish.cache import cache_dir
     monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
     got, start = [], threading.Barrier(8)
 

@@ -248,7 +248,7 @@ def compile_objects(cc: str, src: Path, flags_of: dict, cache: Path | None):
 def _build_cache() -> Path | None:
     """$ROBOFISH_CACHE/fmu-native (compiled objects and binaries), or None when there is no such folder
     to write (then everything is compiled)."""
-    from ...io import cache_dir
+    from ...cache import cache_dir
 
     try:
         return cache_dir("fmu-native")

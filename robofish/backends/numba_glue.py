@@ -28,7 +28,7 @@ def _kernel_fingerprint(layout) -> str:
 def compiled_glue(layout):
     """(outputs, rhs, advance, all_outputs), all compiled, for ``layout`` (once per process)."""
     import numba
-    from ..io import cache_dir
+    from ..cache import cache_dir
     from .numba_math import bind_libmvec
     bind_libmvec()  # the C backends' sin, cos, asin, atan2, ...: the same trajectories on every backend
 

@@ -103,7 +103,7 @@ def _filled(cell) -> bool:
 
 def remembered(kind: str, key: str) -> Path | None:
     """The library stored under ``key`` by :func:`remember`, if it is still in the cache."""
-    from ..io import cache_dir
+    from ..cache import cache_dir
 
     try:
         name = (cache_dir("c") / f"{kind}_{key}.key").read_text(encoding="utf-8").strip()
@@ -114,7 +114,7 @@ def remembered(kind: str, key: str) -> Path | None:
 
 
 def remember(kind: str, key: str, library: Path) -> None:
-    from ..io import cache_dir
+    from ..cache import cache_dir
 
     ptr = cache_dir("c") / f"{kind}_{key}.key"
     tmp = ptr.with_suffix(f".{os.getpid()}.tmp")

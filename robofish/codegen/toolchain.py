@@ -14,7 +14,7 @@ from pathlib import Path
 
 from . import CodegenError
 from ..cpu import cpu_flags  # noqa: F401  (re-exported: read here by the generators)
-from ..io import cache_dir
+from ..cache import cache_dir
 
 #: the C backend's flags: no fast-math, no FMA contraction (-std=c99 implies -ffp-contract=off)
 CFLAGS = ["-O2", "-fno-math-errno", "-fPIC", "-std=c99"]
