@@ -458,11 +458,23 @@ def _lowering_record(fn, copies):
     from .cache import file_digest, record_path
 
     code = fn.__code__
-    source, own = file_digest(code.co_filename), file_digest(__file__)
+    source, own = file_digest(code.co_filename), _own_digest()
     if source is None or own is None:
         return None
     return record_path("lowered", f"{sys.implementation.cache_tag}|{own}|{code.co_filename}|{source}|"
                                   f"{code.co_firstlineno}|{code.co_name}|{copies}")
+
+
+_OWN: list = []
+
+
+def _own_digest():
+    """This module's digest, read once: the lowering this process does is the code it imported."""
+    if not _OWN:
+        from .cache import file_digest
+
+        _OWN.append(file_digest(__file__))
+    return _OWN[0]
 
 
 def _read_lowering(record):

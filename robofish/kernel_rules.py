@@ -26,6 +26,8 @@ from .cache import file_digest, record_path, write_record
 _PASSED: set = set()
 #: block classes whose kernels refer to no undecorated helper
 _HELPERS_CHECKED: set = set()
+#: the rules this process checks by: this module as imported
+_RULES_DIGEST = file_digest(__file__)
 
 
 def _signature(block) -> tuple:
@@ -105,7 +107,7 @@ def _record_path(cls):
         source = inspect.getsourcefile(cls)
     except (OSError, TypeError):
         return None
-    own, rules = source and file_digest(source), file_digest(__file__)
+    own, rules = source and file_digest(source), _RULES_DIGEST
     if not own or not rules:
         return None
     kernels = [(c.co_filename, c.co_firstlineno) for c in
