@@ -480,10 +480,15 @@ def _own_digest():
 def _read_lowering(record):
     import marshal
 
+    import types
+
     try:
         code, stored, name = marshal.loads(record.read_bytes())
     except (OSError, ValueError, EOFError, TypeError):
         return None
+    if not (code is None or isinstance(code, types.CodeType)) or not isinstance(stored, dict) \
+            or not isinstance(name, str):
+        return None  # not a record this module wrote (a damaged cache): lowered again, and rewritten
     return code, stored, name
 
 

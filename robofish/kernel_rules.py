@@ -120,7 +120,7 @@ def _record_holds(record) -> bool:
     """Every source file the recorded check read still has the content it had."""
     try:
         lines = record.read_text(encoding="utf-8").splitlines()
-    except OSError:
+    except (OSError, ValueError):  # unreadable, or not text: a damaged cache vouches for nothing
         return False
     if not lines or lines[0] != "passed":
         return False

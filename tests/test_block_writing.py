@@ -256,3 +256,10 @@ def test_a_lowered_kernel_is_kept_between_processes_and_lowered_again_when_its_f
     edited = a_new_process(LOWERED.replace("2.0 *", "3.0 *"))
     assert edited == (["output"], {"a": f"{path}:2"}, (9.0, 1.0), "Written.output")
     assert a_new_process(LOWERED.replace("2.0 *", "3.0 *"))[0] == []
+    import marshal
+
+    for damage in (b"\x00garbage", marshal.dumps(7), marshal.dumps((1, {}, "output")), b""):
+        for record in (tmp_path / "cache" / "lowered").iterdir():
+            record.write_bytes(damage)
+        assert a_new_process(LOWERED) == cold  # a damaged record is lowered again, and rewritten
+        assert a_new_process(LOWERED) == warm

@@ -155,3 +155,7 @@ def test_a_passed_helper_check_is_recorded_and_read_again_only_when_a_source_cha
     (tmp_path / "halving_helper.py").write_text(HELPER.replace("0.5 * v", "v / 2.0"), encoding="utf-8")
     assert a_new_process() == ["half", "output"]  # the helper's file changed: read again
     assert a_new_process() == []
+    for record in (tmp_path / "cache" / "rules").iterdir():
+        record.write_bytes(b"\xff\xfe damaged")
+    assert {"half", "output"} <= set(a_new_process())  # damaged records vouch for nothing
+    assert a_new_process() == []
