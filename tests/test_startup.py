@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import networkx as nx
+import numpy as np
 import pytest
 
 from robofish import schema
@@ -90,7 +91,6 @@ def test_diagrams_that_differ_only_in_values_and_name_share_one_batch_library(mo
     pytest.importorskip("ctypes")
     if not (shutil.which("cc") or shutil.which("gcc")):
         pytest.skip("needs a C compiler")
-    import numpy as np
 
     from robofish.codegen import c_library, toolchain
     from robofish.simulator import Simulator
@@ -117,6 +117,29 @@ def test_diagrams_that_differ_only_in_values_and_name_share_one_batch_library(mo
     assert built == ["batch"]  # no second build
     run(load_layout("robofish-dorsal"), "c")
     assert built == ["batch", "batch"]
+
+
+@pytest.mark.parametrize("damage", [b"\xff\xfe not text", b"../../elsewhere.so", b"batch_gone.so", b""])
+def test_a_damaged_library_pointer_is_a_new_build_not_an_error(monkeypatch, tmp_path, damage):
+    pytest.importorskip("ctypes")
+    if not (shutil.which("cc") or shutil.which("gcc")):
+        pytest.skip("needs a C compiler")
+    from robofish.codegen import c_library
+    from robofish.simulator import Simulator
+
+    monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path))
+
+    def vx():
+        c_library._LIBS.clear()
+        sim = Simulator(load_layout("robofish"), backend="c")
+        sim.set_inputs(f=1.0, P3=15.0)
+        return sim.simulate(0.2, record_dt=0.1)["Vx"]
+
+    first = vx()
+    (pointer,) = (tmp_path / "c").glob("batch_*.key")
+    pointer.write_bytes(damage)
+    assert np.array_equal(vx(), first)
+    assert pointer.read_text(encoding="utf-8").startswith("batch_")  # pointing at a library again
 
 
 def test_a_warm_c_backend_finds_its_library_without_generating_the_c_again(monkeypatch, tmp_path):

@@ -9,7 +9,6 @@ key, so a stale library is never found; the cost of a key is reading those files
 from __future__ import annotations
 
 import hashlib
-import os
 import sys
 from pathlib import Path
 
@@ -107,16 +106,15 @@ def remembered(kind: str, key: str) -> Path | None:
 
     try:
         name = (cache_dir("c") / f"{kind}_{key}.key").read_text(encoding="utf-8").strip()
-    except OSError:
+    except (OSError, ValueError):  # unreadable or not text: a damaged pointer is a new build
         return None
+    if not name.endswith(".so") or name != Path(name).name or "\0" in name:
+        return None  # a pointer names a library beside it, nothing else
     path = cache_dir("c") / name
-    return path if name and path.is_file() else None
+    return path if path.is_file() else None
 
 
 def remember(kind: str, key: str, library: Path) -> None:
-    from ..cache import cache_dir
+    from ..cache import cache_dir, write_record
 
-    ptr = cache_dir("c") / f"{kind}_{key}.key"
-    tmp = ptr.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(Path(library).name, encoding="utf-8")
-    os.replace(tmp, ptr)
+    write_record(cache_dir("c") / f"{kind}_{key}.key", Path(library).name.encode("utf-8"))
