@@ -35,9 +35,14 @@ def compiled_glue(layout):
     ns = layout.glue_namespace(jit_kernel)
     key = _kernel_fingerprint(layout)
     path = cache_dir("glue") / f"glue_{key}.py"
-    if not path.exists():
+    text = layout.source + integrators.compiled_entry_points()
+    try:
+        written = path.read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        written = None
+    if written != text:  # new, or damaged: numba's cache is keyed by this file, so it must be exact
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(layout.source + integrators.compiled_entry_points(), encoding="utf-8")
+        tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
     modname = f"robofish_glue_{key}"
     if modname in sys.modules:
