@@ -142,6 +142,49 @@ def test_a_damaged_library_pointer_is_a_new_build_not_an_error(monkeypatch, tmp_
     assert pointer.read_text(encoding="utf-8").startswith("batch_")  # pointing at a library again
 
 
+_RUN_VX = """
+import sys
+from robofish.assembly import load_layout
+layout = load_layout("robofish")
+if sys.argv[1] == "model":
+    from robofish.codegen.c_library import ModelLibrary
+    m = ModelLibrary(layout)
+    s = m.new()
+    m.set_input(s, "f", 1.0)
+    m.set_input(s, "P3", 15.0)
+    m.advance_to(s, 0.2)
+    print(repr(m.channel(s, "Vx")))
+else:
+    from robofish.simulator import Simulator
+    sim = Simulator(layout, backend=sys.argv[1])
+    sim.set_inputs(f=1.0, P3=15.0)
+    print(repr(float(sim.simulate(0.2, record_dt=0.1)["Vx"][-1, 0])))
+"""
+
+
+@pytest.mark.parametrize("backend", ["c", "simd", "model"])
+def test_a_damaged_compiled_library_is_compiled_again_not_an_error(tmp_path, backend):
+    """A library in the cache that does not load (truncated, overwritten) is removed and built again
+    by the next process that wants it."""
+    if not (shutil.which("cc") or shutil.which("gcc")):
+        pytest.skip("needs a C compiler")
+    env = {**os.environ, "ROBOFISH_CACHE": str(tmp_path)}
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", _RUN_VX, backend], capture_output=True, text=True, env=env,
+                             timeout=300)
+        assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr[-2000:]
+        return float(out.stdout.strip().splitlines()[-1])
+
+    first = run()
+    libs = list((tmp_path / "c").glob("*.so"))
+    assert libs and first != 0.0
+    for lib in libs:
+        lib.write_bytes(b"\x7fELF truncated")
+    assert run() == first
+    assert all(lib.stat().st_size > 1000 for lib in (tmp_path / "c").glob("*.so"))
+
+
 def test_a_warm_c_backend_finds_its_library_without_generating_the_c_again(monkeypatch, tmp_path):
     pytest.importorskip("ctypes")
     from robofish.codegen import c as c_backend, c_library

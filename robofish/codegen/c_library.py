@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .c import model_fields, model_sources
-from .toolchain import CFLAGS, compile_shared, vector_flags
+from .toolchain import CFLAGS, compile_shared, load_library, shared_library, vector_flags
 
 _P = ctypes.POINTER
 _D, _I64 = ctypes.c_double, ctypes.c_int64
@@ -17,9 +17,8 @@ _D, _I64 = ctypes.c_double, ctypes.c_int64
 class BatchLibrary:
     """A diagram compiled to C with the glue's batch contract (see robofish.integrators)."""
 
-    def __init__(self, path: Path, layout):
-        self.path = path
-        self.lib = ctypes.CDLL(str(path))
+    def __init__(self, lib, layout):
+        self.lib, self.path = lib, Path(lib._name)
         self.lib.rf_batch_advance.restype = ctypes.c_int  # 1: the members' parameters are not this code's
         self.lib.rf_batch_outputs.restype = ctypes.c_int
         self.nx, self.ny, self.npar = layout.x_size, layout.y_size, layout.par_size
@@ -70,8 +69,8 @@ def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
         flags, libs = vec if vec else (CFLAGS, ["-lm"])  # compile_shared's defaults
         # the members' values come at run time: one library for every diagram of this structure
         key = source_key(layout, "batch", flags, libs, fx, values=False)
-        path = remembered("batch", key)  # a warm start: no tracing, packing or writing the C again
-        if path is None:
+
+        def build():
             # the batch runs sample hits in the simulator: no updates in C
             trace = trace_layout(layout, updates=False, fixed=dict(fx))
             # a failing member's block is named by the Simulator (Simulator._diagnose): no C diagnosis,
@@ -80,7 +79,11 @@ def batch_library(layout, fixed: dict | None = None) -> BatchLibrary:
                                   diagnosis=False)
             path = compile_shared(files, flags=flags, libs=libs, tag="batch")
             remember("batch", key, path)
-        lib = _LIBS[(id(layout), fx)] = (layout, BatchLibrary(path, layout))
+            return path
+
+        path = remembered("batch", key)  # a warm start: no tracing, packing or writing the C again
+        handle = load_library(build() if path is None else path, build)
+        lib = _LIBS[(id(layout), fx)] = (layout, BatchLibrary(handle, layout))
     return lib[1]
 
 
@@ -97,8 +100,8 @@ class ModelLibrary:
             _fields_ = [(name, types[ctype] * n if n else types[ctype]) for name, ctype, n, _ in model_fields(L)]
 
         self.State = State
-        self.path = compile_shared(model_sources(layout, split=split), tag="model")
-        self.lib = ctypes.CDLL(str(self.path))
+        self.lib = shared_library(model_sources(layout, split=split), tag="model")
+        self.path = Path(self.lib._name)
         for fn in ("rf_init", "rf_refresh", "rf_failure_cause"):
             getattr(self.lib, fn).restype = None
         self.lib.rf_advance_to.restype = ctypes.c_int

@@ -230,9 +230,9 @@ class Derivatives:
         self.shape = g.shape
         self._lib = None
         if backend == "c":
-            from .toolchain import compile_shared
+            from .toolchain import shared_library
 
-            self._lib = lib = ctypes.CDLL(str(compile_shared(c_sources(layout, g), tag="deriv")))
+            self._lib = lib = shared_library(c_sources(layout, g), tag="deriv")
             for fn in ("rf_f", "rf_jvp", "rf_vjp", "rf_jacobian"):
                 getattr(lib, fn).restype = None
 

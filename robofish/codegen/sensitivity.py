@@ -296,11 +296,10 @@ class _Part:
         self.lib = None
 
     def compile(self):
-        from .toolchain import compile_shared
+        from .toolchain import shared_library
 
         flags, libs = compile_flags()
-        self.lib = lib = ctypes.CDLL(str(compile_shared({"rf_sens.c": self.source}, flags=flags, libs=libs,
-                                                        tag="sens")))
+        self.lib = lib = shared_library({"rf_sens.c": self.source}, flags=flags, libs=libs, tag="sens")
         lib.rf_sens_advance.restype = ctypes.c_int64
         lib.rf_sens_record.restype = None
         return self

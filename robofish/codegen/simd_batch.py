@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .toolchain import compile_shared, cpu_flags  # noqa: F401  (cpu_flags: read here)
+from .toolchain import compile_shared, cpu_flags, load_library  # noqa: F401  (cpu_flags: read here)
 from ..errors import RobofishError
 
 #: -ffp-contract=off: no FMA contraction, as in the C and numba backends (a contracted a*b + c rounds
@@ -86,7 +86,7 @@ class _Library:
             # OpenMP threads that finish a call early sleep instead of spinning: on a shared machine a
             # spinning thread waits for one the OS has descheduled (read once, when libgomp starts)
             os.environ.setdefault("OMP_WAIT_POLICY", "passive")
-            _LOADED[key] = ctypes.CDLL(key)
+            _LOADED[key] = load_library(self.path, lambda: build(self.source, _BASE_FLAGS + isa, tag=f"simd{self.W}"))
         lib = _LOADED[key]
         if lib.rf_simd_width() != self.W:  # pragma: no cover - a corrupt cache entry
             raise RobofishError(f"{self.path}: built for another width")

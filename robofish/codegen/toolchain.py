@@ -168,3 +168,32 @@ def compile_shared(files: dict, flags=None, libs=("-lm",), tag: str = "model") -
         tmp_out.write_bytes(lib.read_bytes())  # the temporary folder may be on another file system
         os.replace(tmp_out, out)
     return out
+
+
+def load_library(path: Path, rebuild=None):
+    """ctypes' handle on a library from the cache.  One that does not load (a damaged cache: a
+    truncated file, not a library) is removed and, with ``rebuild`` (which returns the path of the
+    library built again), built once more; a ToolchainError naming the file if that fails too."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(str(path))
+    except OSError as e:
+        why = e
+    Path(path).unlink(missing_ok=True)
+    if rebuild is not None:
+        path = rebuild()
+        try:
+            return ctypes.CDLL(str(path))
+        except OSError as e:
+            why = e
+            Path(path).unlink(missing_ok=True)
+    raise ToolchainError(f"{path}: the compiled library cannot be loaded ({why}); removed from the cache")
+
+
+def shared_library(files: dict, flags=None, libs=("-lm",), tag: str = "model"):
+    """:func:`compile_shared` and :func:`load_library`: a damaged cached library is compiled again."""
+    def build():
+        return compile_shared(files, flags=flags, libs=libs, tag=tag)
+    return load_library(build(), build)
+
