@@ -46,6 +46,21 @@ FILES = {"a.h": "#define A 1\n", "a.c": '#include "a.h"\nint a(void) { return A;
 FLAGS = ["-O1", "-fPIC"]
 
 
+@pytest.mark.parametrize("damage", [b"junk\n", b""])
+def test_a_damaged_cached_object_is_compiled_again_never_taken(tmp_path, damage):
+    cache, bin1 = tmp_path / "cache", tmp_path / "bin1"
+    cache.mkdir()
+    cc = str(wrapper(bin1))
+    objs, _ = compile_objects(cc, sources(tmp_path / "s1", FILES), {"a.c": FLAGS, "b.c": FLAGS}, cache)
+    first = {k: Path(o).read_bytes() for o, k in objs.items()}
+    compiled(bin1)
+    (cache / objs[str(tmp_path / "s1" / "a.o")]).write_bytes(damage)  # a.o damaged, b.o whole
+    again, _ = compile_objects(cc, sources(tmp_path / "s2", FILES), {"a.c": FLAGS, "b.c": FLAGS}, cache)
+    assert compiled(bin1) == ["a.c"]
+    assert {k: Path(o).read_bytes() for o, k in again.items()} == first
+    assert all((cache / k).read_bytes() == first[k] for k in first)  # the cache is whole again
+
+
 def test_an_object_is_compiled_again_only_when_its_source_a_header_it_includes_its_flags_or_the_compiler_change(tmp_path):
     cache, bin1 = tmp_path / "cache", tmp_path / "bin1"
     cache.mkdir()

@@ -207,10 +207,26 @@ def _key(*parts) -> str:
 
 def _store(cache: Path, name: str, built: Path) -> None:
     """Put ``built`` into the cache under ``name`` in one rename (a concurrent build of the same file
-    writes the same bytes; the cache may be on another file system than the build)."""
-    part = cache / f".{name}.{uuid.uuid4().hex}"
-    shutil.copyfile(built, part)
-    os.replace(part, cache / name)
+    writes the same bytes; the cache may be on another file system than the build), with the digest
+    of its content beside it (:func:`_cached` checks it)."""
+    data = built.read_bytes()
+    for target, body in ((name, data), (f"{name}.sum", hashlib.sha256(data).hexdigest().encode())):
+        part = cache / f".{target}.{uuid.uuid4().hex}"
+        part.write_bytes(body)
+        os.replace(part, cache / target)
+
+
+def _cached(cache: Path | None, name: str) -> Path | None:
+    """The cached file ``name`` if it is whole (its content has the digest stored beside it); else
+    None, and it is built again: a damaged cache never goes into an FMU."""
+    if cache is None:
+        return None
+    try:
+        want = (cache / f"{name}.sum").read_text(encoding="ascii").strip()
+        data = (cache / name).read_bytes()
+    except (OSError, ValueError):
+        return None
+    return cache / name if hashlib.sha256(data).hexdigest() == want else None
 
 
 def compile_objects(cc: str, src: Path, flags_of: dict, cache: Path | None):
@@ -226,8 +242,9 @@ def compile_objects(cc: str, src: Path, flags_of: dict, cache: Path | None):
         key = f"{Path(s).stem}-{_key(ident, *flags, s, *(x for ht in texts for x in ht))}.o"
         obj = src / f"{Path(s).stem}.o"
         objs[str(obj)] = key
-        if cache is not None and (cache / key).is_file():
-            shutil.copyfile(cache / key, obj)
+        hit = _cached(cache, key)
+        if hit is not None:
+            shutil.copyfile(hit, obj)
             continue
         jobs.append((key, obj, [cc, *flags, "-c", "-I", str(src), str(src / s), "-o", str(obj)], (src / s).stat().st_size))
     if jobs:
@@ -290,8 +307,9 @@ def _link(cc: str, args: list, objs: dict, dest: Path, cache: Path | None, archi
         st = Path(archive).stat()
         parts.append(f"{Path(archive).resolve()}:{st.st_size}:{int(st.st_mtime)}")
     key = f"{dest.stem}-{_key(*parts)}.so"
-    if cache is not None and (cache / key).is_file():
-        shutil.copyfile(cache / key, dest)
+    hit = _cached(cache, key)
+    if hit is not None:
+        shutil.copyfile(hit, dest)
         return subprocess.CompletedProcess(args, 0, "", "")
     proc = subprocess.run([cc, *args], capture_output=True, text=True)
     if proc.returncode == 0 and cache is not None:
