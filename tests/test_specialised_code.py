@@ -89,15 +89,27 @@ def _run(layout, backend, plan, batch=1, duration=0.3):
     return np.concatenate(parts), sim
 
 
+_REFERENCE: dict = {}
+
+
+def _reference(layout, plan):
+    """The numpy run of ``plan`` (one member), once per test process: the C and the vector C tests
+    compare with the same run (each costs seconds on the numpy path)."""
+    key = (id(layout), repr(plan))
+    if key not in _REFERENCE:
+        _REFERENCE[key] = _run(layout, "numpy", plan)[0]
+    return _REFERENCE[key]
+
+
 @pytest.mark.parametrize("backend", ["c", "simd"])
 def test_a_switch_changed_between_runs_takes_the_code_for_its_value(fish, backend):
     plan = [{}, {STRIKE: 2.0}, {STRIKE: 0.0}, {STRIKE: 1.0}]
     fast, sim = _run(fish, backend, plan)
-    ref, _ = _run(fish, "numpy", plan)
+    ref = _reference(fish, plan)
     scale = np.abs(ref).max(axis=(0, 1))
     assert (np.abs(fast - ref).max(axis=(0, 1)) <= 1e-9 * np.maximum(scale, 1e-12)).all()
     # the strike moment matters on this swim: a run that ignored the change would differ
-    still, _ = _run(fish, "numpy", [{}, {}, {}, {}])
+    still = _reference(fish, [{}, {}, {}, {}])
     assert np.abs(still - ref).max() > 1e-6
     # one library per value met, each specialised for it
     values = sorted(dict(k)[fish.par_offset[("hull", "strike_model")]] for k in sim._backend._libs)
@@ -125,10 +137,10 @@ def test_members_with_different_switches_run_the_general_code_bit_for_bit(fish, 
 def test_a_zero_parameter_set_on_takes_the_code_that_computes_its_term(fish, backend):
     plan = [{}, {DRAG1: 0.8}, {DRAG1: -0.0}, {DRAG1: 0.0}]
     fast, sim = _run(fish, backend, plan)
-    ref, _ = _run(fish, "numpy", plan)
+    ref = _reference(fish, plan)
     scale = np.abs(ref).max(axis=(0, 1))
     assert (np.abs(fast - ref).max(axis=(0, 1)) <= 1e-9 * np.maximum(scale, 1e-12)).all()
-    still, _ = _run(fish, "numpy", [{}, {}, {}, {}])
+    still = _reference(fish, [{}, {}, {}, {}])
     assert np.abs(still - ref).max() > 1e-6                      # the term matters on this swim
     assert fish.par_offset[("hydro2", "c_D1")] in _key(sim)       # the last run: 0 again, folded again
     # members that differ: the term computed for all, each member as it runs alone, to the bit
