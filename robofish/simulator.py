@@ -234,6 +234,14 @@ class Simulator:
     def inputs(self) -> dict:
         return {n: self.U[:, j].copy() for j, n in enumerate(self.layout.input_names)}
 
+    def compiled_code(self):
+        """The compiled library the backend runs for these members' parameters (the C backends: code
+        specialised for the values they share), for tools that call it directly (robofish.envs)."""
+        code_for = getattr(self._backend, "code_for", None)
+        if code_for is None:
+            raise RobofishError(f"backend {self._backend.name} runs no compiled library (use c or simd)")
+        return code_for(self.PAR)
+
     # -------------------------------------------------------------------------- params
     def set_param(self, key: str, value):
         """``block.param`` = value: one value for all members, or one row per member (N, size)."""

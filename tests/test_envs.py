@@ -1,5 +1,6 @@
 """robofish.envs: Gymnasium registration, the checkers, the vector env against single envs bit for
 bit, actions and their mapping, errors, and the tasks' physics (signs, rewards)."""
+import shutil
 import subprocess
 import sys
 import warnings
@@ -328,3 +329,15 @@ def test_the_registration_finder_imports_nothing_for_other_modules():
         assert "importlib.util" not in sys.modules
     finally:
         sys.modules["importlib.util"] = saved
+
+
+def test_the_compiled_code_a_simulator_runs_is_public_and_refused_without_one():
+    """robofish.envs calls the backend's library itself, through Simulator.compiled_code."""
+    from robofish.assembly import load_layout
+    from robofish.errors import RobofishError
+    from robofish.simulator import Simulator
+
+    with pytest.raises(RobofishError, match="backend numpy runs no compiled library"):
+        Simulator(load_layout("robofish"), backend="numpy").compiled_code()
+    if shutil.which("cc") or shutil.which("gcc"):
+        assert hasattr(Simulator(load_layout("robofish"), backend="c").compiled_code().lib, "rf_batch_advance")

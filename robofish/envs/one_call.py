@@ -70,7 +70,7 @@ class _CPeriod:
     @staticmethod
     def _code(sim):
         """rf_batch_advance of the code the backend runs for the members' parameters (it refuses others)."""
-        return sim._backend.code_for(sim.PAR).lib.rf_batch_advance
+        return sim.compiled_code().lib.rf_batch_advance
 
 
 class _Chunks:
@@ -149,7 +149,7 @@ class _SimdPeriod:
     def _choose(self, sim):
         """The parts on the code the backend runs for the members' parameters (new parts when that is
         other code; the views onto them are made again)."""
-        code = sim._backend.code_for(sim.PAR)
+        code = sim.compiled_code()
         if code is not self._code:
             self.parts = [_Chunks(lib, a, b, sim) for lib, a, b in code.segments(sim.N)]
             self._code, self._bound = code, None
