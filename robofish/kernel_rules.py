@@ -12,7 +12,7 @@ One rule is read from the source instead: every plain Python function a kernel (
 Reading the sources is most of a warm start's own work, so a class that passed leaves a record on
 disk naming the content of every source file the check read; a later process with the same files
 trusts it.  (A helper re-exported through a module the check never read is followed by its own file
-only: a change in that middle module alone is seen when numba compiles the kernel, not here.)
+only: a change in that middle module alone is not seen until a file the check read changes.)
 """
 from __future__ import annotations
 
