@@ -67,7 +67,9 @@ def const(value, like):
     ``value``, on every backend (``0.0 * x`` is arithmetic instead: NaN stays NaN on numpy and
     numba, while the C tracer folds it to 0)."""
     if isinstance(like, np.ndarray) and like.ndim:
-        return np.full(like.shape, float(value))
+        out = np.empty(like.shape)  # empty + fill: np.full's wrapper costs twice as much, per kernel call
+        out.fill(float(value))
+        return out
     return float(value)
 
 
