@@ -44,6 +44,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from .cache import file_digest, record_path, write_record
+
 #: numba once :func:`numba_module` imported it (importing it costs ~0.4 s, so a command that does not
 #: compile kernels never does); None before that, or when it is not installed
 numba = None
@@ -399,6 +401,8 @@ class KernelError(ValueError):
 
 
 _LOWERED: dict[tuple, tuple] = {}
+#: this module as imported: the lowering this process does is that code's (the records' key)
+_FRAMEWORK_DIGEST = file_digest(__file__)
 
 
 def lowered_output(fn: Callable, copies: tuple = (), owner: str = ""):
@@ -457,31 +461,16 @@ def _lowering_record(fn, copies):
     the same way): named by the content of its file, its line and this module; None without a file."""
     import sys
 
-    from .cache import file_digest, record_path
-
     code = fn.__code__
-    source, own = file_digest(code.co_filename), _own_digest()
+    source, own = file_digest(code.co_filename), _FRAMEWORK_DIGEST
     if source is None or own is None:
         return None
     return record_path("lowered", f"{sys.implementation.cache_tag}|{own}|{code.co_filename}|{source}|"
                                   f"{code.co_firstlineno}|{code.co_name}|{copies}")
 
 
-_OWN: list = []
-
-
-def _own_digest():
-    """This module's digest, read once: the lowering this process does is the code it imported."""
-    if not _OWN:
-        from .cache import file_digest
-
-        _OWN.append(file_digest(__file__))
-    return _OWN[0]
-
-
 def _read_lowering(record):
     import marshal
-
     import types
 
     try:
@@ -496,8 +485,6 @@ def _read_lowering(record):
 
 def _write_lowering(record, found) -> None:
     import marshal
-
-    from .cache import write_record
 
     write_record(record, marshal.dumps(found))
 

@@ -1,5 +1,12 @@
 """Small assertions shared by several test files (imported as ``helpers``: tests/ is on sys.path)."""
+import shutil
 import time
+
+import pytest
+
+HAS_CC = bool(shutil.which("cc") or shutil.which("gcc"))
+#: a test of the C backends or the native FMU: skipped where no C compiler is found
+needs_cc = pytest.mark.skipif(not HAS_CC, reason="needs a C compiler")
 
 
 def wait_for(cond, timeout, what):

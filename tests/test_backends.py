@@ -2,7 +2,6 @@
 numpy, and says so in one line; forced names are kept; every shipped assembly runs the same on each."""
 import functools
 import os
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -17,8 +16,7 @@ from robofish.errors import RobofishError
 from robofish.sims.bench_agreement import backend_runs
 from robofish.simulator import Simulator
 
-HAS_CC = bool(shutil.which("cc") or shutil.which("gcc"))
-needs_cc = pytest.mark.skipif(not HAS_CC, reason="needs a C compiler")
+from helpers import needs_cc  # tests/helpers.py
 
 
 def test_forced_names_and_errors():

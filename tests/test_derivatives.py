@@ -4,8 +4,6 @@ tangent (J v) and adjoint (wᵀ J) against central finite differences of the sam
 and the structural sparsity against the one observed."""
 from __future__ import annotations
 
-import shutil
-
 import numpy as np
 import pytest
 
@@ -14,9 +12,10 @@ from robofish.codegen import ad
 from robofish.codegen.derivatives import Derivatives, c_sources
 from robofish.codegen.trace import DiagramTrace, evaluate, extending, leaf, node
 
+from helpers import needs_cc  # tests/helpers.py
+
 ASSEMBLIES = ("robofish", "robofish-depth-hold", "robofish-waypoints")
 N_POINTS = 100
-needs_cc = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 
 
 @pytest.fixture(scope="module", params=ASSEMBLIES)

@@ -7,7 +7,6 @@ The reference sets every command by name on the shipped assembly; the shuffled c
 commands as declared start values, written with ``extends:`` (one file clears the inputs and outputs,
 the next declares them again in reverse order)."""
 import math
-import shutil
 
 import numpy as np
 import pytest
@@ -16,8 +15,8 @@ import yaml
 from robofish.assembly import load_layout, resolve_assembly
 from robofish.simulator import Simulator
 
-HAS_CC = bool(shutil.which("cc") or shutil.which("gcc"))
-needs_cc = pytest.mark.skipif(not HAS_CC, reason="needs a C compiler")
+from helpers import needs_cc  # tests/helpers.py
+
 DURATION, H = 0.4, 0.01
 #: distinct values, so that a command landing in another's place shows
 STARTS = {"robofish": {"f": 1.0, "P1": 10.0, "P3": 15.0, "O1": 3.0},

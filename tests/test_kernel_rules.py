@@ -9,6 +9,7 @@ from robofish.assembly import load_layout
 from robofish.cli import main
 from robofish.codegen import CodegenError
 
+from test_block_writing import _assembly
 from test_core_cli import BASE
 
 BLOCKS = textwrap.dedent('''\
@@ -132,11 +133,7 @@ def test_a_passed_helper_check_is_recorded_and_read_again_only_when_a_source_cha
 
     monkeypatch.setenv("ROBOFISH_CACHE", str(tmp_path / "cache"))
     (tmp_path / "halving_helper.py").write_text(HELPER, encoding="utf-8")
-    (tmp_path / "halving_blocks.py").write_text(HALVING, encoding="utf-8")
-    (tmp_path / "halving.yaml").write_text(f"extends: {BASE}\nname: halving\nimports: [halving_blocks]\n"
-                                           "blocks:\n  half: {type: Halving}\n"
-                                           "connections:\n  half.u: \"body.q[0]\"\n", encoding="utf-8")
-    layout = load_layout(tmp_path / "halving.yaml")
+    layout = load_layout(_assembly(tmp_path, HALVING, "Halving", "halving"))  # writes halving_blocks.py
     read = []
     real = framework.function_tree
     monkeypatch.setattr(framework, "function_tree", lambda fn: read.append(fn.__name__) or real(fn))

@@ -17,6 +17,8 @@ from robofish.codegen import c
 from robofish.codegen import source_key as sk
 from robofish.layout import _block_order
 
+from helpers import needs_cc  # tests/helpers.py
+
 HEAVY = ("numba", "scipy", "networkx", "matplotlib", "pandas")
 
 
@@ -38,9 +40,8 @@ def test_the_cli_and_a_simulate_run_import_none_of_the_heavy_libraries(tmp_path)
                            "import sys\nassert 'importlib.metadata' not in sys.modules  # --version's, when asked") == []
 
 
+@needs_cc
 def test_a_batch_on_the_c_backends_imports_none_of_the_heavy_libraries():
-    if not (shutil.which("cc") or shutil.which("gcc")):
-        pytest.skip("the C backends need a C compiler")
     code = ("from robofish.batch import run_batch\n"
             "for b in ('simd', 'c'):\n"
             "    r = run_batch('robofish', [{'f': 1.0, 'P3': 15.0}, {'f': 1.5}], 0.05, backend=b, progress=False)\n"
@@ -84,14 +85,11 @@ def test_the_source_key_is_stable_across_processes_and_changes_with_what_the_c_e
     assert sk.source_key(load_layout("robofish-dorsal"), "batch") != here
 
 
+@needs_cc
 def test_diagrams_that_differ_only_in_values_and_name_share_one_batch_library(monkeypatch, tmp_path):
     """The batch library takes its members' states, parameters and inputs at run time: a --set, a
     variant that only sets values, or another name is no new build; another structure, or a switch
     or zero the code is specialised for, is."""
-    pytest.importorskip("ctypes")
-    if not (shutil.which("cc") or shutil.which("gcc")):
-        pytest.skip("needs a C compiler")
-
     from robofish.codegen import c_library, toolchain
     from robofish.simulator import Simulator
 
@@ -110,6 +108,7 @@ def test_diagrams_that_differ_only_in_values_and_name_share_one_batch_library(mo
     assert built == ["batch"]
     src = c.model_sources(base, batch=True)["rf_model.c"]
     assert "RF_PAR0" not in src and "RF_X0" not in src and "rf_init" not in src and "'robofish'" not in src
+    assert all("'robofish'" not in text for text in c.model_sources(base, batch=True, split=True).values())
     other = load_layout("robofish", ["hull.C_D=1.3", "body.mass=1.1"])
     other.diagram.name = "renamed"
     assert np.allclose(run(other, "c"), run(other, "numpy"), rtol=1e-9, atol=1e-15)
@@ -119,11 +118,9 @@ def test_diagrams_that_differ_only_in_values_and_name_share_one_batch_library(mo
     assert built == ["batch", "batch"]
 
 
+@needs_cc
 @pytest.mark.parametrize("damage", [b"\xff\xfe not text", b"../../elsewhere.so", b"batch_gone.so", b""])
 def test_a_damaged_library_pointer_is_a_new_build_not_an_error(monkeypatch, tmp_path, damage):
-    pytest.importorskip("ctypes")
-    if not (shutil.which("cc") or shutil.which("gcc")):
-        pytest.skip("needs a C compiler")
     from robofish.codegen import c_library
     from robofish.simulator import Simulator
 
@@ -162,12 +159,11 @@ else:
 """
 
 
+@needs_cc
 @pytest.mark.parametrize("backend", ["c", "simd", "model"])
 def test_a_damaged_compiled_library_is_compiled_again_not_an_error(tmp_path, backend):
     """A library in the cache that does not load (truncated, overwritten) is removed and built again
     by the next process that wants it."""
-    if not (shutil.which("cc") or shutil.which("gcc")):
-        pytest.skip("needs a C compiler")
     env = {**os.environ, "ROBOFISH_CACHE": str(tmp_path)}
 
     def run():
@@ -186,7 +182,6 @@ def test_a_damaged_compiled_library_is_compiled_again_not_an_error(tmp_path, bac
 
 
 def test_a_warm_c_backend_finds_its_library_without_generating_the_c_again(monkeypatch, tmp_path):
-    pytest.importorskip("ctypes")
     from robofish.codegen import c as c_backend, c_library
     from robofish.simulator import Simulator
 

@@ -80,13 +80,16 @@ class _Library:
 
         self.W, isa = vector_isa(width)
         self.source = simd_source(layout, trace, self.W, mixed_widths)
-        self.path = build(self.source, _BASE_FLAGS + isa, tag=f"simd{self.W}")
+        def make():
+            return build(self.source, _BASE_FLAGS + isa, tag=f"simd{self.W}")
+
+        self.path = make()
         key = str(self.path)
         if key not in _LOADED:
             # OpenMP threads that finish a call early sleep instead of spinning: on a shared machine a
             # spinning thread waits for one the OS has descheduled (read once, when libgomp starts)
             os.environ.setdefault("OMP_WAIT_POLICY", "passive")
-            _LOADED[key] = load_library(self.path, lambda: build(self.source, _BASE_FLAGS + isa, tag=f"simd{self.W}"))
+            _LOADED[key] = load_library(self.path, make)
         lib = _LOADED[key]
         if lib.rf_simd_width() != self.W:  # pragma: no cover - a corrupt cache entry
             raise RobofishError(f"{self.path}: built for another width")
