@@ -424,6 +424,12 @@ class FishScene:
         sc.set_up_direction("+z")
         # viser's default fog washes a 0.4 m fish out at 1 m; a faint far blue fog reads as water
         sc.configure_fog(1.5, 9.0, color=(215, 232, 245))
+        # a sky-and-sand hemisphere light instead of viser's image-based one: it looks the same on a
+        # matte fish, and software WebGL (no GPU) drew the first lit frame after 6-8 s of filtering the
+        # environment map, 1-2 s without it
+        sc.configure_environment_map(hdri=None)
+        sc.add_light_hemisphere("/lights/water", sky_color=(235, 245, 255), ground_color=(205, 195, 160),
+                                intensity=2.0)
         self.world = sc.add_frame("/world", wxyz=Z_DOWN_TO_UP, show_axes=False)
         TX, TY, TZ = self.geom.tank
         sc.add_line_segments("/world/tank/edges", tank_edges(TX, TY, TZ), (90, 110, 130), thickness=0.006)
