@@ -204,8 +204,9 @@ class Simulator:
         return list(self.layout.diagram.inputs)
 
     def set_inputs(self, **values):
-        for k, v in values.items():
-            self.set_input(k, v)
+        with self.changing():  # the signals once, not once per input
+            for k, v in values.items():
+                self.set_input(k, v)
 
     def set_input(self, name: str, value):
         d = self.layout.diagram

@@ -208,3 +208,18 @@ def test_changing_recomputes_the_signals_once_with_the_same_result():
         many.set_param("hull.C_D", [[0.5], [0.7], [0.9]])
         assert np.array_equal(many.Y, before)  # nothing recomputed yet
     assert np.array_equal(many.Y, one.Y) and not np.array_equal(many.Y, before)
+
+
+def test_set_inputs_recomputes_the_signals_once_with_one_set_at_a_times_result(monkeypatch):
+    from robofish.assembly import load_layout
+    from robofish.simulator import Simulator
+
+    L = load_layout("robofish")
+    one, many = (Simulator(L, batch=2, backend="numpy") for _ in range(2))
+    for name, value in (("f", 1.5), ("P3", [10.0, 20.0]), ("O3", -5.0)):
+        one.set_input(name, value)
+    calls = []
+    real = many._backend.all_outputs
+    monkeypatch.setattr(many._backend, "all_outputs", lambda *a: (calls.append(1), real(*a))[1])
+    many.set_inputs(f=1.5, P3=[10.0, 20.0], O3=-5.0)
+    assert len(calls) == 1 and np.array_equal(many.Y, one.Y)
