@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import pickle
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -112,7 +112,7 @@ class FishModel:
                 get, put = (lambda: self._seed), self._set_seed
             else:
                 get, put = (lambda k=k: float(self._sim.Y[0, k])), None
-            out.append(Var(**{f.name: getattr(v, f.name) for f in fields(v)}, getter=get, setter=put))
+            out.append(Var(**vars(v), getter=get, setter=put))
         return out
 
     # ------------------------------------------------------------------------------ setters
