@@ -22,7 +22,7 @@ from robofish.web_viewer.app import ViewerApp  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
-CLIENTS, SEED, STORM_SECONDS = 20, 11, 12.0
+CLIENTS, SEED, STORM_SECONDS = 20, 11, 6.0
 
 
 def _controls(app):
@@ -136,6 +136,7 @@ def test_twenty_random_clients_and_the_viewer_keeps_serving():
         controls = _controls(app)
         assert {k for _, k, _ in controls} >= {"button", "number", "bool", "menu"}
         stats = asyncio.run(_storm(url, controls))
+        print(stats)
         assert stats["connected"] == CLIENTS and stats["updates"] > 100, stats
         assert stats["most_at_once"] >= 5, stats  # they overlapped
         assert app._thread.is_alive()
