@@ -380,8 +380,8 @@ def build_fmu(assembly, out, fmi: int = 2, name: str | None = None, overrides=()
                 drop_sources(tmp_fmu)
                 if status_shim and not shimmed:
                     warnings.warn("no C compiler: the FMU reports refused calls as a discard from doStep (and an "
-                                  "OK from a refused set in FMI 3) instead of an error (install gcc, or pass "
-                                  "status_shim=False to silence)")
+                                  "OK from a refused set in FMI 3) instead of an error (install gcc; from Python, "
+                                  "build_fmu(..., status_shim=False) silences this)")
         finally:
             sys.path[:] = saved_path
             for name, mod in list(sys.modules.items()):  # modules whose files were in the staging folder

@@ -6,6 +6,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 from .errors import RobofishError
 from .validate import Parser
@@ -80,6 +81,17 @@ def main(argv=None) -> int:
     # robofish does no large linear algebra, and OpenBLAS's thread pool spins ~0.1 s of another core
     # after numpy is imported: one thread unless the user asked for more
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_line
+        return _guarded(argv)
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line, like the errors (not Python's file, line number and source)."""
+    print(f"robofish: warning: {message}", file=sys.stderr if file is None else file)
+
+
+def _guarded(argv) -> int:
     try:
         rc = _main(sys.argv[1:] if argv is None else list(argv))
         sys.stdout.flush()  # a closed pipe shows here, inside the handler, not at interpreter exit

@@ -148,6 +148,21 @@ def test_without_a_compiler_or_numba_the_other_commands_run_on_numpy_in_one_line
     assert "numba" not in res.stderr.replace("numba is not installed", "")
 
 
+def test_without_a_compiler_the_python_fmu_export_says_what_it_lacks_in_one_line(tmp_path):
+    """The Python-backed FMU builds without a compiler (no status shim): one warning line, no Python
+    warning with its file and source line."""
+    pytest.importorskip("pythonfmu")
+    env = {k: v for k, v in os.environ.items() if k not in ("CC", "PYTHONPATH")}
+    (tmp_path / "bin").mkdir()
+    env["PATH"] = str(tmp_path / "bin")
+    out = tmp_path / "t.fmu"
+    res = subprocess.run([sys.executable, "-m", "robofish.cli", "export-fmu", "robofish-tail-only", "-o", str(out)],
+                         env=env, capture_output=True, text=True, timeout=400, cwd=tmp_path)
+    assert res.returncode == 0 and out.exists(), res.stderr[-2000:]
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("robofish: warning: no C compiler: the FMU reports refused calls"), lines
+
+
 def test_forcing_numba_without_it_says_how_to_get_it(monkeypatch):
     monkeypatch.setattr(backends, "has_numba", lambda: False)
     with pytest.raises(RobofishError, match=r"numba is not installed \(pip install 'robofish\[numba\]'\)"):

@@ -207,6 +207,26 @@ def test_a_closed_pipe_ends_quietly_in_a_real_process():
     assert p.wait(timeout=120) == 141 and err == "", err
 
 
+def test_a_warning_is_one_line_like_the_errors(monkeypatch, capsys):
+    """A warning raised under a command (here from params' run) prints as `robofish: warning: ...`, not
+    as Python's file, line number and source line; outside the command, warnings are Python's again."""
+    import warnings
+
+    from robofish import cli_params
+
+    real = cli_params.run
+
+    def warn_then_run(args):
+        warnings.warn("the cache folder is read-only: nothing is kept for the next run")
+        return real(args)
+    monkeypatch.setattr(cli_params, "run", warn_then_run)
+    before = warnings.showwarning
+    assert main(["params", "robofish"]) == 0
+    err = capsys.readouterr().err
+    assert err == "robofish: warning: the cache folder is read-only: nothing is kept for the next run\n", err
+    assert warnings.showwarning is before
+
+
 def test_top_level_help_and_version(capsys):
     assert main([]) == 0
     out = capsys.readouterr().out
