@@ -118,6 +118,7 @@ def run(args) -> int:
         else:  # a diagram of one's own, without the fish's channels
             final = "final " + " ".join(f"{k}={v[-1]:.4g}" for k, v in list(r.items())[1:6])
         built = f" (+ {build:.1f} s {built.split(' (')[0]})" if built and build >= 0.5 else ""
-        print(f"{layout.diagram.name}: {args.duration:g} s simulated in {wall:.2f} s wall{built}; {final}")
+        took = f"{wall * 1e3:.1f} ms" if wall < 0.1 else f"{wall:.2f} s"  # a short run on C takes a millisecond
+        print(f"{layout.diagram.name}: {args.duration:g} s simulated in {took} wall{built}; {final}")
         print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
