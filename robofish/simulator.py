@@ -365,7 +365,9 @@ class Simulator:
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=round(t_end - t0, 6), unit="sim s", desc="simulating", leave=False)
+            # shown after half a second: a run that is over by then (30 s of one fish on C: 40 ms) leaves
+            # no bar stuck at 0 % in a log
+            bar = tqdm(total=round(t_end - t0, 6), unit=" sim s", desc="simulating", leave=False, delay=0.5)
         pending = [(ts, cmd) for ts, cmd in sched if ts <= t0 + 1e-12]
         for ts, cmd in pending:
             self.set_inputs(**cmd)
