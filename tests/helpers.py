@@ -30,3 +30,18 @@ def one_line_error(capsys, argv, *expected):
     for text in expected:
         assert text in err, err
     return err
+
+
+def launch_browser(playwright, profile):
+    """Headless Debian Chromium as the browser tests use it: an 800 x 560 CSS-pixel view rendered at
+    half resolution (a quarter of the pixels for SwiftShader's software WebGL to draw)."""
+    from robofish.web_viewer.measure import CHROMIUM, FLAGS
+
+    return playwright.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
+                                                          viewport={"width": 800, "height": 560}, device_scale_factor=0.5)
+
+
+def screenshot(page, path):
+    """A PNG of ``page`` (also written to ``path``) at one pixel per CSS pixel, with a deadline that a
+    slow software renderer meets."""
+    return page.screenshot(path=path, timeout=120_000, scale="css")

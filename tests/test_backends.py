@@ -91,16 +91,22 @@ sys.meta_path.insert(0, _NoNumba())
 """
 
 
-def _run_hidden(tmp_path, hide_numba: bool):
-    bare = tmp_path / "bin"
-    bare.mkdir()
+def _without_compiler(tmp_path, hide_numba: bool = False) -> dict:
+    """The environment of a process that finds no C compiler (PATH is an empty folder; the interpreter
+    is called by its path) and, with ``hide_numba``, cannot import numba either."""
     env = {k: v for k, v in os.environ.items() if k not in ("CC", "PYTHONPATH")}
-    env["PATH"] = str(bare)  # no compiler on it (the interpreter is called by its path)
+    (tmp_path / "bin").mkdir()
+    env["PATH"] = str(tmp_path / "bin")
     if hide_numba:
         site = tmp_path / "site"
         site.mkdir()
         (site / "sitecustomize.py").write_text(textwrap.dedent(_BLOCK_NUMBA), encoding="utf-8")
         env["PYTHONPATH"] = str(site)
+    return env
+
+
+def _run_hidden(tmp_path, hide_numba: bool):
+    env = _without_compiler(tmp_path, hide_numba)
     out = tmp_path / "o.csv"
     res = subprocess.run([sys.executable, "-c", _SCRIPT, str(out)], env=env, capture_output=True, text=True,
                          timeout=400)
@@ -133,12 +139,7 @@ _COMMANDS = {  # more commands than simulate: each in its own process, each says
 
 @pytest.mark.parametrize("command", sorted(_COMMANDS))
 def test_without_a_compiler_or_numba_the_other_commands_run_on_numpy_in_one_line(tmp_path, command):
-    env = {k: v for k, v in os.environ.items() if k not in ("CC", "PYTHONPATH")}
-    (tmp_path / "bin").mkdir()
-    env["PATH"] = str(tmp_path / "bin")
-    (tmp_path / "site").mkdir()
-    (tmp_path / "site" / "sitecustomize.py").write_text(textwrap.dedent(_BLOCK_NUMBA), encoding="utf-8")
-    env["PYTHONPATH"] = str(tmp_path / "site")
+    env = _without_compiler(tmp_path, hide_numba=True)
     argv = [a.replace("{tmp}", str(tmp_path)) for a in _COMMANDS[command]]
     res = subprocess.run([sys.executable, "-m", "robofish.cli", *argv], env=env, capture_output=True, text=True,
                          timeout=400, cwd=tmp_path)
@@ -152,9 +153,7 @@ def test_without_a_compiler_the_python_fmu_export_says_what_it_lacks_in_one_line
     """The Python-backed FMU builds without a compiler (no status shim): one warning line, no Python
     warning with its file and source line."""
     pytest.importorskip("pythonfmu")
-    env = {k: v for k, v in os.environ.items() if k not in ("CC", "PYTHONPATH")}
-    (tmp_path / "bin").mkdir()
-    env["PATH"] = str(tmp_path / "bin")
+    env = _without_compiler(tmp_path)
     out = tmp_path / "t.fmu"
     res = subprocess.run([sys.executable, "-m", "robofish.cli", "export-fmu", "robofish-tail-only", "-o", str(out)],
                          env=env, capture_output=True, text=True, timeout=400, cwd=tmp_path)

@@ -136,7 +136,6 @@ def test_twenty_random_clients_and_the_viewer_keeps_serving():
         controls = _controls(app)
         assert {k for _, k, _ in controls} >= {"button", "number", "bool", "menu"}
         stats = asyncio.run(_storm(url, controls))
-        print(stats)
         assert stats["connected"] == CLIENTS and stats["updates"] > 50, stats  # 231 here (a floor, not a rate)
         assert stats["most_at_once"] >= 5, stats  # they overlapped
         assert app._thread.is_alive()

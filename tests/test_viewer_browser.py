@@ -18,8 +18,8 @@ from robofish.web_viewer.app import ViewerApp  # noqa: E402
 from robofish.web_viewer.measure import fish_pixels  # noqa: E402
 from robofish.web_viewer.scene import BODY_COLOR  # noqa: E402
 
-from robofish.web_viewer.measure import CHROMIUM, FLAGS  # noqa: E402
-from helpers import wait_for  # noqa: E402  (tests/helpers.py)
+from robofish.web_viewer.measure import CHROMIUM  # noqa: E402
+from helpers import launch_browser, screenshot, wait_for  # noqa: E402  (tests/helpers.py)
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")]
 
 
@@ -66,9 +66,7 @@ def test_browser_session(tmp_path):
     profile = tempfile.mkdtemp(prefix="robofish-chromium-")
     try:
         with sync_api.sync_playwright() as p:
-            ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
-                                                       args=FLAGS, viewport={"width": 800, "height": 560},
-                                                       device_scale_factor=0.5)  # a quarter of the pixels for SwiftShader to render
+            ctx = launch_browser(p, profile)
             page = ctx.new_page()
             page.goto(app.url)
             print(f'{time.monotonic() - start:6.1f} s: the page connect')
@@ -78,9 +76,9 @@ def test_browser_session(tmp_path):
             print(f'{time.monotonic() - start:6.1f} s: the screenshot s')
             # --- the screenshot shows the fish: its orange is there, and goes when the fish is hidden
             shot = tmp_path / "view.png"
-            wait_for(lambda: fish_pixels(page.screenshot(path=shot, timeout=120_000, scale="css")) > 800, 180, f"the fish's colour on screen ({shot})")
+            wait_for(lambda: fish_pixels(screenshot(page, shot)) > 800, 180, f"the fish's colour on screen ({shot})")
             app.scene.fish.visible = False
-            wait_for(lambda: fish_pixels(page.screenshot(path=shot, timeout=120_000, scale="css")) < 50, 180, f"the fish's colour to go ({shot})")
+            wait_for(lambda: fish_pixels(screenshot(page, shot)) < 50, 180, f"the fish's colour to go ({shot})")
             app.scene.fish.visible = True
 
             print(f'{time.monotonic() - start:6.1f} s: moving a slider')

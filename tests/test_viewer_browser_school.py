@@ -17,8 +17,8 @@ sync_api = pytest.importorskip("playwright.sync_api")
 
 from robofish.assembly import load_layout  # noqa: E402
 from robofish.web_viewer.app import ViewerApp  # noqa: E402
-from robofish.web_viewer.measure import CHROMIUM, FLAGS, fish_count  # noqa: E402
-from helpers import wait_for  # noqa: E402  (tests/helpers.py)
+from robofish.web_viewer.measure import CHROMIUM, fish_count  # noqa: E402
+from helpers import launch_browser, screenshot, wait_for  # noqa: E402  (tests/helpers.py)
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")]
 FISH = ["fish1", "fish2", "fish3", "fish4"]
@@ -36,9 +36,7 @@ def test_school_in_the_browser(tmp_path):
     profile = tempfile.mkdtemp(prefix="robofish-chromium-")
     try:
         with sync_api.sync_playwright() as p:
-            ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
-                                                       args=FLAGS, viewport={"width": 800, "height": 560},
-                                                       device_scale_factor=0.5)  # a quarter of the pixels for SwiftShader to render
+            ctx = launch_browser(p, profile)
             page = ctx.new_page()
             page.goto(app.url)
             page.get_by_text("Connected").first.wait_for(timeout=60_000)
@@ -47,10 +45,10 @@ def test_school_in_the_browser(tmp_path):
             client.camera.position = (-0.6, -0.35, 1.6)  # the panel covers the right
             client.camera.look_at = (0.1, -0.35, 0.0)
             shot = tmp_path / "school.png"
-            wait_for(lambda: fish_count(page.screenshot(path=shot, timeout=120_000, scale="css")) == 4, 180,
+            wait_for(lambda: fish_count(screenshot(page, shot)) == 4, 180,
                      f"four fish on screen ({shot})")
             app.scene.members[2].fish.visible = False  # fish3 gone: three left, so each blob was one fish
-            wait_for(lambda: fish_count(page.screenshot(path=shot, timeout=120_000, scale="css")) == 3, 180,
+            wait_for(lambda: fish_count(screenshot(page, shot)) == 3, 180,
                      f"three fish once fish3 is hidden ({shot})")
             app.scene.members[2].fish.visible = True
 

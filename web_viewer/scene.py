@@ -26,6 +26,7 @@ TANK_Z = (0.0, 0.9)  # (surface, bottom)
 
 BODY_COLOR = (240, 110, 30)   # orange: tests look for it in screenshots (every fish of a school has it)
 FIN_COLOR = (250, 190, 60)
+SAND = (205, 195, 160)   # the tank's bottom, and the ground colour of the hemisphere light
 BODY_LENGTH = 0.40            # the prototype, ~400 x 140 x 142 mm
 BODY_HALF_WIDTH = 0.045
 BODY_HALF_HEIGHT = 0.06
@@ -428,7 +429,7 @@ class FishScene:
         # matte fish, and software WebGL (no GPU) drew the first lit frame after 6-8 s of filtering the
         # environment map, 1-2 s without it
         sc.configure_environment_map(hdri=None)
-        sc.add_light_hemisphere("/lights/water", sky_color=(235, 245, 255), ground_color=(205, 195, 160),
+        sc.add_light_hemisphere("/lights/water", sky_color=(235, 245, 255), ground_color=SAND,
                                 intensity=2.0)
         self.world = sc.add_frame("/world", wxyz=Z_DOWN_TO_UP, show_axes=False)
         TX, TY, TZ = self.geom.tank
@@ -439,7 +440,7 @@ class FishScene:
                                  section_size=0.5, cell_color=(150, 200, 240), section_color=(60, 140, 220),
                                  plane_color=(70, 150, 220), plane_opacity=0.08, shadow_opacity=0.0)
         v, f = rect(TX, TY, TZ[1])
-        sc.add_mesh_simple("/world/tank/bottom", v, f, color=(205, 195, 160), side="double", cast_shadow=False)
+        sc.add_mesh_simple("/world/tank/bottom", v, f, color=SAND, side="double", cast_shadow=False)
         sc.add_grid("/world/tank/grid", width=TX[1] - TX[0], height=TY[1] - TY[0],
                     position=(np.mean(TX), np.mean(TY), TZ[1] - 0.002), cell_size=0.25,
                     section_size=1.0, plane="xy")
